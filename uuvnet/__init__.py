@@ -1,0 +1,46 @@
+"""uuvnet: distributed 3D rendezvous of UUVs from amplitude-only acoustic measurements.
+
+>>> import uuvnet
+>>> result = uuvnet.run("quick", seed=1)
+>>> result.success
+True
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+if TYPE_CHECKING:
+    from uuvnet.config import Scenario
+    from uuvnet.observe import Observer
+    from uuvnet.results import RunResult
+
+
+def run(
+    scenario: str | Path | Scenario,
+    seed: int | None = None,
+    observers: list[Observer] | tuple[Observer, ...] = (),
+    overrides: dict[str, Any] | None = None,
+    record_trajectory: bool = True,
+) -> RunResult:
+    """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once."""
+    from uuvnet.config import Scenario
+    from uuvnet.scenario import load_scenario_with_path
+    from uuvnet.simulation import Simulation
+
+    base_dir = None
+    if not isinstance(scenario, Scenario):
+        scenario, path = load_scenario_with_path(scenario, overrides)
+        base_dir = path.parent
+    elif overrides:
+        raise ValueError("overrides apply to scenario files; pass a modified Scenario instead")
+    sim = Simulation(
+        scenario, seed, observers, base_dir=base_dir, record_trajectory=record_trajectory
+    )
+    return sim.run()
+
+
+__all__ = ["__version__", "run"]

@@ -1,0 +1,501 @@
+"""One UUV as an independent SimPy agent: Algorithm 1, Algorithm 2 and encounters.
+
+A :class:`UUVAgent` knows only what its six intensity sensors measure (through its
+:class:`~uuvnet.ports.Body`) and what its modem receives. It runs two processes:
+
+* the **receiver** handles every message as it arrives (hop counts, parent
+  acknowledgements, subtree reports, start, stop, encounter requests, pings);
+* the **pilot** stands still to discover neighbours, waits for the tree, waits for its
+  descendants (Algorithm 2, line 8), then visits every ancestor on its path to the root
+  by following the gradient of the current target's signal (section 4.4).
+
+A stop/rebuild (new ``epoch``) interrupts the pilot, which starts over from neighbour
+discovery at the current position, possibly with another root and another power.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import simpy
+
+from uuvnet.config import Scenario
+from uuvnet.gradient import heading_body, speed
+from uuvnet.messages import (
+    EncounterReply,
+    EncounterRequest,
+    HopCount,
+    Message,
+    ParentAck,
+    Ping,
+    PingAck,
+    Start,
+    Stop,
+    SubtreeReport,
+)
+from uuvnet.ports import Body, Telemetry
+
+INF = math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class AgentParams:
+    """What a UUV knows a priori: its id, the fleet's ids, thresholds and gains."""
+
+    uuv_id: int
+    fleet: tuple[int, ...]
+    root: int
+    p0_db: float
+    p_thres_db: float
+    p_e_db: float
+    sensor_offsets: np.ndarray
+    s_max_m_s: float
+    beta: float
+    neighbour_samples: int
+    encounter_timeout_s: float
+    ack_timeout_s: float
+    max_retries: int
+    backtrack_memory: int
+
+    @classmethod
+    def from_scenario(
+        cls,
+        scenario: Scenario,
+        uuv_id: int,
+        p_thres_db: float,
+        p_e_db: float,
+        sensor_offsets: np.ndarray,
+    ) -> AgentParams:
+        m, c = scenario.motion, scenario.channel
+        return cls(
+            uuv_id=uuv_id,
+            fleet=tuple(range(scenario.fleet.n_uuvs)),
+            root=scenario.fleet.root_id,
+            p0_db=scenario.signal.p0_db,
+            p_thres_db=p_thres_db,
+            p_e_db=p_e_db,
+            sensor_offsets=sensor_offsets,
+            s_max_m_s=m.s_max_m_s,
+            beta=m.beta,
+            neighbour_samples=scenario.fleet.neighbour_samples,
+            encounter_timeout_s=m.encounter_timeout_s,
+            ack_timeout_s=c.ack_timeout_s,
+            max_retries=c.max_retries,
+            backtrack_memory=m.backtrack_memory,
+        )
+
+
+class Modem:  # structural type of uuvnet.channel.Modem, so the agent need not import it
+    inbox: simpy.Store
+
+    def send(self, msg: Message) -> None: ...
+
+
+class UUVAgent:
+    """A UUV's onboard software (Algorithms 1 and 2 of the paper)."""
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        params: AgentParams,
+        body: Body,
+        modem: Modem,
+        telemetry: Telemetry,
+    ) -> None:
+        self.env = env
+        self.params = params
+        self.id = params.uuv_id
+        self.body = body
+        self.modem = modem
+        self.telemetry = telemetry
+        self.epoch = 0
+        self.root = params.root
+        self.p0_db = params.p0_db
+        self.faulty: frozenset[int] = frozenset()
+        self.waypoints: frozenset[int] = frozenset()
+        self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
+        self.bfs_broadcasts = 0
+        self.encounter_retries = 0
+        self.alive = True
+        self._reset_tree()
+        self.receiver = env.process(self._receive())
+        self.pilot = env.process(self._pilot())
+
+    # ------------------------------------------------------------ tree state
+    def _reset_tree(self) -> None:
+        """Forget the tree of the previous epoch (Algorithm 1 starts over)."""
+        self.heard: dict[int, float] = {}  # neighbour candidates: mean P above P_thres
+        self.discovered = False
+        self.buffer: list[Message] = []  # messages that arrived during discovery
+        self.hops: float = 0 if self.is_root else INF
+        self.parent: int | None = None
+        self.path: tuple[int, ...] = ()  # ancestors from the parent up to the root
+        self.children: set[int] = set()
+        self.pending: set[int] = set()  # neighbours yet to answer my hop count
+        self.reports: dict[int, frozenset[int]] = {}
+        self.descendants: frozenset[int] = frozenset()
+        self._reported: frozenset[int] | None = None
+        self._broadcast_version = 0
+        self._retries_left = 0
+        self.tree_complete = False
+        self.started = self.env.event()
+        self.encountered: set[int] = set()  # descendants that have encountered me
+        self._released = self.env.event()
+        self._encounter_reply: simpy.Event | None = None
+        self.target: int | None = None
+        self.arrived = False
+
+    @property
+    def is_root(self) -> bool:
+        return self.id == self.root
+
+    @property
+    def is_leaf(self) -> bool:
+        return not self.children
+
+    @property
+    def wait_list(self) -> frozenset[int]:
+        """Descendants that must encounter me before I move (waypoints excluded, 4.3.2)."""
+        return self.descendants - self.waypoints - self.faulty
+
+    def p_e_for(self, emitter: int) -> float:
+        """Encounter threshold for an emitter at its current power (section 4.3)."""
+        return self.params.p_e_db + self.p0_of.get(emitter, self.params.p0_db) - self.params.p0_db
+
+    def _msg(self, cls, to: int | None = None, **fields) -> Message:
+        return cls(sender=self.id, epoch=self.epoch, p0_db=self.p0_db, to=to, **fields)
+
+    def _send(self, cls, to: int | None = None, **fields) -> None:
+        if self.alive:
+            self.modem.send(self._msg(cls, to, **fields))
+
+    # ------------------------------------------------------------ processes
+    def _receive(self):
+        """Receiver process: handle every message in arrival order."""
+        handlers = {
+            HopCount: self._on_hop_count,
+            ParentAck: self._on_parent_ack,
+            SubtreeReport: self._on_subtree_report,
+            Start: self._on_start,
+            Stop: self._on_stop,
+            EncounterRequest: self._on_encounter_request,
+            EncounterReply: self._on_encounter_reply,
+            Ping: self._on_ping,
+            PingAck: lambda msg: None,
+        }
+        while True:
+            msg = yield self.modem.inbox.get()
+            if not self.alive:
+                continue
+            self.p0_of[msg.sender] = msg.p0_db
+            if msg.epoch < self.epoch and not isinstance(msg, Stop):
+                continue  # a message of an abandoned tree
+            handlers[type(msg)](msg)
+
+    def _pilot(self):
+        """Pilot process: discovery, tree, wait for descendants, visit the path."""
+        while True:
+            try:
+                yield from self._one_epoch()
+                yield self.env.event()  # done: stand still until a rebuild interrupts
+            except simpy.Interrupt:
+                self.body.halt()
+                if not self.alive:
+                    return
+
+    def _one_epoch(self):
+        yield from self._discover()
+        yield self.started
+        if not self.wait_list <= self.encountered:
+            yield self._released
+        if self.is_root:
+            self.telemetry.emit("rendezvous", self.id, epoch=self.epoch)
+            return
+        for target in self.path:
+            yield from self._visit(target)
+        self.arrived = True
+        self.body.target = None
+        self.telemetry.emit("arrived", self.id, root=self.root)
+
+    # ------------------------------------------------------------ Algorithm 1
+    def _discover(self):
+        """Stand still and average ``neighbour_samples`` samples of every emitter heard."""
+        self.body.halt()
+        sums: dict[int, float] = {}
+        counts: dict[int, int] = {}
+        for _ in range(self.params.neighbour_samples):
+            readings = yield self.body.sense(None)
+            for emitter, values in readings.items():
+                sums[emitter] = sums.get(emitter, 0.0) + float(values.mean())
+                counts[emitter] = counts.get(emitter, 0) + 1
+        need = (self.params.neighbour_samples + 1) // 2
+        self.heard = {
+            e: sums[e] / counts[e]
+            for e in sorted(sums)
+            if counts[e] >= need
+            and sums[e] / counts[e] > self.params.p_thres_db
+            and e not in self.faulty
+        }
+        self.discovered = True
+        if self.is_root:
+            self._broadcast_hops()
+        for msg in self.buffer:
+            self._on_hop_count(msg)
+        self.buffer.clear()
+        self._check_complete()
+
+    def _broadcast_hops(self, retry: bool = False) -> None:
+        """Algorithm 1 lines 4 and 9: tell the neighbours my hop count and path."""
+        if not retry:
+            self.bfs_broadcasts += 1
+            self._broadcast_version += 1
+            self.pending = set(self.heard) - {self.parent}
+            self._retries_left = self.params.max_retries
+        self._send(
+            HopCount,
+            hops=int(self.hops),
+            path=self.path,
+            heard=frozenset(self.heard),
+            root=self.root,
+        )
+        if self.pending:
+            version, epoch = self._broadcast_version, self.epoch
+            timer = self.env.timeout(self.params.ack_timeout_s)
+            timer.callbacks.append(lambda _ev: self._retry_hops(version, epoch))
+
+    def _retry_hops(self, version: int, epoch: int) -> None:
+        """Neighbours that did not answer: ask again, then give up on them."""
+        if version != self._broadcast_version or epoch != self.epoch or not self.pending:
+            return
+        if self._retries_left > 0:
+            self._retries_left -= 1
+            self._broadcast_hops(retry=True)
+        else:
+            self.pending.clear()  # they cannot hear me: not neighbours after all
+            self._check_complete()
+
+    def _on_hop_count(self, msg: HopCount) -> None:
+        if msg.epoch > self.epoch:
+            return  # a rebuild I have not heard of yet: its stop flood will reach me
+        if not self.discovered:
+            self.buffer.append(msg)
+            return
+        n = msg.sender
+        mutual = n in self.heard and self.id in msg.heard
+        if not mutual:
+            if self.id in msg.heard:
+                self._send(ParentAck, to=n, accept=False)  # n waits for my answer
+            return
+        if msg.path and msg.path[0] == self.id:
+            return  # my child's own flood: its parent acknowledgement already answered
+        if msg.hops + 1 < self.hops:  # eq 9 improves: n becomes my parent
+            old = self.parent
+            self.hops = msg.hops + 1
+            self.parent = n
+            self.path = (n, *msg.path)
+            if old is not None and old != n:
+                self._send(ParentAck, to=old, accept=False)  # leave the old parent
+            self._send(ParentAck, to=n, accept=True)
+            self._reported = None
+            self._broadcast_hops()
+        elif n == self.parent:
+            self._send(ParentAck, to=n, accept=True)  # a repeated flood from my parent
+        else:
+            self._send(ParentAck, to=n, accept=False)
+        self._check_complete()
+
+    def _on_parent_ack(self, msg: ParentAck) -> None:
+        if msg.to != self.id:
+            return
+        n = msg.sender
+        self.pending.discard(n)
+        if msg.accept:
+            self.children.add(n)
+        else:
+            self.children.discard(n)
+            self.reports.pop(n, None)
+        self._check_complete()
+
+    def _on_subtree_report(self, msg: SubtreeReport) -> None:
+        if msg.to != self.id:
+            return
+        self.children.add(msg.sender)
+        self.reports[msg.sender] = msg.descendants
+        self._check_complete()
+
+    def _check_complete(self) -> None:
+        """Convergecast: report my subtree once every neighbour answered and every child
+        reported; the root then knows the tree is complete and floods start."""
+        if not self.discovered or self.hops == INF or self.pending:
+            return
+        if any(c not in self.reports for c in self.children):
+            return
+        desc = set(self.children)
+        for sub in self.reports.values():
+            desc |= sub
+        self.descendants = frozenset(desc)
+        if self.is_root:
+            if not self.tree_complete:
+                self.tree_complete = True
+                members = self.descendants | {self.id}
+                self.telemetry.emit(
+                    "tree_built",
+                    self.id,
+                    epoch=self.epoch,
+                    root=self.id,
+                    size=len(members),
+                    spanning=members >= set(self.params.fleet) - self.faulty,
+                )
+                self._start()
+        elif self.descendants != self._reported:
+            self._reported = self.descendants
+            self._send(SubtreeReport, to=self.parent, descendants=self.descendants)
+        self._maybe_release()
+
+    # ------------------------------------------------------------ Algorithm 2
+    def _start(self) -> None:
+        if not self.started.triggered:
+            self.started.succeed()
+            self._send(Start)
+            if self.is_root:
+                self.telemetry.emit("start", self.id, epoch=self.epoch)
+
+    def _on_start(self, msg: Start) -> None:
+        if msg.epoch == self.epoch and self.discovered:
+            if self.is_root or self.started.triggered:
+                return
+            self._start()
+
+    def _maybe_release(self) -> None:
+        ready = self.started.triggered and self.wait_list <= self.encountered
+        if ready and not self._released.triggered:
+            self._released.succeed()
+
+    def _visit(self, target: int):
+        """Follow the gradient of ``target``'s signal until a confirmed encounter (4.4).
+
+        If the target's signal is lost (behind an obstacle), retrace the recorded moves in
+        reverse until it is heard again (SPEC 4, lost target).
+        """
+        p = self.params
+        self.target = target
+        self.body.target = target
+        moves: deque[tuple[np.ndarray, float]] = deque(maxlen=max(p.backtrack_memory, 1))
+        while True:
+            readings = (yield self.body.sense((target,))).get(target)
+            if readings is None:
+                if moves:
+                    direction, s = moves.pop()
+                    self.body.command(-direction, s)
+                else:
+                    self.body.halt()
+                continue
+            p_mean = float(readings.mean())
+            p_e = self.p_e_for(target)
+            if p_mean > p_e:
+                self.body.halt()
+                confirmed = yield from self._request_encounter(target)
+                if confirmed:
+                    self.telemetry.emit("encounter", self.id, target=target)
+                    return
+                continue
+            direction = heading_body(readings, p.sensor_offsets)
+            s = float(speed(p_mean, p_e, p.beta, p.s_max_m_s))
+            self.body.command(direction, s)
+            moves.append((direction, s))
+
+    def _request_encounter(self, target: int):
+        """Ask the target to confirm the encounter (both sides above P_e)."""
+        self._encounter_reply = reply = self.env.event()
+        self._send(EncounterRequest, to=target)
+        timeout = self.env.timeout(self.params.encounter_timeout_s)
+        yield reply | timeout
+        self._encounter_reply = None
+        if reply.triggered:
+            return bool(reply.value)
+        self.encounter_retries += 1
+        return False
+
+    def _on_encounter_request(self, msg: EncounterRequest) -> None:
+        if msg.to == self.id:
+            self.env.process(self._confirm_encounter(msg.sender))
+
+    def _confirm_encounter(self, mover: int):
+        readings = (yield self.body.sense((mover,))).get(mover)
+        ok = readings is not None and float(readings.mean()) > self.p_e_for(mover)
+        self._send(EncounterReply, to=mover, confirmed=ok)
+        if ok:
+            self.encountered.add(mover)
+            self._maybe_release()
+
+    def _on_encounter_reply(self, msg: EncounterReply) -> None:
+        reply = self._encounter_reply
+        if msg.to == self.id and reply is not None and not reply.triggered:
+            reply.succeed(msg.confirmed)
+
+    # ------------------------------------------------------------ rebuild and faults
+    def initiate_stop(
+        self,
+        reason: str,
+        faulty: frozenset[int] = frozenset(),
+        root: int | None = None,
+        power_db: float | None = None,
+    ) -> None:
+        """Flood stop and rebuild the tree (section 4.3): a new epoch begins here."""
+        stop = Stop(
+            sender=self.id,
+            epoch=self.epoch + 1,
+            p0_db=self.p0_db,
+            root=self.root if root is None else root,
+            faulty=self.faulty | faulty,
+            waypoints=self.waypoints,
+            power_db=self.p0_db if power_db is None else power_db,
+            reason=reason,
+        )
+        self.telemetry.emit("stop", self.id, epoch=stop.epoch, reason=reason)
+        self._adopt(stop)
+
+    def _on_stop(self, msg: Stop) -> None:
+        if msg.epoch > self.epoch:
+            self._adopt(msg)
+
+    def _adopt(self, stop: Stop) -> None:
+        """Join the new epoch: forward the stop, halt, and restart Algorithm 1."""
+        self.epoch = stop.epoch
+        self.root = stop.root
+        self.faulty = stop.faulty
+        self.waypoints = stop.waypoints
+        if stop.power_db != self.p0_db:
+            self.p0_db = stop.power_db
+            self.body.set_power(stop.power_db)
+        if self.alive:
+            self.modem.send(
+                Stop(
+                    sender=self.id,
+                    epoch=stop.epoch,
+                    p0_db=self.p0_db,
+                    root=stop.root,
+                    faulty=stop.faulty,
+                    waypoints=stop.waypoints,
+                    power_db=stop.power_db,
+                    reason=stop.reason,
+                )
+            )
+        self.body.halt()
+        self._reset_tree()
+        if self.pilot.is_alive and self.pilot is not self.env.active_process:
+            self.pilot.interrupt("rebuild")
+
+    def _on_ping(self, msg: Ping) -> None:
+        if msg.to == self.id:
+            self._send(PingAck, to=msg.sender, seq=msg.seq)
+
+    def crash(self) -> None:
+        """Hardware failure: the software stops (no motion, no messages, no replies)."""
+        self.alive = False
+        self.body.halt()
+        if self.pilot.is_alive and self.pilot is not self.env.active_process:
+            self.pilot.interrupt("crash")

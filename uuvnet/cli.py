@@ -1,0 +1,268 @@
+"""The ``uuvnet`` command line: a thin click layer over the library.
+
+Adding a command is one small function::
+
+    @main.command()
+    @scenario_options
+    def run(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
+        sc, path = load_from_cli(scenario, sets, seed)
+        ...
+
+Every command gets the same user-error handling from :class:`UUVNetGroup`: a
+:class:`~uuvnet.scenario.ScenarioError` or :class:`~uuvnet.deployment.DeploymentError` is
+printed as one paragraph on stderr and the exit code is 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+import networkx as nx
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy.spatial import cKDTree
+
+from .config import Scenario
+from .deployment import DeploymentError, deploy, neighbour_graph
+from .scenario import (
+    ScenarioError,
+    describe_scenarios,
+    load_scenario_with_path,
+    parse_set_options,
+    scenario_hash,
+)
+from .signal import SignalModel, thresholds
+
+__all__ = [
+    "USER_ERRORS",
+    "UUVNetGroup",
+    "format_user_error",
+    "load_from_cli",
+    "main",
+    "scenario_options",
+    "world_stats",
+]
+
+#: Exceptions that are the user's input, not a bug: reported briefly, exit code 2.
+USER_ERRORS: tuple[type[Exception], ...] = (ScenarioError, DeploymentError)
+#: Above this many UUVs `show` reports a lower bound of the diameter (2-sweep).
+EXACT_DIAMETER_MAX = 2000
+
+
+class UUVNetGroup(click.Group):
+    """A click group whose commands report :data:`USER_ERRORS` without a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except USER_ERRORS as e:
+            click.echo(format_user_error(e), err=True)
+            ctx.exit(2)
+
+
+def format_user_error(e: Exception) -> str:
+    """``uuvnet: scenario error: ...``; several problems are listed one per line."""
+    kind = "scenario error" if isinstance(e, ScenarioError) else "deployment error"
+    lines = str(e).splitlines() or [""]
+    if len(lines) == 1:
+        return f"uuvnet: {kind}: {lines[0]}"
+    return f"uuvnet: {kind}: {len(lines)} problems:\n" + "\n".join(f"  {x}" for x in lines)
+
+
+@click.group(cls=UUVNetGroup)
+@click.version_option(package_name="uuvnet")
+def main() -> None:
+    """uuvnet: distributed rendezvous of underwater robots from amplitude-only signals."""
+
+
+def scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """The SCENARIO argument with ``--set KEY=VALUE`` (repeatable) and ``--seed N``."""
+    f = click.option(
+        "--seed", type=click.IntRange(min=0), default=None, help="Seed (overrides run.seed)."
+    )(f)
+    f = click.option(
+        "--set",
+        "sets",
+        multiple=True,
+        metavar="KEY=VALUE",
+        help="Override a config key, e.g. --set fleet.n_uuvs=10 (value as a TOML literal).",
+    )(f)
+    return click.argument("scenario")(f)
+
+
+def load_from_cli(
+    scenario: str, sets: tuple[str, ...] = (), seed: int | None = None
+) -> tuple[Scenario, Path]:
+    """The scenario with ``--set`` overrides and ``--seed`` (as ``run.seed``) applied."""
+    overrides: dict[str, Any] = parse_set_options(sets)
+    if seed is not None:
+        overrides["run.seed"] = seed
+    return load_scenario_with_path(scenario, overrides)
+
+
+# --------------------------------------------------------------------------- show
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return f"{v:g}" if v.is_integer() and abs(v) < 1e15 else repr(v)
+    if v is None:
+        return "-"
+    if isinstance(v, tuple | list):
+        if v and all(isinstance(x, dict) for x in v):
+            return "\n".join(
+                "{" + ", ".join(f"{k}={_fmt(x)}" for k, x in d.items()) + "}" for d in v
+            )
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+def _config_table(scenario: Scenario) -> Table:
+    table = Table(title="Resolved configuration", show_lines=False)
+    table.add_column("section", style="bold")
+    table.add_column("key")
+    table.add_column("value", overflow="fold")
+    data = scenario.model_dump()
+    for section, values in data.items():
+        if not isinstance(values, dict):
+            continue
+        for i, (key, value) in enumerate(values.items()):
+            table.add_row(section if i == 0 else "", key, _fmt(value))
+        table.add_section()
+    return table
+
+
+def _kv_table(title: str, rows: list[tuple[str, str]]) -> Table:
+    table = Table(title=title)
+    table.add_column("quantity", style="bold")
+    table.add_column("value", justify="right")
+    for k, v in rows:
+        table.add_row(k, v)
+    return table
+
+
+def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]:
+    """Deploy the scenario's world once and measure G0 (used by ``show``)."""
+    from .obstacles import build_obstacles
+
+    rng = np.random.default_rng(seed)
+    try:
+        obstacles = build_obstacles(scenario, rng, base_dir)
+    except (ValueError, OSError) as e:
+        raise ScenarioError(f"scenario {scenario.name!r}: obstacles: {e}") from None
+    t0 = time.perf_counter()
+    positions = deploy(scenario, obstacles, rng)
+    wall = time.perf_counter() - t0
+    signal = SignalModel(scenario.signal)
+    th = thresholds(signal, scenario.fleet)
+    n = scenario.fleet.n_uuvs
+    root = scenario.fleet.root_id
+    g = neighbour_graph(
+        positions, np.full(n, scenario.signal.p0_db), obstacles, signal, th.p_thres_db
+    )
+    connected = nx.is_connected(g)
+    depth = nx.single_source_shortest_path_length(g, root)
+    if not connected:
+        diameter: str = "inf (not connected)"
+    elif n <= EXACT_DIAMETER_MAX:
+        diameter = str(nx.diameter(g))
+    else:
+        diameter = f">= {nx.approximation.diameter(g, seed=seed)}"
+    far = np.linalg.norm(positions - positions[root], axis=1)
+    centers, radii = obstacles.spheres()
+    return {
+        "seed": seed,
+        "n_uuvs": n,
+        "root": root,
+        "n_spheres": len(radii),
+        "n_meshes": len(obstacles.meshes()),
+        "n_moving": len(obstacles.moving_spheres()[1]),
+        "edges": g.number_of_edges(),
+        "mean_degree": 2.0 * g.number_of_edges() / n,
+        "connected": connected,
+        "diameter": diameter,
+        "root_eccentricity": max(depth.values()),
+        "root_farthest_m": float(far.max()),
+        "root_farthest_id": int(far.argmax()),
+        "min_spacing_m": float(cKDTree(positions).query(positions, k=2)[0][:, 1].min()),
+        "deploy_s": wall,
+    }
+
+
+@main.command()
+@scenario_options
+def show(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
+    """Print SCENARIO's resolved config, thresholds and one deployed world's stats."""
+    sc, path = load_from_cli(scenario, sets, seed)
+    signal = SignalModel(sc.signal)
+    th = thresholds(signal, sc.fleet)
+    comm_floor = th.p_thres_db - sc.channel.comm_margin_db
+    comm = signal.range_for_power(comm_floor, sc.signal.p0_db)
+    stats = world_stats(sc, path.parent, sc.run.seed)
+
+    console = Console(width=max(100, Console().width))
+    console.print(f"[bold]{sc.name}[/bold]: {sc.description}")
+    console.print(f"file {path}   hash {scenario_hash(sc)}")
+    console.print(_config_table(sc))
+    console.print(
+        _kv_table(
+            "Thresholds (SPEC 3, noise-free eq 5 at the nominal P0)",
+            [
+                ("P_thres (neighbours)", f"{th.p_thres_db:.2f} dB"),
+                ("P_e (encounter)", f"{th.p_e_db:.2f} dB"),
+                ("r_s (sensing range)", f"{th.r_s_m:.2f} m"),
+                ("epsilon (encounter distance)", f"{th.epsilon_m:.2f} m"),
+                (
+                    f"comm range (P_thres - {sc.channel.comm_margin_db:g} dB)",
+                    f"{comm:.2f} m",
+                ),
+            ],
+        )
+    )
+    console.print(
+        _kv_table(
+            f"Deployed world (seed {stats['seed']}, {sc.fleet.deployment} deployment)",
+            [
+                ("UUVs", str(stats["n_uuvs"])),
+                ("root id", str(stats["root"])),
+                (
+                    "obstacles",
+                    f"{stats['n_spheres']} spheres, {stats['n_meshes']} meshes, "
+                    f"{stats['n_moving']} moving",
+                ),
+                ("closest two UUVs", f"{stats['min_spacing_m']:.2f} m"),
+                ("G0 edges", str(stats["edges"])),
+                ("G0 mean degree", f"{stats['mean_degree']:.2f}"),
+                ("G0 connected", _fmt(stats["connected"])),
+                ("G0 diameter (hops)", stats["diameter"]),
+                ("root eccentricity (BFS tree depth)", str(stats["root_eccentricity"])),
+                (
+                    "root -> farthest UUV",
+                    f"{stats['root_farthest_m']:.1f} m (UUV {stats['root_farthest_id']})",
+                ),
+                ("deployment wall time", f"{stats['deploy_s'] * 1000:.1f} ms"),
+            ],
+        )
+    )
+
+
+@main.command("scenarios")
+def scenarios_cmd() -> None:
+    """List the available scenarios with their descriptions."""
+    table = Table(title="Scenarios")
+    table.add_column("name", style="bold")
+    table.add_column("description", overflow="fold")
+    table.add_column("file", overflow="fold")
+    for name, desc, path in describe_scenarios():
+        table.add_row(name, desc, str(path))
+    Console(width=max(120, Console().width)).print(table)

@@ -1,0 +1,68 @@
+"""Body-frame gradient of the signal field from six sensor readings (paper eqs 10-17).
+
+First-order Taylor expansion about the UUV centre (eqs 10-11) gives, for the six
+sensors at body offsets ``c^r`` (the rows of ``C``, eq 13) and the readings' deviations
+from their mean ``P_S = P(c^r) - P(u_i)`` (eqs 6, 12)::
+
+    P_S = C g                                    (eq 14)
+    g   = (C^T C)^-1 C^T P_S                     (least squares)
+
+Eq 15 as printed, ``(C^T C)^-1 C P_S^T``, is transposed (``C`` is 6x3, so ``C P_S^T``
+does not conform); this module uses the least-squares solution above (SPEC 4). The
+pseudo-inverse of ``C`` is a constant of the sensor layout and is computed once per
+layout. For the Figure 3 layout it reduces to central differences,
+``g_x = (P_1 - P_2) / (2 dr)`` etc.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["gradient_body", "heading_body", "pseudo_inverse", "speed"]
+
+FloatArray = NDArray[np.float64]
+
+_PINV_CACHE: dict[bytes, FloatArray] = {}
+
+
+def pseudo_inverse(offsets: ArrayLike) -> FloatArray:
+    """``(C^T C)^-1 C^T`` (3, 6) for the sensor offsets ``C`` (6, 3), cached per layout."""
+    c = np.ascontiguousarray(offsets, dtype=float)
+    key = c.tobytes() + repr(c.shape).encode()
+    pinv = _PINV_CACHE.get(key)
+    if pinv is None:
+        if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] < 3:
+            raise ValueError(f"offsets must have shape (K>=3, 3), got {c.shape}")
+        pinv = np.linalg.solve(c.T @ c, c.T)
+        pinv.setflags(write=False)
+        if len(_PINV_CACHE) > 64:
+            _PINV_CACHE.clear()
+        _PINV_CACHE[key] = pinv
+    return pinv
+
+
+def gradient_body(readings: ArrayLike, offsets: ArrayLike) -> FloatArray:
+    """Least-squares body-frame gradient (dB/m) of eqs 10-15 (eq 15 corrected).
+
+    ``readings`` (..., 6) in the sensor order of ``offsets`` (6, 3); returns (..., 3).
+    """
+    p = np.asarray(readings, dtype=float)
+    p_s = p - p.mean(axis=-1, keepdims=True)  # eqs 6, 12
+    return p_s @ pseudo_inverse(offsets).T
+
+
+def heading_body(readings: ArrayLike, offsets: ArrayLike) -> FloatArray:
+    """Unit body-frame heading ``g / |g|`` (eq 16 before rotation); zero where g = 0."""
+    g = gradient_body(readings, offsets)
+    n = np.linalg.norm(g, axis=-1, keepdims=True)
+    safe = np.where(n > 0.0, n, 1.0)
+    return np.where(n > 0.0, g / safe, 0.0)
+
+
+def speed(p_mean: ArrayLike, p_e_db: ArrayLike, beta: float, s_max: float) -> float | FloatArray:
+    """Speed law of eq 17, ``min(s_max, beta*(P_e - P))``, clipped at 0 above P_e (SPEC 4)."""
+    s = np.clip(
+        beta * (np.asarray(p_e_db, dtype=float) - np.asarray(p_mean, dtype=float)), 0.0, s_max
+    )
+    return float(s) if np.ndim(s) == 0 else s

@@ -1,0 +1,328 @@
+"""Wires one run together: world, acoustic channel and one agent per UUV, in one SimPy env.
+
+The simulation is the only place that sees both truth and the agents: it injects the
+fault schedule, turns agent telemetry into :class:`~uuvnet.observe.Event` objects for the
+observers, checks Theorem 1 and the BFS tree against references, and builds the
+:class:`~uuvnet.results.RunResult`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import simpy
+
+from uuvnet import __version__
+from uuvnet.agent import AgentParams, UUVAgent
+from uuvnet.channel import AcousticChannel
+from uuvnet.checks import bfs_check, connected_to, discovered_graph, link_pairs
+from uuvnet.config import Scenario, config_hash
+from uuvnet.deployment import deploy
+from uuvnet.frames import random_attitudes
+from uuvnet.observe import Event, Observer, RunSetup, UUVStatus
+from uuvnet.obstacles import build_obstacles
+from uuvnet.ports import Telemetry
+from uuvnet.results import RunResult
+from uuvnet.signal import SignalModel, thresholds
+from uuvnet.world import World
+
+RNG_STREAMS = ("obstacles", "deployment", "attitudes", "sensing", "channel", "faults")
+
+
+def rng_streams(seed: int) -> dict[str, np.random.Generator]:
+    """Independent, reproducible random streams per concern, all from one seed."""
+    children = np.random.SeedSequence(seed).spawn(len(RNG_STREAMS))
+    return {name: np.random.default_rng(s) for name, s in zip(RNG_STREAMS, children, strict=True)}
+
+
+class Simulation:
+    """One run of a scenario with one seed."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int | None = None,
+        observers: Sequence[Observer] = (),
+        base_dir: str | Path | None = None,
+        record_trajectory: bool = True,
+    ) -> None:
+        self.wall_start = time.perf_counter()
+        self.scenario = scenario
+        self.seed = scenario.run.seed if seed is None else int(seed)
+        self.observers = list(observers)
+        self.record_trajectory = record_trajectory
+        rngs = rng_streams(self.seed)
+        self.rng_faults = rngs["faults"]
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+        self.obstacles = build_obstacles(scenario, rngs["obstacles"], base)
+        self.signal = SignalModel(scenario.signal)
+        self.thresholds = thresholds(self.signal, scenario.fleet)
+        positions = deploy(scenario, self.obstacles, rngs["deployment"])
+        self.n = len(positions)
+        self.env = simpy.Environment()
+        th = self.thresholds
+        self.world = World(
+            self.env,
+            scenario,
+            positions,
+            random_attitudes(self.n, rngs["attitudes"]),
+            self.obstacles,
+            self.signal,
+            detect_floor_db=th.p_thres_db - scenario.channel.comm_margin_db,
+            rng=rngs["sensing"],
+        )
+        self.channel = AcousticChannel(
+            self.env, scenario.channel, self.world, rngs["channel"], self.observers
+        )
+        self.telemetry = Telemetry(self.env)
+        offsets = self.world.offsets
+        self.agents = [
+            UUVAgent(
+                self.env,
+                AgentParams.from_scenario(scenario, i, th.p_thres_db, th.p_e_db, offsets),
+                self.world.bodies[i],
+                self.channel.modem(i),
+                self.telemetry,
+            )
+            for i in range(self.n)
+        ]
+        self.root = scenario.fleet.root_id
+        self.events: list[Event] = []
+        self.trees: list[dict] = []
+        self.bfs: dict = {}
+        self.arrival: dict[int, float] = {}
+        self.encounter_distances: list[float] = []
+        self.faulty: dict[int, str] = {}
+        self.rendezvous_t: float | None = None
+        self.done = self.env.event()
+        self.times: list[float] = []
+        self.traj: list[np.ndarray] = []
+        self.stat: list[np.ndarray] = []
+        self.t1_samples = 0
+        self.t1_uuvs: set[int] = set()
+        self.t1_causes: Counter[str] = Counter()
+        self._t1_open: set[tuple[int, int | None]] = set()
+        self.min_distance = np.inf
+        self.p_link = th.p_thres_db - scenario.run.theorem1_margin_db
+        self.world.tick_hooks.append(self._on_tick)
+
+    # ------------------------------------------------------------ observers
+    def _emit(self, event: Event) -> None:
+        self.events.append(event)
+        for obs in self.observers:
+            obs.on_event(event)
+
+    def _setup(self) -> RunSetup:
+        centers, radii = self.obstacles.spheres()
+        moving = self.obstacles.moving_spheres()
+        return RunSetup(
+            scenario=self.scenario.name,
+            seed=self.seed,
+            n_uuvs=self.n,
+            root=self.root,
+            dt_s=self.scenario.motion.dt_s,
+            workspace_m=tuple(self.scenario.workspace.size_m),
+            sphere_centers=centers,
+            sphere_radii=radii,
+            meshes=self.obstacles.meshes(),
+            moving_sphere_radii=moving[1],
+            initial_positions=self.world.positions.copy(),
+        )
+
+    # ------------------------------------------------------------ processes
+    def _telemetry_loop(self):
+        while True:
+            yield self.telemetry.wait()
+            for t, kind, uuv, data in self.telemetry.drain():
+                self._handle(t, kind, uuv, data)
+
+    def _handle(self, t: float, kind: str, uuv: int | None, data: dict) -> None:
+        pos = self.world.positions
+        if kind == "tree_built":
+            data = {**data, **self._snapshot_tree(data["epoch"], data["root"])}
+            self.root = data["root"]
+        elif kind == "encounter":
+            d = float(np.linalg.norm(pos[uuv] - pos[data["target"]]))
+            self.encounter_distances.append(d)
+            data = {**data, "distance_m": round(d, 3)}
+        elif kind == "arrived":
+            self.arrival[uuv] = t
+        elif kind == "rendezvous":
+            self.rendezvous_t = t
+            if not self.done.triggered:
+                grace = self.env.timeout(self.scenario.motion.dt_s)
+                grace.callbacks.append(lambda _e: self.done.succeed())
+        self._emit(Event(t, kind, uuv, data))
+
+    def _snapshot_tree(self, epoch: int, root: int) -> dict:
+        """Read the tree the agents built (instrumentation, not protocol)."""
+        agents = [a for a in self.agents if a.alive and a.epoch == epoch]
+        members = {root} | set(self.agents[root].descendants)
+        edges = [(a.id, a.parent) for a in agents if a.id in members and a.parent is not None]
+        hops = {a.id: a.hops for a in agents if a.id in members}
+        heard = {a.id: set(a.heard) for a in agents}
+        graph = discovered_graph(heard, {a.id for a in agents})
+        check = bfs_check(graph, root, hops, {a.id: a.parent for a in agents if a.id in members})
+        depth = int(max(hops.values())) if hops else 0
+        tree = {"epoch": epoch, "root": root, "edges": edges, "depth": depth, **check}
+        self.trees.append(tree)
+        if not self.bfs:
+            self.bfs = check
+        return {"edges": edges, "hops": hops, "depth": depth, "rebuilt": epoch > 0, **check}
+
+    def _fault_schedule(self):
+        rng = self.rng_faults
+        for ev in sorted(self.scenario.faults.schedule, key=lambda e: e.time_s):
+            if ev.time_s > self.env.now:
+                yield self.env.timeout(ev.time_s - self.env.now)
+            if ev.uuvs is not None:
+                victims = [u for u in ev.uuvs if u not in self.faulty]
+            else:
+                pool = [
+                    u
+                    for u in range(self.n)
+                    if u not in self.faulty and (ev.include_root or u != self.root)
+                ]
+                k = min(ev.count, len(pool))
+                victims = sorted(rng.choice(pool, size=k, replace=False).tolist()) if k else []
+            for u in victims:
+                self.faulty[u] = ev.kind
+                self.world.break_uuv(u, ev.kind)
+                self.agents[u].crash()
+                self.channel.disable(u)
+                self._emit(Event(self.env.now, "fault", u, {"kind": ev.kind}))
+
+    def _on_tick(self, t: float) -> None:
+        world = self.world
+        status = world.status()
+        if self.arrival:
+            arrived = np.fromiter(self.arrival, int)
+            ok = status[arrived] == int(UUVStatus.IDLE)
+            status[arrived[ok]] = int(UUVStatus.ARRIVED)
+        if self.record_trajectory:
+            self.times.append(t)
+            self.traj.append(world.positions.copy())
+            self.stat.append(status)
+        if world.moving.any():
+            tree = world.kdtree()
+            d, _ = tree.query(world.positions[world.moving], k=2)
+            self.min_distance = min(self.min_distance, float(d[:, 1].min()))
+            if world.ticks % self.scenario.run.theorem1_every_ticks == 0:
+                self._theorem1(t, tree)
+        centers = self.obstacles.moving_spheres()[0]
+        for obs in self.observers:
+            obs.on_tick(t, world.positions, status, centers)
+
+    def _theorem1(self, t: float, tree) -> None:
+        """Theorem 1: every moving UUV stays connected to the root in the true graph."""
+        w = self.world
+        pairs = link_pairs(
+            w.positions, w.p0, w.emitting, self.obstacles, self.signal, self.p_link, tree
+        )
+        linked = connected_to(self.root, self.n, pairs)
+        for u in np.flatnonzero(w.moving & ~linked).tolist():
+            self.t1_samples += 1
+            self.t1_uuvs.add(u)
+            target = w.bodies[u].target
+            key = (u, target)
+            if key in self._t1_open:
+                continue
+            self._t1_open.add(key)
+            cause = self._t1_cause(u, target)
+            self.t1_causes[cause] += 1
+            self._emit(Event(t, "theorem1_violation", u, {"target": target, "cause": cause}))
+
+    def _t1_cause(self, u: int, target: int | None) -> str:
+        if target is None:
+            return "no_target"
+        w = self.world
+        a, b = w.positions[u][None], w.positions[target][None]
+        if self.obstacles.segment_blocked(a, b)[0]:
+            return "target_occluded"
+        d = float(np.linalg.norm(a - b))
+        if self.signal.mean_power(d, w.p0[target]) < self.p_link:
+            return "edge_longer_than_range"
+        return "target_disconnected"
+
+    # ------------------------------------------------------------ run
+    def run(self) -> RunResult:
+        """Run to rendezvous or ``t_max``; return the results."""
+        setup = self._setup()
+        for obs in self.observers:
+            obs.on_setup(setup)
+        self._emit(Event(0.0, "deployed", None, {"n": self.n, "root": self.root}))
+        env = self.env
+        env.process(self.world.run())
+        env.process(self._telemetry_loop())
+        if self.scenario.faults.schedule:
+            env.process(self._fault_schedule())
+        t_max = self.scenario.run.t_max_s
+        env.run(until=self.done | env.timeout(t_max))
+        if self.rendezvous_t is None:
+            self._emit(Event(env.now, "timeout", None, {"t_max_s": t_max}))
+        result = self._result(setup)
+        for obs in self.observers:
+            obs.on_finish(result)
+        return result
+
+    def _result(self, setup: RunSetup) -> RunResult:
+        w = self.world
+        stats = self.channel.stats()
+        healthy = [u for u in range(self.n) if u not in self.faulty]
+        enc = np.asarray(self.encounter_distances)
+        summary = {
+            "success": self.rendezvous_t is not None,
+            "rendezvous_time_s": self.rendezvous_t,
+            "n_uuvs": self.n,
+            "n_healthy": len(healthy),
+            "root": self.root,
+            "arrival_time_s": {u: self.arrival.get(u) for u in range(self.n)},
+            "path_length_m": {u: round(float(w.path_length[u]), 3) for u in range(self.n)},
+            "tree_depth": self.trees[0]["depth"] if self.trees else None,
+            "tree_depths": [t["depth"] for t in self.trees],
+            "rebuilds": max(0, len(self.trees) - 1),
+            "power_raises": sum(1 for e in self.events if e.kind == "power_raised"),
+            "messages_sent": stats["sent"],
+            "messages_delivered": stats["delivered"],
+            "messages_lost": stats.get("lost", {}),
+            "messages_collided": stats.get("collided", {}),
+            "bfs_broadcasts": {a.id: a.bfs_broadcasts for a in self.agents},
+            **self.bfs,
+            "theorem1_violations": self.t1_samples,
+            "theorem1_violating_uuvs": len(self.t1_uuvs),
+            "theorem1_causes": dict(self.t1_causes),
+            "obstacle_contacts": int(w.contacts.sum()),
+            "obstacle_penetrations": int(w.penetrations),
+            "min_uuv_distance_m": None if np.isinf(self.min_distance) else self.min_distance,
+            "encounter_distance_m": (
+                {"median": float(np.median(enc)), "min": float(enc.min()), "max": float(enc.max())}
+                if enc.size
+                else None
+            ),
+            "faulty": {u: k for u, k in sorted(self.faulty.items())},
+            "thresholds": {
+                "p_thres_db": self.thresholds.p_thres_db,
+                "p_e_db": self.thresholds.p_e_db,
+            },
+            "sim_time_s": float(self.env.now),
+            "ticks": w.ticks,
+            "seed": self.seed,
+            "scenario": self.scenario.name,
+            "scenario_hash": config_hash(self.scenario),
+            "version": __version__,
+            "wall_time_s": time.perf_counter() - self.wall_start,
+        }
+        n = self.n
+        return RunResult(
+            summary=summary,
+            setup=setup,
+            times=np.asarray(self.times),
+            trajectory=np.asarray(self.traj) if self.traj else np.zeros((0, n, 3)),
+            status=np.asarray(self.stat) if self.stat else np.zeros((0, n), dtype=int),
+            events=self.events,
+            tree_edges=self.trees,
+        )

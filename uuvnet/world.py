@@ -1,0 +1,223 @@
+"""The world process: owns truth (positions, attitudes, health, obstacles) and ticks it.
+
+Every ``dt`` the world moves each UUV along its commanded body-frame direction rotated by
+its true attitude (eqs 8, 16), keeps it out of obstacles with a reactive push-out (section
+4.4) and answers every pending sense request in one vectorised pass (eq 5 per sensor,
+line-of-sight occlusion). It also implements the channel's :class:`Medium` (who can hear
+whom). Agents reach it only through their :class:`~uuvnet.ports.Body` ports.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import simpy
+from scipy.spatial import cKDTree
+
+from uuvnet.config import Scenario
+from uuvnet.frames import drift_attitudes, rotation, sensor_offsets
+from uuvnet.observe import UUVStatus
+from uuvnet.obstacles import ObstacleField
+from uuvnet.ports import Body
+from uuvnet.signal import SignalModel
+
+TickHook = Callable[[float], None]
+
+
+class World:
+    """Truth of one run and the per-tick physics."""
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        scenario: Scenario,
+        positions: np.ndarray,
+        attitudes: np.ndarray,
+        obstacles: ObstacleField,
+        signal: SignalModel,
+        detect_floor_db: float,
+        rng: np.random.Generator,
+    ) -> None:
+        self.env = env
+        self.scenario = scenario
+        self.n = len(positions)
+        self.positions = np.array(positions, dtype=float)
+        self.attitudes = np.array(attitudes, dtype=float)
+        self.rot = rotation(*self.attitudes.T)
+        self.obstacles = obstacles
+        self.signal = signal
+        self.detect_floor_db = float(detect_floor_db)
+        self.rng = rng
+        self.dt = scenario.motion.dt_s
+        self.s_max = scenario.motion.s_max_m_s
+        self.margin = scenario.motion.avoidance_margin_m
+        self.box = np.asarray(scenario.workspace.size_m, dtype=float)
+        self.offsets = sensor_offsets(scenario.fleet.sensor_dr_m)
+        self.drift_rad_s = np.deg2rad(scenario.fleet.attitude_drift_deg_s)
+        self.health = np.full(self.n, int(UUVStatus.IDLE))  # IDLE = healthy
+        self.moving = np.zeros(self.n, dtype=bool)
+        self.p0 = np.full(self.n, scenario.signal.p0_db)
+        self.requests: list = []
+        self.bodies = [Body(env, i, self.requests, scenario.signal.p0_db) for i in range(self.n)]
+        self.path_length = np.zeros(self.n)
+        self.contacts = np.zeros(self.n, dtype=int)
+        self.penetrations = 0
+        self.tick_hooks: list[TickHook] = []
+        self.ticks = 0
+        self._tree: cKDTree | None = None
+        self._max_range_cache: dict[float, float] = {}
+
+    # ----------------------------------------------------------------- queries
+    @property
+    def emitting(self) -> np.ndarray:
+        """UUVs whose beacon is on (healthy or static beacon)."""
+        return self.health != int(UUVStatus.DEAD)
+
+    @property
+    def healthy(self) -> np.ndarray:
+        return self.health == int(UUVStatus.IDLE)
+
+    def kdtree(self) -> cKDTree:
+        """k-d tree of current positions, rebuilt lazily after motion."""
+        if self._tree is None:
+            self._tree = cKDTree(self.positions)
+        return self._tree
+
+    def hearing_range(self, floor_db: float, p0_db: float) -> float:
+        """Largest distance at which an emitter of power p0 is above ``floor_db``."""
+        key = (round(floor_db, 6), round(p0_db, 6))
+        if key not in self._max_range_cache:
+            r = self.signal.range_for_power(floor_db, p0_db)
+            self._max_range_cache[key] = float(min(r, np.linalg.norm(self.box) + 1.0))
+        return self._max_range_cache[key]
+
+    def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
+        """Medium protocol: who hears ``sender`` now (LOS clear, above the detection floor)."""
+        r = self.hearing_range(self.detect_floor_db, p0_db)
+        ids = np.asarray(self.kdtree().query_ball_point(self.positions[sender], r), dtype=int)
+        ids = ids[ids != sender]
+        if ids.size == 0:
+            return ids, np.zeros(0)
+        ids.sort()
+        d = np.linalg.norm(self.positions[ids] - self.positions[sender], axis=1)
+        ok = self.signal.mean_power(d, p0_db) >= self.detect_floor_db
+        ids, d = ids[ok], d[ok]
+        if ids.size:
+            a = np.broadcast_to(self.positions[sender], (ids.size, 3))
+            clear = ~self.obstacles.segment_blocked(a, self.positions[ids])
+            ids, d = ids[clear], d[clear]
+        return ids, d
+
+    def status(self) -> np.ndarray:
+        """UUVStatus per UUV from the world's point of view (no protocol knowledge)."""
+        st = self.health.copy()
+        st[(st == int(UUVStatus.IDLE)) & self.moving] = int(UUVStatus.MOVING)
+        return st
+
+    # ----------------------------------------------------------------- events
+    def break_uuv(self, uuv: int, kind: str) -> None:
+        """Inject a fault: ``dead`` (no beacon) or ``static_beacon`` (beacon stays on)."""
+        self.health[uuv] = int(UUVStatus.DEAD if kind == "dead" else UUVStatus.BEACON)
+        self.bodies[uuv].halt()
+
+    # ----------------------------------------------------------------- the tick
+    def run(self):
+        """SimPy process: tick every dt forever (the simulation bounds the run)."""
+        while True:
+            yield self.env.timeout(self.dt)
+            self.tick()
+
+    def tick(self) -> None:
+        """Advance truth by one dt and answer the pending sense requests."""
+        self.ticks += 1
+        t = self.env.now
+        if self.obstacles.moving:
+            self.obstacles.advance(t)
+        self._sync_power()
+        self._move()
+        if self.drift_rad_s > 0:
+            self.attitudes = drift_attitudes(self.attitudes, self.drift_rad_s, self.dt, self.rng)
+            self.rot = rotation(*self.attitudes.T)
+        self._serve_requests()
+        for hook in self.tick_hooks:
+            hook(t)
+
+    def _sync_power(self) -> None:
+        for i, body in enumerate(self.bodies):
+            if body.p0_db != self.p0[i]:
+                self.p0[i] = body.p0_db
+
+    def _move(self) -> None:
+        """Eq 8 with eq 16's rotation; reactive avoidance; box clip."""
+        speeds = np.fromiter((b.speed for b in self.bodies), float, self.n)
+        movers = np.flatnonzero((speeds > 0) & self.healthy)
+        self.moving[:] = False
+        if movers.size == 0 and not self.obstacles.moving:
+            return
+        if movers.size:
+            self.moving[movers] = True
+            dirs = np.array([self.bodies[i].direction for i in movers], dtype=float)
+            norms = np.linalg.norm(dirs, axis=1, keepdims=True)
+            dirs = np.divide(dirs, norms, out=np.zeros_like(dirs), where=norms > 0)
+            world_dirs = np.einsum("nij,nj->ni", self.rot[movers], dirs)
+            step = world_dirs * (np.minimum(speeds[movers], self.s_max) * self.dt)[:, None]
+            old = self.positions[movers]
+            new = np.clip(old + step, 0.0, self.box)
+            new, touched = self.obstacles.push_out(new, self.margin)
+            tunnel = self.obstacles.segment_blocked(old, new)
+            if tunnel.any():  # never pass through a thin obstacle: stay put this tick
+                new[tunnel] = old[tunnel]
+                touched = touched | tunnel
+            new = np.clip(new, 0.0, self.box)
+            self.contacts[movers] += touched
+            self.path_length[movers] += np.linalg.norm(new - old, axis=1)
+            self.positions[movers] = new
+        if self.obstacles.moving:  # a moving sphere may sweep over anyone
+            pushed, touched = self.obstacles.push_out(self.positions, self.margin)
+            if touched.any():
+                self.contacts += touched
+                self.positions = np.clip(pushed, 0.0, self.box)
+        self.penetrations += int(self.obstacles.contains(self.positions).sum())
+        self._tree = None
+
+    def _serve_requests(self) -> None:
+        """One vectorised measurement pass for every request queued since the last tick."""
+        if not self.requests:
+            return
+        requests = list(self.requests)
+        self.requests.clear()
+        recv_parts, emit_parts, owner_parts = [], [], []
+        emitting = self.emitting
+        for k, (uuv, wanted, _event) in enumerate(requests):
+            if wanted is None:
+                r = self.hearing_range(self.detect_floor_db, float(self.p0.max()))
+                cand = np.asarray(self.kdtree().query_ball_point(self.positions[uuv], r), int)
+            else:
+                cand = np.asarray(wanted, dtype=int)
+            cand = cand[(cand != uuv) & emitting[cand]] if cand.size else cand
+            recv_parts.append(np.full(cand.size, uuv, dtype=int))
+            emit_parts.append(cand)
+            owner_parts.append(np.full(cand.size, k, dtype=int))
+        recv = np.concatenate(recv_parts)
+        emit = np.concatenate(emit_parts)
+        owner = np.concatenate(owner_parts)
+        readings = np.zeros((0, 6))
+        if recv.size:
+            d = np.linalg.norm(self.positions[emit] - self.positions[recv], axis=1)
+            ok = self.signal.mean_power(d, self.p0[emit]) >= self.detect_floor_db
+            recv, emit, owner = recv[ok], emit[ok], owner[ok]
+            if recv.size:
+                clear = ~self.obstacles.segment_blocked(self.positions[recv], self.positions[emit])
+                recv, emit, owner = recv[clear], emit[clear], owner[clear]
+            if recv.size:
+                sensors = self.positions[recv][:, None, :] + np.einsum(
+                    "nij,sj->nsi", self.rot[recv], self.offsets
+                )
+                ds = np.linalg.norm(sensors - self.positions[emit][:, None, :], axis=2)
+                readings = self.signal.sample(ds, self.p0[emit][:, None], self.rng)
+        results: list[dict[int, np.ndarray]] = [{} for _ in requests]
+        for row, (k, e) in enumerate(zip(owner.tolist(), emit.tolist(), strict=True)):
+            results[k][e] = readings[row]
+        for (_uuv, _wanted, event), value in zip(requests, results, strict=True):
+            event.succeed(value)
