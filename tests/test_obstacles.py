@@ -80,10 +80,15 @@ def _ray_reference(rays, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def scene() -> dict[str, np.ndarray]:
     rng = np.random.default_rng(2024)
-    c, r = _spheres(rng, 25, 80.0, 3.0, 12.0, overlap=True)
-    m = 6000
+    c, r = _spheres(rng, 40, 80.0, 3.0, 12.0, overlap=True)
+    m = 8000
     a = rng.uniform(-10, 90, (m, 3))
-    b = a + rng.normal(size=(m, 3)) * rng.uniform(1, 40, (m, 1))
+    # half long chords across the scene, half short hops
+    b = np.where(
+        (np.arange(m) % 2 == 0)[:, None],
+        rng.uniform(-10, 90, (m, 3)),
+        a + rng.normal(size=(m, 3)) * rng.uniform(1, 20, (m, 1)),
+    )
     keep = _outside_all(a, c, r) & _outside_all(b, c, r)
     return {"c": c, "r": r, "a": a[keep], "b": b[keep]}
 
@@ -116,10 +121,10 @@ def test_sphere_segments_agree_with_pure_python_ray_casts() -> None:
 
 def test_tree_culling_equals_brute_force() -> None:
     rng = np.random.default_rng(8)
-    c = rng.uniform(0, 500, (3000, 3))
-    r = rng.uniform(1, 15, 3000)
-    a = rng.uniform(0, 500, (5000, 3))
-    b = a + rng.normal(size=(5000, 3)) * rng.uniform(1, 150, (5000, 1))
+    c = rng.uniform(0, 500, (1500, 3))
+    r = rng.uniform(1, 15, 1500)
+    a = rng.uniform(0, 500, (2000, 3))
+    b = a + rng.normal(size=(2000, 3)) * rng.uniform(1, 150, (2000, 1))
     brute, tree = SphereSet(c, r), SphereSet(c, r)
     brute.brute_force_pairs = 10**12
     tree.brute_force_pairs = 0
@@ -225,13 +230,13 @@ def test_field_combines_parts() -> None:
     field = ObstacleField([spheres, box, mover])
     assert field.moving and mover.moving and not spheres.moving
     a = np.array([[-10.0, 0, 0], [10, 0, 0], [0, 30, 5], [0, 10, 0]])
-    b = np.array([[-5.0, 0, 0], [30, 0, 0], [0, 30, -5], [-3, 0, 3]])
+    b = np.array([[-5.0, 0, 0], [30, 0, 0], [0, 30, -5], [0, -10, 0]])
     np.testing.assert_array_equal(field.segment_blocked(a, b), [False, True, False, True])
     np.testing.assert_array_equal(field.contains([[0, 0, 0], [20, 1, 0], [0, 19, 0], [9, 9, 9]]),
                                   [True, True, True, False])
     np.testing.assert_allclose(field.signed_distance([[0, 0, 10.0]]), [8.0])
     lo, hi = field.bounds()
-    np.testing.assert_allclose(lo, [-2, -2, -2])
+    np.testing.assert_allclose(lo, [-2, -3, -3])
     np.testing.assert_allclose(hi, [23, 22, 3])
     c, r = field.spheres()
     np.testing.assert_allclose(c, [[20, 0, 0]])

@@ -195,7 +195,7 @@ def test_extends_deep_merges(tmp_path):
 
 
 def test_extends_chain_relative_path_and_arrays_replace(tmp_path):
-    _write(tmp_path / "a.toml", '[fleet]\nn_uuvs = 9\n[[faults.schedule]]\ntime_s = 1.0\n')
+    _write(tmp_path / "a.toml", "[fleet]\nn_uuvs = 9\n[[faults.schedule]]\ntime_s = 1.0\n")
     _write(tmp_path / "sub" / "b.toml", 'extends = "../a.toml"\n[fleet]\nr_s_m = 12.0\n')
     c = _write(
         tmp_path / "c.toml",
@@ -361,7 +361,9 @@ def test_scenario_hash():
 
 
 def _generator():
-    spec = importlib.util.spec_from_file_location("gen_config_docs", ROOT / "tools/gen_config_docs.py")
+    spec = importlib.util.spec_from_file_location(
+        "gen_config_docs", ROOT / "tools/gen_config_docs.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -68,7 +68,7 @@ def test_results_json_has_spec_keys(quick_runs, tmp_path):
     out = tmp_path / "r.json"
     r.to_json(out)
     data = json.loads(out.read_text())
-    assert SPEC10_KEYS <= set(data)
+    assert set(data) >= SPEC10_KEYS
     assert data["scenario"] == "quick" and data["seed"] == 0
     assert data["messages_sent"]["hop_count"] >= 12
     assert data["messages_delivered"]["encounter"] >= 11

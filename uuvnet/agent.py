@@ -59,6 +59,7 @@ class AgentParams:
     ack_timeout_s: float
     max_retries: int
     backtrack_memory: int
+    unreliable_channel: bool = False  # loss or collisions possible: repeat reports
 
     @classmethod
     def from_scenario(
@@ -85,6 +86,7 @@ class AgentParams:
             ack_timeout_s=c.ack_timeout_s,
             max_retries=c.max_retries,
             backtrack_memory=m.backtrack_memory,
+            unreliable_channel=c.loss_probability > 0 or c.collisions or c.half_duplex,
         )
 
 
@@ -119,6 +121,7 @@ class UUVAgent:
         self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
         self.bfs_broadcasts = 0
         self.encounter_retries = 0
+        self.probe_rounds = 0
         self.alive = True
         self._reset_tree()
         self.receiver = env.process(self._receive())
@@ -352,19 +355,41 @@ class UUVAgent:
                 self._start()
         elif self.descendants != self._reported:
             self._reported = self.descendants
-            self._send(SubtreeReport, to=self.parent, descendants=self.descendants)
+            self._send_report()
         self._maybe_release()
+
+    def _send_report(self, retries_left: int | None = None) -> None:
+        """Subtree report to the parent; on an unreliable channel, repeated every
+        ack_timeout until the start flood shows the root has the tree."""
+        self._send(SubtreeReport, to=self.parent, descendants=self.descendants)
+        left = self.params.max_retries if retries_left is None else retries_left
+        if self.params.unreliable_channel and left > 0:
+            epoch, parent = self.epoch, self.parent
+            timer = self.env.timeout(self.params.ack_timeout_s)
+
+            def again(_ev, epoch=epoch, parent=parent, left=left):
+                if epoch == self.epoch and parent == self.parent and not self.started.triggered:
+                    self._send_report(left - 1)
+
+            timer.callbacks.append(again)
 
     # ------------------------------------------------------------ Algorithm 2
     def _start(self) -> None:
         if not self.started.triggered:
             self.started.succeed()
             self._send(Start)
+            if self.params.unreliable_channel:  # no acks for a flood: repeat it
+                epoch = self.epoch
+                for k in range(1, self.params.max_retries + 1):
+                    timer = self.env.timeout(k * self.params.ack_timeout_s)
+                    timer.callbacks.append(
+                        lambda _ev, epoch=epoch: self._send(Start) if epoch == self.epoch else None
+                    )
             if self.is_root:
                 self.telemetry.emit("start", self.id, epoch=self.epoch)
 
     def _on_start(self, msg: Start) -> None:
-        if msg.epoch == self.epoch and self.discovered:
+        if msg.epoch == self.epoch and self.discovered and self.hops < INF:
             if self.is_root or self.started.triggered:
                 return
             self._start()
@@ -377,8 +402,10 @@ class UUVAgent:
     def _visit(self, target: int):
         """Follow the gradient of ``target``'s signal until a confirmed encounter (4.4).
 
-        If the target's signal is lost (behind an obstacle), retrace the recorded moves in
-        reverse until it is heard again (SPEC 4, lost target).
+        Lost target (SPEC 4): when a target heard on this visit goes silent (behind an
+        obstacle), retrace this visit's commanded moves in reverse until it is heard again.
+        When it was never heard (a hand-over point in the shadow of an obstacle) or the
+        moves are used up, search locally: short out-and-back probes along body axes.
         """
         p = self.params
         self.target = target
@@ -390,9 +417,11 @@ class UUVAgent:
                 if moves:
                     direction, s = moves.pop()
                     self.body.command(-direction, s)
+                    continue
                 else:
-                    self.body.halt()
-                continue
+                    readings = yield from self._probe_search(target)
+                    if readings is None:
+                        continue
             p_mean = float(readings.mean())
             p_e = self.p_e_for(target)
             if p_mean > p_e:
@@ -406,6 +435,25 @@ class UUVAgent:
             s = float(speed(p_mean, p_e, p.beta, p.s_max_m_s))
             self.body.command(direction, s)
             moves.append((direction, s))
+
+    def _probe_search(self, target: int):
+        """Out-and-back probes of growing length along the six body axes until the target
+        is heard; returns its readings, or None after one full round (then try again)."""
+        offsets = self.params.sensor_offsets
+        axes = offsets / np.linalg.norm(offsets, axis=1, keepdims=True)
+        probe_speed = 0.5 * self.params.s_max_m_s
+        for ticks in (2, 4, 8):
+            for axis in axes:
+                for direction in (axis, -axis):  # out, then back to where we were
+                    self.body.command(direction, probe_speed)
+                    for _ in range(ticks):
+                        readings = (yield self.body.sense((target,))).get(target)
+                        if readings is not None:
+                            self.body.halt()
+                            return readings
+        self.body.halt()
+        self.probe_rounds += 1
+        return None
 
     def _request_encounter(self, target: int):
         """Ask the target to confirm the encounter (both sides above P_e)."""

@@ -226,6 +226,8 @@ class AcousticChannel:
         self.medium = medium
         self.propagation = PropagationDelay.from_config(cfg)
         self.loss = BernoulliLoss(cfg.loss_probability, rng)
+        self._rng = rng
+        self._backoff = float(cfg.mac_backoff_s)
         self._c = self.propagation.speed_m_s
         self._bitrate = float(cfg.bitrate_bps)
         self._processing = float(cfg.processing_s)
@@ -315,7 +317,10 @@ class AcousticChannel:
             lead = 0.0
         else:
             dur = msg.bits / self._bitrate
-            t_tx = max(now, self._tx_free.get(sender, now))
+            # ALOHA-style random access: a uniform backoff before each transmission, so
+            # that neighbours answering the same broadcast do not all collide.
+            start = now + (self._rng.uniform(0.0, self._backoff) if self._backoff > 0 else 0.0)
+            t_tx = max(start, self._tx_free.get(sender, start))
             self._tx_free[sender] = t_tx + dur
             lead = t_tx - now
             if self._half_duplex:

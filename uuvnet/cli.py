@@ -152,16 +152,21 @@ def _kv_table(title: str, rows: list[tuple[str, str]]) -> Table:
 
 
 def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]:
-    """Deploy the scenario's world once and measure G0 (used by ``show``)."""
-    from .obstacles import build_obstacles
+    """Deploy the scenario's world once and measure G0 (used by ``show``).
 
-    rng = np.random.default_rng(seed)
+    Obstacles and positions come from the same random streams as a run with this seed
+    (:func:`uuvnet.simulation.rng_streams`), so ``show`` describes the world ``run`` uses.
+    """
+    from .obstacles import build_obstacles
+    from .simulation import rng_streams
+
+    rngs = rng_streams(seed)
     try:
-        obstacles = build_obstacles(scenario, rng, base_dir)
+        obstacles = build_obstacles(scenario, rngs["obstacles"], base_dir)
     except (ValueError, OSError) as e:
         raise ScenarioError(f"scenario {scenario.name!r}: obstacles: {e}") from None
     t0 = time.perf_counter()
-    positions = deploy(scenario, obstacles, rng)
+    positions = deploy(scenario, obstacles, rngs["deployment"])
     wall = time.perf_counter() - t0
     signal = SignalModel(scenario.signal)
     th = thresholds(signal, scenario.fleet)

@@ -139,6 +139,9 @@ class ChannelConfig(Section):
     loss_probability: float = Field(0.0, ge=0, le=1)
     half_duplex: bool = False
     collisions: bool = False
+    mac_backoff_s: float = Field(
+        0.0, ge=0, le=60, description="uniform random delay before each packet (finite bitrate)"
+    )
     comm_margin_db: NonNegFloat = 3.0
     ack_timeout_s: PositiveFloat = 1.0
     max_retries: int = Field(3, ge=0, le=100)

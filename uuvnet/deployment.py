@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 __all__ = ["DeploymentError", "deploy", "is_connected", "neighbour_graph", "neighbour_pairs"]
 
 #: Uniform samples tried for the root before the free space is declared empty.
-ROOT_SAMPLES = 200_000
+ROOT_SAMPLES = 50_000
 #: Anchor re-draws for one UUV (each after ``max_rejections`` rejections) before the
 #: attempt is abandoned and the whole fleet redrawn.
 MAX_REANCHORS = 100

@@ -160,11 +160,9 @@ class SphereSet(Obstacle):
     # -- candidate pairs ---------------------------------------------------------------
 
     def _pairs(self, q: FloatArray, reach: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Index pairs (query, sphere), a superset of those with |q - c| <= reach."""
-        m, s = len(q), len(self.radii)
-        if m * s <= self.brute_force_pairs or self._tree is None:
-            qi, si = np.divmod(np.arange(m * s, dtype=np.intp), s)
-            return qi, si
+        """Index pairs (query, sphere) with |q - c| <= reach, from the KD-tree."""
+        m = len(q)
+        assert self._tree is not None
         lists = self._tree.query_ball_point(q, reach)
         counts = np.fromiter((len(x) for x in lists), dtype=np.intp, count=m)
         qi = np.repeat(np.arange(m, dtype=np.intp), counts)
@@ -173,25 +171,36 @@ class SphereSet(Obstacle):
 
     # -- queries -----------------------------------------------------------------------
 
+    def _brute(self, m: int) -> bool:
+        return self._tree is None or m * len(self.radii) <= self.brute_force_pairs
+
     def segment_blocked(self, a: ArrayLike, b: ArrayLike) -> BoolArray:
         """True where min distance from a sphere centre to the segment is < its radius."""
         a_, b_ = _segments(a, b)
         out = np.zeros(len(a_), dtype=bool)
         if not len(self.radii) or not len(a_):
             return out
+        r2 = self.radii**2
         for lo in range(0, len(a_), self.chunk):
             sa, sb = a_[lo : lo + self.chunk], b_[lo : lo + self.chunk]
             d = sb - sa
-            length = np.linalg.norm(d, axis=1)
-            qi, si = self._pairs(sa + 0.5 * d, 0.5 * length + self._rmax)
+            dd = np.einsum("ij,ij->i", d, d)
+            inv = 1.0 / np.where(dd > 0, dd, 1.0)
+            if self._brute(len(sa)):  # all (segment, sphere) pairs by broadcasting
+                ac = self.centers[None, :, :] - sa[:, None, :]
+                t = np.clip(np.einsum("msk,mk->ms", ac, d) * inv[:, None], 0.0, 1.0)
+                diff = ac - t[..., None] * d[:, None, :]
+                hit = np.einsum("msk,msk->ms", diff, diff) < r2[None, :]
+                out[lo : lo + len(sa)] = hit.any(axis=1)
+                continue
+            qi, si = self._pairs(sa + 0.5 * d, 0.5 * np.sqrt(dd) + self._rmax)
             if not len(qi):
                 continue
             ac = self.centers[si] - sa[qi]
             dq = d[qi]
-            dd = np.einsum("ij,ij->i", dq, dq)
-            t = np.clip(np.einsum("ij,ij->i", ac, dq) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            t = np.clip(np.einsum("ij,ij->i", ac, dq) * inv[qi], 0.0, 1.0)
             diff = ac - t[:, None] * dq
-            hit = np.einsum("ij,ij->i", diff, diff) < self.radii[si] ** 2
+            hit = np.einsum("ij,ij->i", diff, diff) < r2[si]
             out[lo + qi[hit]] = True
         return out
 
@@ -204,13 +213,14 @@ class SphereSet(Obstacle):
             return sd, idx
         for lo in range(0, m, self.chunk):
             q = p[lo : lo + self.chunk]
-            if len(q) * len(self.radii) <= self.brute_force_pairs or self._tree is None:
+            if self._brute(len(q)):
                 dist = np.linalg.norm(q[:, None, :] - self.centers[None, :, :], axis=2)
                 dist -= self.radii[None, :]
                 j = np.argmin(dist, axis=1)
                 sd[lo : lo + len(q)] = dist[np.arange(len(q)), j]
                 idx[lo : lo + len(q)] = j
                 continue
+            assert self._tree is not None
             d1, i1 = self._tree.query(q, k=1)
             # any sphere nearer (in surface distance) than sphere i1 has its centre
             # within d1 - r[i1] + rmax of q
@@ -234,11 +244,16 @@ class SphereSet(Obstacle):
         out = np.zeros(len(q), dtype=bool)
         if not len(self.radii) or not len(q):
             return out
+        grown2 = (self.radii + margin) ** 2
         for lo in range(0, len(q), self.chunk):
             c = q[lo : lo + self.chunk]
+            if self._brute(len(c)):
+                v = c[:, None, :] - self.centers[None, :, :]
+                out[lo : lo + len(c)] = (np.einsum("msk,msk->ms", v, v) < grown2).any(axis=1)
+                continue
             qi, si = self._pairs(c, np.full(len(c), self._rmax + margin))
-            d2 = np.einsum("ij,ij->i", c[qi] - self.centers[si], c[qi] - self.centers[si])
-            hit = d2 < (self.radii[si] + margin) ** 2
+            v = c[qi] - self.centers[si]
+            hit = np.einsum("ij,ij->i", v, v) < grown2[si]
             out[lo + qi[hit]] = True
         return out
 

@@ -50,7 +50,7 @@ GREEN = (30, 190, 50, 255)  # healthy UUV
 RED = (225, 30, 30, 255)  # broken UUV (DEAD or BEACON); rebuilt tree
 BLUE = (30, 80, 235, 255)  # initial tree
 ROOT_COLOR = (255, 170, 0, 255)  # box around the root
-SPHERE_COLOR = (120, 135, 160, 255)
+SPHERE_COLOR = (120, 135, 160, 140)
 MESH_COLOR = (140, 120, 100, 255)
 MOVING_COLOR = (170, 110, 200, 255)
 WORKSPACE_COLOR = (150, 150, 150, 255)
@@ -113,11 +113,15 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def make_blueprint(trail_s: float = 10.0) -> rrb.Blueprint:
+def make_blueprint(
+    trail_s: float = 10.0, workspace_m: tuple[float, float, float] | None = None
+) -> rrb.Blueprint:
     """The default layout: 3D view, event log and a plot of UUVs still travelling.
 
     Trails are per-tick segments; each trail tier is shown over its own window of the
-    last ``trail_s`` seconds (a visible-time-range override), newest tier darkest.
+    last ``trail_s`` seconds (a visible-time-range override), newest tier darkest. With
+    ``workspace_m`` the camera starts above the box's south-west corner, looking at its
+    centre.
     """
     overrides: dict[str, Any] = {}
     if trail_s > 0:
@@ -128,14 +132,31 @@ def make_blueprint(trail_s: float = 10.0) -> rrb.Blueprint:
                 start=rrb.TimeRangeBoundary.cursor_relative(seconds=-(j + 1) * step),
                 end=rrb.TimeRangeBoundary.cursor_relative(seconds=-j * step),
             )
+    eye = None
+    if workspace_m is not None:
+        w = np.asarray(workspace_m, dtype=float)
+        center = w / 2.0
+        eye = rrb.EyeControls3D(
+            position=center + w * np.array([-1.5, -1.2, -1.2]),  # -z is up (NED)
+            look_target=center,
+            eye_up=[0.0, 0.0, -1.0],
+        )
     view3d = rrb.Spatial3DView(
         name="fleet",
         origin=f"/{WORLD}",
         background=BACKGROUND[:3],
         overrides=overrides or None,
+        eye_controls=eye,
+    )
+    log_columns = rrb.TextLogColumns(
+        text_log_columns=[
+            rrb.components.TextLogColumn("LogLevel"),
+            rrb.components.TextLogColumn("Body"),
+            rrb.components.TextLogColumn("EntityPath", visible=False),
+        ]
     )
     side = rrb.Vertical(
-        rrb.TextLogView(name="events", origin=f"/{EVENTS}"),
+        rrb.TextLogView(name="events", origin=f"/{EVENTS}", columns=log_columns),
         rrb.TimeSeriesView(name="UUVs", origin=f"/{STATS}"),
         row_shares=[3, 2],
     )
@@ -247,7 +268,7 @@ class RerunRecorder(Observer):
         self._setup = setup
         self._root = int(setup.root)
         self._palette = uuv_palette(setup.n_uuvs)
-        self._open_sinks(make_blueprint(self.trail_s))
+        self._open_sinks(make_blueprint(self.trail_s, setup.workspace_m))
         rec = self.rec
         name = self.recording_name or f"{setup.scenario} seed {setup.seed}"
         rec.send_recording_name(name)
@@ -278,7 +299,7 @@ class RerunRecorder(Observer):
                     centers=np.asarray(setup.sphere_centers, dtype=float),
                     half_sizes=np.repeat(r[:, None], 3, axis=1),
                     colors=SPHERE_COLOR,
-                    fill_mode=rr.components.FillMode.Solid,
+                    fill_mode=rr.components.FillMode.TransparentFillMajorWireframe,
                 ),
                 static=True,
             )
@@ -307,7 +328,10 @@ class RerunRecorder(Observer):
         rec.log(
             UUVS,
             rr.AnnotationContext(
-                [rr.AnnotationInfo(id=int(s), label=s.name, color=STATUS_COLORS[s]) for s in UUVStatus]
+                [
+                    rr.AnnotationInfo(id=int(s), label=s.name, color=STATUS_COLORS[s])
+                    for s in UUVStatus
+                ]
             ),
             static=True,
         )
@@ -548,19 +572,15 @@ class RerunRecorder(Observer):
 
         # keep the last tick: trails of the next chunk start from it
         self._prev_pos = pos[-1]
-        self._t, self._pos, self._status, self._roots, self._moving, self._msgs = (
-            [],
-            [],
-            [],
-            [],
-            [],
-            [],
-        )
+        self._t, self._pos, self._status = [], [], []
+        self._roots, self._moving, self._msgs = [], [], []
 
     def _send_trails(self, times: np.ndarray, pos: np.ndarray) -> None:
-        prev = pos[:-1] if self._prev_pos is None else np.concatenate([self._prev_pos[None], pos[:-1]])
-        seg_t = times if self._prev_pos is not None else times[1:]
-        cur = pos if self._prev_pos is not None else pos[1:]
+        """One segment per UUV that moved in a tick, per fading tier."""
+        if self._prev_pos is None:  # first chunk: segments between its own ticks
+            prev, cur, seg_t = pos[:-1], pos[1:], times[1:]
+        else:  # later chunks start from the last tick of the previous one
+            prev, cur, seg_t = np.concatenate([self._prev_pos[None], pos[:-1]]), pos, times
         if len(seg_t) == 0:
             return
         moved = np.linalg.norm(cur - prev, axis=2) > 1e-9  # (T', N)
@@ -762,9 +782,7 @@ def load_rrd(path: str | Path) -> Recording:
 
     def per_tick(component: str, fill: Any, dtype: Any) -> np.ndarray:
         rows = dict(temporal(UUVS, component))
-        return np.stack(
-            [np.asarray(rows.get(t, np.full(N, fill)), dtype=dtype) for t in times]
-        )
+        return np.stack([np.asarray(rows.get(t, np.full(N, fill)), dtype=dtype) for t in times])
 
     colors = _unpack_rgba(per_tick("Points3D:colors", 0, np.uint32))
     status = per_tick("Points3D:class_ids", 0, np.int64)

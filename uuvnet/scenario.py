@@ -21,7 +21,6 @@ the value and what is allowed, one line per problem, e.g.::
 from __future__ import annotations
 
 import difflib
-import hashlib
 import json
 import math
 import os
@@ -33,7 +32,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ValidationError
 
-from .config import Scenario
+from .config import Scenario, config_hash
 
 __all__ = [
     "ScenarioError",
@@ -79,24 +78,29 @@ def available_scenarios() -> list[str]:
 
 
 def find_scenario(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
-    """Resolve a scenario name or path to an existing file, or raise ScenarioError."""
+    """Resolve a scenario name or path to an existing file, or raise ScenarioError.
+
+    A bare name (``paper``) is looked up in :func:`scenario_dirs` only; anything with a
+    ``.toml`` suffix or a directory part is a path (relative to the cwd). ``relative_to``
+    (used for ``extends``) is tried first, with and without an added ``.toml``.
+    """
     p = Path(name_or_path).expanduser()
+    with_toml = p if p.suffix == ".toml" else p.parent / f"{p.name}.toml"
     candidates: list[Path] = []
     if relative_to is not None and not p.is_absolute():
-        candidates += [relative_to / p, relative_to / p.with_suffix(".toml")]
-    candidates.append(p)
-    if p.suffix != ".toml":
-        candidates.append(p.with_suffix(".toml"))
-    if not p.is_absolute() and len(p.parts) == 1:
-        name = p.stem if p.suffix == ".toml" else p.name
-        candidates += [d / f"{name}.toml" for d in scenario_dirs()]
+        candidates += [relative_to / p, relative_to / with_toml]
+    bare = not p.is_absolute() and len(p.parts) == 1
+    if p.suffix == ".toml" or not bare:
+        candidates.append(p)
+    if bare:
+        candidates += [d / with_toml.name for d in scenario_dirs()]
     for c in candidates:
         if c.is_file():
             return c.resolve()
     avail = ", ".join(available_scenarios()) or "(none)"
     where = ", ".join(_show_path(d) for d in scenario_dirs())
     raise ScenarioError(
-        f"unknown scenario {str(name_or_path)!r}: no such file, and no {p.stem}.toml in the "
+        f"unknown scenario {str(name_or_path)!r}: no such file, and no {with_toml.name} in the "
         f"scenario search path ({where}; add directories with ${ENV_VAR}). "
         f"Available scenarios: {avail}."
     )
@@ -323,17 +327,18 @@ def _models_in(annotation: Any) -> list[type[BaseModel]]:
 def _field_at(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, Any]:
     """The model that owns the last key of ``loc`` and that field's annotation."""
     model: type[BaseModel] | None = Scenario
+    owner: type[BaseModel] | None = Scenario
     annotation: Any = None
     for part in loc:
         if isinstance(part, int):
             continue
         if model is None or part not in model.model_fields:
             return model, None
-        annotation = model.model_fields[part].annotation
         owner = model
+        annotation = model.model_fields[part].annotation
         found = _models_in(annotation)
         model = found[0] if found else None
-    return (owner if loc else Scenario), annotation
+    return owner, annotation
 
 
 def _section_model(loc: tuple[Any, ...]) -> type[BaseModel] | None:
@@ -524,7 +529,7 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
 
 
 def scenario_hash(scenario: Scenario) -> str:
-    """First 16 hex digits of the sha256 of the resolved config's canonical JSON."""
-    data = scenario.model_dump(mode="json")
-    text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=True)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+    """16 hex digits of the sha256 of the resolved config's JSON, without ``name`` and
+    ``description`` (same physics, same hash). The same value as
+    :func:`uuvnet.config.config_hash`, which run results carry."""
+    return config_hash(scenario)

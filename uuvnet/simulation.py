@@ -98,6 +98,7 @@ class Simulation:
         self.encounter_distances: list[float] = []
         self.faulty: dict[int, str] = {}
         self.rendezvous_t: float | None = None
+        self.must_arrive: set[int] = set()  # healthy UUVs connected to the root (truth)
         self.done = self.env.event()
         self.times: list[float] = []
         self.traj: list[np.ndarray] = []
@@ -168,6 +169,12 @@ class Simulation:
         graph = discovered_graph(heard, {a.id for a in agents})
         check = bfs_check(graph, root, hops, {a.id: a.parent for a in agents if a.id in members})
         depth = int(max(hops.values())) if hops else 0
+        w = self.world
+        pairs = link_pairs(
+            w.positions, w.p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
+        )
+        linked = connected_to(root, self.n, pairs)
+        self.must_arrive = {u for u in np.flatnonzero(linked & w.healthy).tolist() if u != root}
         tree = {"epoch": epoch, "root": root, "edges": edges, "depth": depth, **check}
         self.trees.append(tree)
         if not self.bfs:
@@ -274,8 +281,9 @@ class Simulation:
         stats = self.channel.stats()
         healthy = [u for u in range(self.n) if u not in self.faulty]
         enc = np.asarray(self.encounter_distances)
+        arrived_all = all(u in self.arrival for u in self.must_arrive)
         summary = {
-            "success": self.rendezvous_t is not None,
+            "success": self.rendezvous_t is not None and arrived_all,
             "rendezvous_time_s": self.rendezvous_t,
             "n_uuvs": self.n,
             "n_healthy": len(healthy),
