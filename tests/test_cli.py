@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import click
@@ -108,3 +109,27 @@ def test_new_command_gets_error_handling():
     r = CliRunner().invoke(group, ["fail", "paper", "--set", "a=1", "--seed", "4"])
     assert r.exit_code == 2
     assert "uuvnet: scenario error: paper: nope ('a=1',) 4" in r.stderr
+
+
+def test_run_writes_spec10_json_to_stdout():
+    res = CliRunner().invoke(main, ["run", "quick", "--seed", "1", "--json", "-", "--quiet"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.stdout)
+    assert data["success"] is True and data["seed"] == 1 and data["scenario"] == "quick"
+    assert data["rendezvous_time_s"] > 0
+    assert data["bfs_hops_match_networkx"] is True
+
+
+def test_run_out_dir_writes_results_and_recording(tmp_path):
+    res = CliRunner().invoke(main, ["run", "quick", "--seed", "2", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "rendezvous time" in res.output
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["seed"] == 2
+    assert (tmp_path / "run.rrd").stat().st_size > 10_000
+
+
+def test_run_bad_override_is_a_clear_error():
+    res = CliRunner().invoke(main, ["run", "quick", "--set", "motion.dt_s=-1"])
+    assert res.exit_code == 2
+    assert "motion.dt_s = -1: must be > 0" in res.output

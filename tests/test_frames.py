@@ -52,8 +52,9 @@ def test_rotation_matches_scipy_intrinsic_zyx_and_extrinsic_xyz(angles: np.ndarr
 
 def test_rotation_is_proper_orthonormal(angles: np.ndarray) -> None:
     r = frames.rotation(angles[:, 0], angles[:, 1], angles[:, 2])
-    np.testing.assert_allclose(r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape),
-                               atol=1e-13)
+    np.testing.assert_allclose(
+        r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-13
+    )
     np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-13)
 
 
@@ -105,8 +106,9 @@ def test_attitudes_from_rotation_round_trip(angles: np.ndarray) -> None:
     # gimbal lock: theta = +-90 deg
     for theta in (np.pi / 2, -np.pi / 2):
         rl = frames.rotation(0.7, theta, -0.4)
-        np.testing.assert_allclose(frames.rotation(*frames.attitudes_from_rotation(rl)), rl,
-                                   atol=1e-7)
+        np.testing.assert_allclose(
+            frames.rotation(*frames.attitudes_from_rotation(rl)), rl, atol=1e-7
+        )
 
 
 def _haar_angle_cdf(w: np.ndarray) -> np.ndarray:

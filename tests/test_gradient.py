@@ -93,7 +93,8 @@ def test_noise_free_heading_points_at_emitter() -> None:
 
 
 def test_noisy_mean_heading_points_at_emitter() -> None:
-    """sigma = 1 dB: each heading is noisy, their mean is within 2 deg of the emitter."""
+    """sigma = 1 dB: single headings are noisy (median error 12 deg at 2 m, 47 deg at 10 m),
+    their mean is within 1.5 deg of the emitter (measured 0.16-0.25 deg)."""
     model = SignalModel(SignalConfig(sigma_db=1.0))
     rng = np.random.default_rng(5)
     n = 20_000
@@ -107,7 +108,7 @@ def test_noisy_mean_heading_points_at_emitter() -> None:
         h = frames.body_to_world(att, heading_body(model.sample(dd, None, rng), C))
         mean = h.mean(axis=0)
         angle = np.degrees(np.arccos(mean @ u / np.linalg.norm(mean)))
-        assert angle < 2.0, (dist, angle)
+        assert angle < 1.5, (dist, angle)
         single = np.degrees(np.arccos(np.clip(h @ u, -1, 1)))
         # individual headings are much noisier, more so far away
         assert np.median(single) > 5.0
@@ -124,5 +125,6 @@ def test_speed_law_eq17() -> None:
     p = np.array([50.0, 99.8, 99.85, 101.0])
     np.testing.assert_allclose(speed(p, p_e, beta, s_max), [2.0, 2.0, 1.5, 0.0])
     # per-emitter P_e broadcasts
-    np.testing.assert_allclose(speed(p, np.array([100, 100, 110, 110]), 1.0, 20.0),
-                               [20.0, 0.2, 10.15, 9.0])
+    np.testing.assert_allclose(
+        speed(p, np.array([100, 100, 110, 110]), 1.0, 20.0), [20.0, 0.2, 10.15, 9.0]
+    )

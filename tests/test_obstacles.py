@@ -184,8 +184,9 @@ def test_sphere_push_out_overlapping() -> None:
     c = np.vstack([rng.normal(50, 3, (15, 3)), [[0, 0, 0], [100, 100, 100]]])
     r = np.concatenate([rng.uniform(2, 6, 15), [5.0, 5.0]])
     s = SphereSet(c, r)
-    p = np.vstack([rng.normal(50, 6, (3000, 3)), rng.uniform(-10, 110, (3000, 3)),
-                   c[:3]])  # points exactly at centres
+    p = np.vstack(
+        [rng.normal(50, 6, (3000, 3)), rng.uniform(-10, 110, (3000, 3)), c[:3]]
+    )  # points exactly at centres
     margin = 0.5
     sd0 = (np.linalg.norm(p[:, None] - c[None], axis=2) - r[None]).min(axis=1)
     q, touched = s.push_out(p, margin)
@@ -232,8 +233,9 @@ def test_field_combines_parts() -> None:
     a = np.array([[-10.0, 0, 0], [10, 0, 0], [0, 30, 5], [0, 10, 0]])
     b = np.array([[-5.0, 0, 0], [30, 0, 0], [0, 30, -5], [0, -10, 0]])
     np.testing.assert_array_equal(field.segment_blocked(a, b), [False, True, False, True])
-    np.testing.assert_array_equal(field.contains([[0, 0, 0], [20, 1, 0], [0, 19, 0], [9, 9, 9]]),
-                                  [True, True, True, False])
+    np.testing.assert_array_equal(
+        field.contains([[0, 0, 0], [20, 1, 0], [0, 19, 0], [9, 9, 9]]), [True, True, True, False]
+    )
     np.testing.assert_allclose(field.signed_distance([[0, 0, 10.0]]), [8.0])
     lo, hi = field.bounds()
     np.testing.assert_allclose(lo, [-2, -3, -3])
@@ -288,12 +290,11 @@ def test_build_obstacles_meshes_and_movers(tmp_path) -> None:
     cfg = ObstaclesConfig(
         n_spheres=3,
         meshes=[MeshSpec(path="ball.stl", scale=5.0, translate_m=(50.0, 60.0, 70.0))],
-        moving_spheres=[MovingSphereSpec(center_m=(1, 2, 3), radius_m=2.0,
-                                         velocity_m_s=(1, 0, 0))],
+        moving_spheres=[MovingSphereSpec(center_m=(1, 2, 3), radius_m=2.0, velocity_m_s=(1, 0, 0))],
     )
     field = build_obstacles(Scenario(obstacles=cfg), np.random.default_rng(0), tmp_path)
     assert len(field.parts) == 3
-    (verts, faces), = field.meshes()
+    ((verts, faces),) = field.meshes()
     np.testing.assert_allclose(np.linalg.norm(verts - [50, 60, 70], axis=1), 5.0, rtol=1e-6)
     assert field.contains([[50.0, 60, 70]])[0]
     assert field.moving_spheres()[1].tolist() == [2.0]
@@ -309,3 +310,37 @@ def test_build_obstacles_bad_mesh_paths(tmp_path) -> None:
     junk = Scenario(obstacles=ObstaclesConfig(meshes=[MeshSpec(path="junk.stl")]))
     with pytest.raises(ValueError, match="junk.stl"):
         build_obstacles(junk, np.random.default_rng(0), tmp_path)
+
+
+def test_open_sheet_mesh_and_near_surface_index() -> None:
+    """A non-watertight seabed sheet plus a small rock: distances unsigned, push to a side.
+
+    The sheet's long edges are split for the near-surface index; its answers must match
+    trimesh's exact closest-point query.
+    """
+    sheet = trimesh.Trimesh(
+        vertices=[[0, 0, 50], [100, 0, 50], [100, 100, 50], [0, 100, 50]],
+        faces=[[0, 1, 2], [0, 2, 3]],
+    )
+    rock = trimesh.creation.icosphere(subdivisions=3, radius=2.0).apply_translation([50, 50, 45])
+    mesh = trimesh.util.concatenate([sheet, rock])
+    obs = MeshObstacle(mesh)
+    assert not obs.watertight
+    rng = np.random.default_rng(12)
+    p = np.column_stack([rng.uniform(0, 100, (3000, 2)), rng.uniform(47, 53, 3000)])
+    exact = trimesh.proximity.closest_point(mesh, p)[1]
+    margin = 1.0
+    clear = np.abs(exact - margin) > 1e-6
+    np.testing.assert_array_equal(obs.contains(p, margin)[clear], (exact < margin)[clear])
+    np.testing.assert_allclose(obs.signed_distance(p[:200]), exact[:200], atol=1e-9)
+    a = np.array([[10.0, 10, 40], [10, 10, 40], [50, 50, 40]])
+    b = np.array([[10.0, 10, 60], [10, 10, 49], [50, 50, 44]])
+    np.testing.assert_array_equal(obs.segment_blocked(a, b), [True, False, True])
+    q, touched = obs.push_out(p, margin)
+    np.testing.assert_array_equal(touched[clear], (exact < margin)[clear])
+    after = trimesh.proximity.closest_point(mesh, q)[1]
+    assert np.all(after >= margin - 1e-6)
+    # points near the sheet stay on their own side of it
+    far_from_rock = np.linalg.norm(p - [50, 50, 45], axis=1) > 6
+    side = np.sign(p[:, 2] - 50) == np.sign(q[:, 2] - 50)
+    assert side[far_from_rock & touched].all()

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from pydantic import BaseModel
 
-from uuvnet.config import Scenario
+from uuvnet.config import Scenario, config_hash
 from uuvnet.scenario import (
     BUILTIN_DIR,
     ScenarioError,
@@ -353,8 +353,10 @@ def test_scenario_hash():
     assert h == scenario_hash(b)
     assert h != scenario_hash(load_scenario("paper", {"fleet.n_uuvs": 10}))
     assert h != scenario_hash(load_scenario("paper-discard"))
-    # the hash is of the resolved config, not of the file text
+    # the hash is of the resolved config, not of the file text; names do not count
     assert scenario_hash(Scenario(name="paper", description=a.description)) == h
+    assert scenario_hash(load_scenario("paper", {"name": "other", "description": "x"})) == h
+    assert h == config_hash(a)  # the value run results carry
 
 
 # --------------------------------------------------------------------------- docs

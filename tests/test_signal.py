@@ -96,12 +96,7 @@ def test_range_for_power(paper: SignalModel) -> None:
 def test_thorp_against_independent_formula() -> None:
     def thorp_ref(f_hz: float) -> float:  # f in Hz, converted here, dB/km
         f = f_hz / 1000.0
-        return (
-            0.11 * f * f / (1 + f * f)
-            + 44 * f * f / (4100 + f * f)
-            + 2.75e-4 * f * f
-            + 0.003
-        )
+        return 0.11 * f * f / (1 + f * f) + 44 * f * f / (4100 + f * f) + 2.75e-4 * f * f + 0.003
 
     for f_khz in (0.1, 1.0, 5.0, 10.0, 20.0, 25.0, 50.0, 100.0):
         assert thorp_db_per_km(f_khz) == pytest.approx(thorp_ref(f_khz * 1000.0), rel=1e-12)

@@ -159,3 +159,24 @@ def test_analytic_occlusion_agrees_with_trimesh_ray_casts_in_the_world():
     clear = gap > 0.02 * radii.max()
     assert clear.sum() > 40
     np.testing.assert_array_equal(ours[clear], theirs[clear])
+
+
+def test_cached_line_of_sight_equals_a_fresh_test_after_motion():
+    rng = np.random.default_rng(11)
+    centers = rng.uniform(20, 80, (20, 3))
+    radii = rng.uniform(2, 6, 20)
+    pos = rng.uniform(10, 90, (30, 3))
+    spheres = list(zip(map(tuple, centers), radii, strict=True))
+    env, world, _ = make_world(pos, spheres=spheres)
+    i, j = np.triu_indices(30, 1)
+    for step in range(12):
+        movers = rng.choice(30, size=5, replace=False)
+        for m in movers:
+            world.bodies[m].command(rng.normal(size=3), 2.0)
+        world.tick()
+        for m in movers:
+            world.bodies[m].halt()
+        cached = world.los_blocked(i, j)
+        fresh = world.obstacles.segment_blocked(world.positions[i], world.positions[j])
+        np.testing.assert_array_equal(cached, fresh, err_msg=f"step {step}")
+    assert world._los_keys.size == i.size  # every pair cached once

@@ -20,9 +20,11 @@ def link_pairs(
     signal: SignalModel,
     p_link_db: float,
     tree: cKDTree | None = None,
+    blocked=None,
 ) -> np.ndarray:
     """Pairs (E,2) of members with clear line of sight and noise-free power >= p_link both
-    ways, each UUV emitting at its own P0."""
+    ways, each UUV emitting at its own P0. ``blocked(i, j)`` may supply a cached
+    line-of-sight test (the world's); by default the obstacles are asked."""
     r = float(signal.range_for_power(p_link_db, float(p0_db.max())))
     r = min(r, float(np.ptp(positions, axis=0).max()) * 2 + 1.0)
     tree = cKDTree(positions) if tree is None else tree
@@ -36,7 +38,11 @@ def link_pairs(
     )
     pairs = pairs[ok]
     if pairs.size:
-        pairs = pairs[~obstacles.segment_blocked(positions[pairs[:, 0]], positions[pairs[:, 1]])]
+        if blocked is None:
+            hit = obstacles.segment_blocked(positions[pairs[:, 0]], positions[pairs[:, 1]])
+        else:
+            hit = blocked(pairs[:, 0], pairs[:, 1])
+        pairs = pairs[~hit]
     return pairs
 
 

@@ -271,3 +271,110 @@ def scenarios_cmd() -> None:
     for name, desc, path in describe_scenarios():
         table.add_row(name, desc, str(path))
     Console(width=max(120, Console().width)).print(table)
+
+
+# --------------------------------------------------------------------------- run
+
+
+def _summary_table(summary: dict[str, Any]) -> Table:
+    """The short human summary of one run."""
+    sent = sum(summary["messages_sent"].values())
+    delivered = sum(summary["messages_delivered"].values())
+    rdv = summary["rendezvous_time_s"]
+    enc = summary.get("encounter_distance_m") or {}
+    rows = [
+        ("success", "yes" if summary["success"] else "NO"),
+        ("rendezvous time", "-" if rdv is None else f"{rdv:.1f} s"),
+        ("UUVs (healthy)", f"{summary['n_uuvs']} ({summary['n_healthy']})"),
+        ("root", str(summary["root"])),
+        ("tree depth", str(summary["tree_depth"])),
+        ("rebuilds / power raises", f"{summary['rebuilds']} / {summary['power_raises']}"),
+        ("BFS hops = networkx", str(summary.get("bfs_hops_match_networkx"))),
+        ("max BFS broadcasts per UUV", str(max(summary["bfs_broadcasts"].values()))),
+        ("messages sent / delivered", f"{sent} / {delivered}"),
+        ("Theorem 1 violations", str(summary["theorem1_violations"])),
+        ("obstacle contacts / penetrations",
+         f"{summary['obstacle_contacts']} / {summary['obstacle_penetrations']}"),
+        ("median encounter distance", f"{enc['median']:.2f} m" if enc else "-"),
+        ("simulated / wall time",
+         f"{summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.2f} s"),
+    ]  # fmt: skip
+    return _kv_table(f"{summary['scenario']} seed {summary['seed']}", rows)
+
+
+@main.command()
+@scenario_options
+@click.option(
+    "--json", "json_out", default=None, metavar="FILE",
+    help="Write the per-run results (SPEC 10) as JSON; '-' for standard output.",
+)  # fmt: skip
+@click.option(
+    "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+    help="Folder for results.json (and run.rrd with --record).",
+)  # fmt: skip
+@click.option(
+    "--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help="Record the run to this .rrd file for the Rerun viewer.",
+)  # fmt: skip
+@click.option("--live", is_flag=True, help="Stream the run to a Rerun viewer while it runs.")
+@click.option(
+    "--realtime", type=click.FloatRange(min=0, min_open=True), default=None, metavar="FACTOR",
+    help="With --live: pace the run at FACTOR x real time.",
+)  # fmt: skip
+@click.option("--messages", is_flag=True, help="Record messages in flight as arrows.")
+@click.option(
+    "--with-trajectory", is_flag=True, help="Include trajectories in the JSON (for plots)."
+)
+@click.option("--quiet", "-q", is_flag=True, help="No summary table.")
+def run(
+    scenario: str,
+    sets: tuple[str, ...],
+    seed: int | None,
+    json_out: str | None,
+    out_dir: Path | None,
+    record: Path | None,
+    live: bool,
+    realtime: float | None,
+    messages: bool,
+    with_trajectory: bool,
+    quiet: bool,
+) -> None:
+    """Run SCENARIO once (a name in scenarios/ or a TOML path) and report the results."""
+    from .simulation import Simulation
+
+    sc, path = load_from_cli(scenario, sets, seed)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        json_out = json_out or str(out_dir / "results.json")
+        record = record or (out_dir / "run.rrd")
+    observers = []
+    if record is not None or live:
+        from .recording import RerunRecorder
+
+        if record is not None:
+            record.parent.mkdir(parents=True, exist_ok=True)
+        observers.append(
+            RerunRecorder(
+                record,
+                live="spawn" if live else None,
+                show_messages=messages,
+                realtime_factor=realtime,
+                recording_name=f"{sc.name} seed {sc.run.seed}",
+            )
+        )
+    console = Console(stderr=json_out == "-")
+    with console.status(f"running {sc.name} (seed {sc.run.seed}, {sc.fleet.n_uuvs} UUVs)..."):
+        result = Simulation(sc, base_dir=path.parent, observers=observers).run()
+    if json_out == "-":
+        click.echo(result.to_json(with_trajectory=with_trajectory))
+    elif json_out is not None:
+        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
+        result.to_json(json_out, with_trajectory=with_trajectory)
+    if not quiet:
+        console.print(_summary_table(result.summary))
+        if json_out not in (None, "-"):
+            console.print(f"results: {json_out}")
+        if record is not None:
+            console.print(f"recording: {record}  (replay: uuvnet replay {record})")
+    if not result.success:
+        raise SystemExit(1)

@@ -59,6 +59,10 @@ class _Failed(Exception):
     """One placement attempt failed (internal; the reason is the message)."""
 
 
+class _NoFreeSpace(_Failed):
+    """No free point for the root: redrawing the fleet cannot help."""
+
+
 # --------------------------------------------------------------------------- spacing
 
 
@@ -122,7 +126,7 @@ def _place_root(
             return c[int(np.argmax(free))]
         tried += chunk
         chunk = min(chunk * 4, 16_384)
-    raise _Failed(
+    raise _NoFreeSpace(
         f"no point of the box at least {clearance} m from every obstacle in {tried} uniform "
         "samples (the obstacles fill the free space)"
     )
@@ -206,9 +210,9 @@ def deploy(
     for _attempt in range(fleet.max_deploy_attempts):
         try:
             placed = _walk(scenario, obstacles, rng, r_s)
+        except _NoFreeSpace as e:
+            raise DeploymentError(_message(scenario, str(e), root=True)) from None
         except _Failed as e:
-            if str(e).startswith("no point of the box"):  # redrawing cannot help
-                raise DeploymentError(_message(scenario, str(e), root=True)) from None
             n_placement_failed += 1
             last = str(e)
             continue

@@ -214,8 +214,8 @@ class SphereSet(Obstacle):
         for lo in range(0, m, self.chunk):
             q = p[lo : lo + self.chunk]
             if self._brute(len(q)):
-                dist = np.linalg.norm(q[:, None, :] - self.centers[None, :, :], axis=2)
-                dist -= self.radii[None, :]
+                v = q[:, None, :] - self.centers[None, :, :]
+                dist = np.sqrt(np.einsum("msk,msk->ms", v, v)) - self.radii[None, :]
                 j = np.argmin(dist, axis=1)
                 sd[lo : lo + len(q)] = dist[np.arange(len(q)), j]
                 idx[lo : lo + len(q)] = j

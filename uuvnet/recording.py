@@ -55,6 +55,7 @@ MESH_COLOR = (140, 120, 100, 255)
 MOVING_COLOR = (170, 110, 200, 255)
 WORKSPACE_COLOR = (150, 150, 150, 255)
 BACKGROUND = (250, 250, 250, 255)
+ARRIVED_SERIES = (0, 140, 170, 255)  # teal, so green in the viewer means a UUV
 
 STATUS_COLORS = np.array(
     [GREEN, GREEN, GREEN, RED, RED], dtype=np.uint8
@@ -137,7 +138,7 @@ def make_blueprint(
         w = np.asarray(workspace_m, dtype=float)
         center = w / 2.0
         eye = rrb.EyeControls3D(
-            position=center + w * np.array([-1.5, -1.2, -1.2]),  # -z is up (NED)
+            position=center + w * np.array([-1.2, -1.0, -1.0]),  # -z is up (NED)
             look_target=center,
             eye_up=[0.0, 0.0, -1.0],
         )
@@ -342,7 +343,7 @@ class RerunRecorder(Observer):
             ),
             static=True,
         )
-        for name_, color in (("travelling", BLUE), ("broken", RED), ("arrived", GREEN)):
+        for name_, color in (("travelling", BLUE), ("broken", RED), ("arrived", ARRIVED_SERIES)):
             rec.log(f"{STATS}/{name_}", rr.SeriesLines(names=name_, colors=color), static=True)
 
         # the deployed fleet at t = 0 (overwritten if the first tick is at t = 0)

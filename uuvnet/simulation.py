@@ -228,7 +228,14 @@ class Simulation:
         """Theorem 1: every moving UUV stays connected to the root in the true graph."""
         w = self.world
         pairs = link_pairs(
-            w.positions, w.p0, w.emitting, self.obstacles, self.signal, self.p_link, tree
+            w.positions,
+            w.p0,
+            w.emitting,
+            self.obstacles,
+            self.signal,
+            self.p_link,
+            tree,
+            blocked=w.los_blocked,
         )
         linked = connected_to(self.root, self.n, pairs)
         for u in np.flatnonzero(w.moving & ~linked).tolist():

@@ -66,6 +66,10 @@ class World:
         self.tick_hooks: list[TickHook] = []
         self.ticks = 0
         self._tree: cKDTree | None = None
+        self.last_moved = np.full(self.n, -1, dtype=np.int64)  # tick each UUV last moved
+        self._los_keys = np.zeros(0, dtype=np.int64)  # sorted pair keys lo * n + hi
+        self._los_blocked = np.zeros(0, dtype=bool)
+        self._los_tick = np.zeros(0, dtype=np.int64)
         self._max_range_cache: dict[float, float] = {}
 
     # ----------------------------------------------------------------- queries
@@ -83,6 +87,39 @@ class World:
         if self._tree is None:
             self._tree = cKDTree(self.positions)
         return self._tree
+
+    def los_blocked(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Is the segment between UUVs i and j blocked? Cached for pairs that have not
+        moved since they were last tested (static obstacles only)."""
+        i = np.asarray(i, dtype=np.int64)
+        j = np.asarray(j, dtype=np.int64)
+        if self.obstacles.moving:
+            return self.obstacles.segment_blocked(self.positions[i], self.positions[j])
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        key = lo * self.n + hi
+        keys = self._los_keys
+        idx = np.minimum(np.searchsorted(keys, key), max(len(keys) - 1, 0))
+        valid = np.zeros(len(key), dtype=bool)
+        if len(keys):
+            stamp = self._los_tick[idx]
+            valid = (
+                (keys[idx] == key)
+                & (self.last_moved[lo] <= stamp)
+                & (self.last_moved[hi] <= stamp)
+            )
+        out = np.empty(len(key), dtype=bool)
+        out[valid] = self._los_blocked[idx[valid]]
+        todo = ~valid
+        if todo.any():
+            fresh = self.obstacles.segment_blocked(self.positions[i[todo]], self.positions[j[todo]])
+            out[todo] = fresh
+            all_keys = np.concatenate([key[todo], keys])  # new entries first: they win
+            all_vals = np.concatenate([fresh, self._los_blocked])
+            all_ticks = np.concatenate([np.full(len(fresh), self.ticks), self._los_tick])
+            self._los_keys, first = np.unique(all_keys, return_index=True)
+            self._los_blocked = all_vals[first]
+            self._los_tick = all_ticks[first]
+        return out
 
     def hearing_range(self, floor_db: float, p0_db: float) -> float:
         """Largest distance at which an emitter of power p0 is above ``floor_db``."""
@@ -104,8 +141,7 @@ class World:
         ok = self.signal.mean_power(d, p0_db) >= self.detect_floor_db
         ids, d = ids[ok], d[ok]
         if ids.size:
-            a = np.broadcast_to(self.positions[sender], (ids.size, 3))
-            clear = ~self.obstacles.segment_blocked(a, self.positions[ids])
+            clear = ~self.los_blocked(np.full(ids.size, sender), ids)
             ids, d = ids[clear], d[clear]
         return ids, d
 
@@ -173,10 +209,12 @@ class World:
             self.contacts[movers] += touched
             self.path_length[movers] += np.linalg.norm(new - old, axis=1)
             self.positions[movers] = new
+            self.last_moved[movers] = self.ticks
         if self.obstacles.moving:  # a moving sphere may sweep over anyone
             pushed, touched = self.obstacles.push_out(self.positions, self.margin)
             if touched.any():
                 self.contacts += touched
+                self.last_moved[touched] = self.ticks
                 self.positions = np.clip(pushed, 0.0, self.box)
         self.penetrations += int(self.obstacles.contains(self.positions).sum())
         self._tree = None
@@ -208,7 +246,7 @@ class World:
             ok = self.signal.mean_power(d, self.p0[emit]) >= self.detect_floor_db
             recv, emit, owner = recv[ok], emit[ok], owner[ok]
             if recv.size:
-                clear = ~self.obstacles.segment_blocked(self.positions[recv], self.positions[emit])
+                clear = ~self.los_blocked(recv, emit)
                 recv, emit, owner = recv[clear], emit[clear], owner[clear]
             if recv.size:
                 sensors = self.positions[recv][:, None, :] + np.einsum(
