@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import networkx as nx
 import numpy as np
 import pytest
@@ -313,8 +311,9 @@ def test_disconnected_g0_is_redrawn_then_raises(monkeypatch):
 # --------------------------------------------------------------------------- scale
 
 
-def test_5000_uuvs_deploy_fast():
-    """Benchmark size: the paper's sphere density (100 per 200^3) in a 928 m box."""
+def test_5000_uuvs_deploy_obeys_the_rules():
+    """Benchmark size (its speed is measured in tools/bench.py, not here): the paper's
+    sphere density (100 per 200^3) in a 928 m box."""
     sc, path = load_scenario_with_path(
         "paper",
         {
@@ -325,10 +324,7 @@ def test_5000_uuvs_deploy_fast():
     )
     rng = np.random.default_rng(0)
     obstacles = build_obstacles(sc, rng, path.parent)
-    t0 = time.perf_counter()
     pos = deploy(sc, obstacles, rng)
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 10.0, elapsed  # about 1.3 s here
     d, _ = cKDTree(pos).query(pos, k=2)
     assert d[:, 1].min() >= 0.5 * sc.fleet.r_s_m - 1e-9
     assert not obstacles.contains(pos, margin=0.5).any()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -23,7 +24,6 @@ GREEN = np.array(recording.GREEN, dtype=np.uint8)
 RED = np.array(recording.RED, dtype=np.uint8)
 BLUE = np.array(recording.BLUE, dtype=np.uint8)
 BROKEN = (int(UUVStatus.DEAD), int(UUVStatus.BEACON))
-FAULTS = [("fault", {"kind": "dead"})]
 
 pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
 
@@ -375,7 +375,8 @@ def test_quick_fault_run_broken_uuvs_red_after_their_fault(quick_fault):
     healthy = [u for u in range(result.summary["n_uuvs"]) if u not in faults]
     assert (rec.colors[:, healthy] == GREEN).all()
     fault_lines = [e for e in rec.events if e["kind"] == "fault"]
-    assert sorted(round(e["t"], 6) for e in fault_lines) == sorted(round(t, 6) for t in faults.values())
+    fault_times = sorted(round(t, 6) for t in faults.values())
+    assert sorted(round(e["t"], 6) for e in fault_lines) == fault_times
     assert rec.stats["broken"][1][-1] == 3
 
 
@@ -400,10 +401,8 @@ def _wait_listening(port: int, proc: subprocess.Popen, timeout_s: float = 30.0) 
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 return
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=0.1)
-        except subprocess.TimeoutExpired:
-            pass
     raise TimeoutError(f"nothing listening on {port}")
 
 
@@ -441,10 +440,8 @@ def test_live_stream_reaches_a_viewer_server_paced_by_realtime_factor(tmp_path):
                     break
             except (ValueError, OSError):
                 pass
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(timeout=0.2)
-            except subprocess.TimeoutExpired:
-                pass
         assert rec is not None and len(rec.times) == len(run.times) + 1
         np.testing.assert_allclose(rec.positions[1:], run.positions, atol=1e-4)
         assert len(rec.events) == len(run.events)

@@ -179,4 +179,4 @@ def test_cached_line_of_sight_equals_a_fresh_test_after_motion():
         cached = world.los_blocked(i, j)
         fresh = world.obstacles.segment_blocked(world.positions[i], world.positions[j])
         np.testing.assert_array_equal(cached, fresh, err_msg=f"step {step}")
-    assert world._los_keys.size == i.size  # every pair cached once
+    assert world._los_keys.size <= i.size  # each pair cached at most once

@@ -23,7 +23,7 @@ import numpy as np
 import simpy
 
 from uuvnet.config import Scenario
-from uuvnet.gradient import heading_body, speed
+from uuvnet.gradient import GradientEstimator
 from uuvnet.messages import (
     EncounterReply,
     EncounterRequest,
@@ -119,6 +119,7 @@ class UUVAgent:
         self.faulty: frozenset[int] = frozenset()
         self.waypoints: frozenset[int] = frozenset()
         self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
+        self.gradient = GradientEstimator(params.sensor_offsets, params.beta, params.s_max_m_s)
         self.bfs_broadcasts = 0
         self.encounter_retries = 0
         self.probe_rounds = 0
@@ -422,8 +423,8 @@ class UUVAgent:
                     readings = yield from self._probe_search(target)
                     if readings is None:
                         continue
-            p_mean = float(readings.mean())
             p_e = self.p_e_for(target)
+            direction, s, p_mean = self.gradient.step(readings, p_e)  # eqs 6, 10-17
             if p_mean > p_e:
                 self.body.halt()
                 confirmed = yield from self._request_encounter(target)
@@ -431,8 +432,6 @@ class UUVAgent:
                     self.telemetry.emit("encounter", self.id, target=target)
                     return
                 continue
-            direction = heading_body(readings, p.sensor_offsets)
-            s = float(speed(p_mean, p_e, p.beta, p.s_max_m_s))
             self.body.command(direction, s)
             moves.append((direction, s))
 
@@ -533,6 +532,7 @@ class UUVAgent:
                 )
             )
         self.body.halt()
+        self.body.target = None
         self._reset_tree()
         if self.pilot.is_alive and self.pilot is not self.env.active_process:
             self.pilot.interrupt("rebuild")
@@ -545,5 +545,6 @@ class UUVAgent:
         """Hardware failure: the software stops (no motion, no messages, no replies)."""
         self.alive = False
         self.body.halt()
+        self.body.target = None
         if self.pilot.is_alive and self.pilot is not self.env.active_process:
             self.pilot.interrupt("crash")

@@ -26,6 +26,7 @@ import time
 import traceback
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,6 +64,8 @@ __all__ = [
 LOCAL_DASK = ("local-dask", "local")
 #: Lines of the traceback kept in a failure record.
 TRACEBACK_LINES = 12
+#: How long to try to reach a dask scheduler given by address.
+DASK_CONNECT_TIMEOUT = "20s"
 
 # (seed, record or None, why the run did not complete or None)
 _Outcome = tuple[int, dict[str, Any] | None, str | None]
@@ -443,37 +446,39 @@ def _iter_processes(
     ex.shutdown(wait=True)
 
 
-def _iter_dask(
-    scenario: Scenario,
-    base_dir: str,
-    seeds: list[int],
-    workers: int,
-    scheduler: str,
-    cluster_options: Mapping[str, Any] | None,
-) -> Iterator[_Outcome]:
+def _dask_client(
+    scheduler: str, workers: int, cluster_options: Mapping[str, Any] | None, stack: ExitStack
+) -> tuple[Any, int]:
+    """A dask client (closed by ``stack``) and the number of workers it has now."""
     from distributed import Client, LocalCluster
-    from distributed import as_completed as dask_as_completed
 
-    cluster = None
     if scheduler in LOCAL_DASK:
         opts: dict[str, Any] = {
             "n_workers": workers,
             "threads_per_worker": 1,  # the simulation holds the GIL: one run per process
             "processes": True,
-            "dashboard_address": None,
+            "dashboard_address": ":0",  # any free port: never clash with another cluster
         }
         opts.update(cluster_options or {})
-        cluster = LocalCluster(**opts)
-        client = Client(cluster)
-    else:
-        try:
-            client = Client(scheduler, timeout="20s")
-        except OSError as e:
-            raise ConnectionError(f"cannot reach the dask scheduler at {scheduler}: {e}") from e
-    futures: list[Any] = []
+        cluster = stack.enter_context(LocalCluster(**opts))
+        client = stack.enter_context(Client(cluster))
+        return client, workers
     try:
-        futures = [client.submit(run_one, scenario, s, base_dir, pure=False) for s in seeds]
-        seed_of = {f.key: s for f, s in zip(futures, seeds, strict=True)}
+        client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT)
+    except OSError as e:
+        raise ConnectionError(f"cannot reach the dask scheduler at {scheduler}: {e}") from e
+    stack.callback(client.close)
+    return client, len(client.scheduler_info().get("workers", {}))
+
+
+def _iter_dask(
+    client: Any, scenario: Scenario, base_dir: str, seeds: list[int]
+) -> Iterator[_Outcome]:
+    from distributed import as_completed as dask_as_completed
+
+    futures = [client.submit(run_one, scenario, s, base_dir, pure=False) for s in seeds]
+    seed_of = {f.key: s for f, s in zip(futures, seeds, strict=True)}
+    try:
         for fut in dask_as_completed(futures):
             seed = seed_of[fut.key]
             if fut.status == "finished":
@@ -485,14 +490,9 @@ def _iter_dask(
                 why = f"{type(exc).__name__}: {exc}" if exc is not None else fut.status
                 fut.release()
                 yield seed, None, why
-    except BaseException:
-        if futures:
-            client.cancel(futures)
+    except BaseException:  # Ctrl-C, or the consumer stopped: drop the queued runs
+        client.cancel(futures)
         raise
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def _check_meshes(scenario: Scenario, base_dir: Path) -> None:
@@ -539,8 +539,11 @@ def run_batch(
     _check_meshes(sc, base_dir)
     if workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
-    if scheduler is not None and not scheduler.strip():
-        raise ValueError("scheduler: give 'local-dask' or a dask scheduler address")
+    if scheduler is not None and scheduler not in LOCAL_DASK and ":" not in scheduler:
+        raise ValueError(
+            f"scheduler = {scheduler!r}: expected 'local-dask' or a dask scheduler address "
+            "such as tcp://host:8786"
+        )
     wanted = list(dict.fromkeys(int(s) for s in seeds))
     h = config_hash(sc)
     out = Path(out)
@@ -556,19 +559,10 @@ def run_batch(
     n_skipped = len(wanted) - len(todo)
     n_workers = max(1, min(workers, len(todo)))
 
-    if not todo:
-        outcomes: Iterator[_Outcome] = iter(())
-    elif scheduler is not None:
-        outcomes = _iter_dask(sc, str(base_dir), todo, workers, scheduler, cluster_options)
-    elif n_workers == 1:
-        outcomes = _iter_inprocess(sc, str(base_dir), todo)
-    else:
-        outcomes = _iter_processes(sc, str(base_dir), todo, n_workers)
-
     console = console or Console(stderr=True)
     lost: dict[int, str] = {}
-    executed = n_ok = 0
-    t0 = time.perf_counter()
+    executed = n_ok = n_raised = 0
+    n_used = n_workers
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -579,11 +573,25 @@ def run_batch(
         TimeRemainingColumn(),
     )
     desc = sc.name + (f" ({n_skipped} already in file)" if n_skipped else "")
-    writer = _Appender(out)
-    try:
+    t0 = time.perf_counter()
+    with ExitStack() as stack:
+        outcomes: Iterator[_Outcome]
+        if not todo:
+            outcomes = iter(())
+        elif scheduler is not None:
+            client, n_used = _dask_client(scheduler, workers, cluster_options, stack)
+            if n_used == 0:
+                console.print(f"dask scheduler {scheduler} has no workers yet: waiting for some")
+            outcomes = _iter_dask(client, sc, str(base_dir), todo)
+        elif n_workers == 1:
+            outcomes = _iter_inprocess(sc, str(base_dir), todo)
+        else:
+            outcomes = _iter_processes(sc, str(base_dir), todo, n_workers)
+        writer = _Appender(out)
+        stack.callback(writer.close)
+        stack.callback(getattr(outcomes, "close", lambda: None))  # runs first (LIFO)
         with Progress(*columns, console=console, disable=not progress) as bar:
             task = bar.add_task(desc, total=len(todo), ok=0, raised=0)
-            n_raised = 0
             for seed, rec, why in outcomes:
                 if rec is None:
                     lost[seed] = why or "did not complete"
@@ -593,11 +601,6 @@ def run_batch(
                     n_ok += rec.get("success") is True
                     n_raised += "error" in rec
                 bar.update(task, advance=1, ok=n_ok, raised=n_raised)
-    finally:
-        writer.close()
-        close = getattr(outcomes, "close", None)
-        if close is not None:
-            close()
     wall = time.perf_counter() - t0
 
     summary = summarise(out, scenario_hash=h, seeds=wanted)
@@ -607,7 +610,7 @@ def run_batch(
     summary.n_lost = len(lost)
     summary.lost = lost
     summary.wall_time_s = wall
-    summary.workers = workers if scheduler is not None else n_workers
+    summary.workers = n_used
     summary.scheduler = scheduler
     return summary
 

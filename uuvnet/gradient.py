@@ -66,3 +66,26 @@ def speed(p_mean: ArrayLike, p_e_db: ArrayLike, beta: float, s_max: float) -> fl
         beta * (np.asarray(p_e_db, dtype=float) - np.asarray(p_mean, dtype=float)), 0.0, s_max
     )
     return float(s) if np.ndim(s) == 0 else s
+
+
+class GradientEstimator:
+    """Eqs 6 and 10-17 for one UUV's six readings at a time, with the pseudo-inverse
+    precomputed: the per-tick cost of a moving agent (scalar maths, no broadcasting)."""
+
+    __slots__ = ("_pinv", "_row_sums", "beta", "s_max")
+
+    def __init__(self, offsets: ArrayLike, beta: float, s_max: float) -> None:
+        self._pinv = pseudo_inverse(offsets)
+        self._row_sums = self._pinv.sum(axis=1)
+        self.beta = float(beta)
+        self.s_max = float(s_max)
+
+    def step(self, readings: np.ndarray, p_e_db: float) -> tuple[np.ndarray, float, float]:
+        """``(unit heading (3,) in the body frame, speed (eq 17), P(u_i) (eq 6))``."""
+        p_mean = float(readings.sum()) / len(readings)
+        g = self._pinv @ readings - p_mean * self._row_sums  # pinv @ (P_S - P), eq 15
+        norm = float(np.sqrt(g @ g))
+        heading = g / norm if norm > 0.0 else np.zeros(3)
+        s = self.beta * (p_e_db - p_mean)
+        s = 0.0 if s < 0.0 else (self.s_max if s > self.s_max else s)
+        return heading, s, p_mean

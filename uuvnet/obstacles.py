@@ -15,6 +15,7 @@ arrays and are vectorised over M.
 
 from __future__ import annotations
 
+import itertools
 import os
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -34,6 +35,7 @@ __all__ = [
     "ObstacleField",
     "SphereSet",
     "build_obstacles",
+    "load_mesh",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -164,9 +166,11 @@ class SphereSet(Obstacle):
         m = len(q)
         assert self._tree is not None
         lists = self._tree.query_ball_point(q, reach)
-        counts = np.fromiter((len(x) for x in lists), dtype=np.intp, count=m)
+        counts = np.fromiter(map(len, lists), dtype=np.intp, count=m)
         qi = np.repeat(np.arange(m, dtype=np.intp), counts)
-        si = np.fromiter((j for x in lists for j in x), dtype=np.intp, count=int(counts.sum()))
+        si = np.fromiter(
+            itertools.chain.from_iterable(lists), dtype=np.intp, count=int(counts.sum())
+        )
         return qi, si
 
     # -- queries -----------------------------------------------------------------------
@@ -413,9 +417,11 @@ class MeshObstacle(Obstacle):
         cand = np.flatnonzero(d1 <= reach + rad)
         if len(cand):
             lists = tree.query_ball_point(p[cand], reach + rad)
-            counts = np.fromiter((len(x) for x in lists), dtype=np.intp, count=len(cand))
+            counts = np.fromiter(map(len, lists), dtype=np.intp, count=len(cand))
             pi = np.repeat(cand, counts)
-            ti = np.fromiter((j for x in lists for j in x), dtype=np.intp, count=counts.sum())
+            ti = np.fromiter(
+                itertools.chain.from_iterable(lists), dtype=np.intp, count=counts.sum()
+            )
             cp = trimesh.triangles.closest_point(tris[ti], p[pi])
             dd = np.linalg.norm(cp - p[pi], axis=1)
             order = np.lexsort((dd, pi))

@@ -76,14 +76,18 @@ TRAIL_TIERS = 3  # trails fade in this many steps towards the background colour
 
 
 def uuv_palette(n: int) -> np.ndarray:
-    """``n`` distinct RGBA colours (uint8, (n, 4)), one per UUV, for trails and paths."""
-    import matplotlib
+    """``n`` distinct RGBA colours (uint8, (n, 4)), one per UUV, for trails and paths.
 
-    cmap = matplotlib.colormaps["turbo"]
-    # golden-ratio steps keep neighbouring ids apart in hue
-    u = (np.arange(n) * 0.6180339887) % 1.0
-    rgba = np.asarray(cmap(0.08 + 0.84 * u)) * 255.0
-    return np.round(rgba).astype(np.uint8)
+    Hues step by the golden angle (neighbouring ids far apart), two brightness levels.
+    """
+    i = np.arange(n)
+    h = (i * 0.6180339887 + 0.05) % 1.0
+    s = np.full(n, 0.85)
+    v = np.where(i % 2 == 0, 0.9, 0.65)
+    k = np.stack([(5 + h * 6) % 6, (3 + h * 6) % 6, (1 + h * 6) % 6], axis=1)
+    rgb = v[:, None] - v[:, None] * s[:, None] * np.clip(np.minimum(k, 4 - k), 0, 1)
+    rgba = np.concatenate([rgb, np.ones((n, 1))], axis=1)
+    return np.round(rgba * 255).astype(np.uint8)
 
 
 def _fade(colors: np.ndarray, f: float) -> np.ndarray:
@@ -257,8 +261,8 @@ class RerunRecorder(Observer):
             else:
                 self.live_url = self.live
             sinks.append(rr.GrpcSink(self.live_url))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint)
-        # make the layout active even when the viewer already knows the application
+        self.rec.set_sinks(*sinks)
+        # active and default: a live viewer that already knows the application switches too
         self.rec.send_blueprint(blueprint, make_active=True, make_default=True)
 
     # ------------------------------------------------------------------- hooks
@@ -538,6 +542,7 @@ class RerunRecorder(Observer):
                     half_sizes=np.full((len(root_rows), 3), 2.0 * self.uuv_radius_m),
                     colors=np.tile(np.array(ROOT_COLOR, np.uint8), (len(root_rows), 1)),
                     radii=np.full(len(root_rows), 0.08, np.float32),
+                    fill_mode=[rr.components.FillMode.MajorWireframe] * len(root_rows),
                     labels=[f"root u{r}" for r in roots[root_rows]],
                 ),
             )
@@ -635,12 +640,25 @@ class RerunRecorder(Observer):
         )
 
 
-def _kind_colors(kinds: np.ndarray) -> np.ndarray:
-    import matplotlib
+KIND_COLORS = np.array(
+    [
+        (31, 119, 180, 255),
+        (255, 127, 14, 255),
+        (44, 160, 44, 255),
+        (214, 39, 40, 255),
+        (148, 103, 189, 255),
+        (140, 86, 75, 255),
+        (227, 119, 194, 255),
+        (127, 127, 127, 255),
+        (188, 189, 34, 255),
+        (23, 190, 207, 255),
+    ],
+    dtype=np.uint8,
+)  # matplotlib's tab10
 
-    cmap = matplotlib.colormaps["tab10"]
-    rgba = np.asarray(cmap(np.asarray(kinds) % 10)).reshape(-1, 4) * 255.0
-    return np.round(rgba).astype(np.uint8)
+
+def _kind_colors(kinds: np.ndarray) -> np.ndarray:
+    return KIND_COLORS[np.asarray(kinds, dtype=np.int64) % len(KIND_COLORS)].reshape(-1, 4)
 
 
 def _plain(value: Any) -> Any:

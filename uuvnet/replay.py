@@ -145,14 +145,9 @@ class WebViewerServer:
         return self
 
     def wait(self) -> int:
-        """Block until the server exits (Ctrl-C stops it)."""
+        """Block until the server exits."""
         assert self.proc is not None
-        try:
-            return self.proc.wait()
-        except KeyboardInterrupt:
-            return 0
-        finally:
-            self.stop()
+        return self.proc.wait()
 
     def stop(self, timeout_s: float = 10.0) -> None:
         """Terminate the process group, then kill it if it does not exit in time."""
@@ -195,9 +190,14 @@ def replay(
         raise FileNotFoundError(f"{path}: no such recording")
     if web:
         server = WebViewerServer(path, web_port=web_port, grpc_port=grpc_port, log=None)
-        server.start()
-        echo(f"Serving {path} in the Rerun web viewer: {server.url}\n(Ctrl-C stops it)")
-        return server.wait()
+        try:
+            server.start()
+            echo(f"Serving {path} in the Rerun web viewer: {server.url}\n(Ctrl-C stops it)")
+            return server.wait()
+        except KeyboardInterrupt:  # Ctrl-C is how a web replay ends
+            return 0
+        finally:
+            server.stop()
     if not has_display():
         echo(instructions(path))
         return 0

@@ -97,10 +97,18 @@ class SignalModel:
         """Largest d with ``mean_power(d) >= p_db`` on the monotone-decreasing branch.
 
         Returns inf when the noise-free power never falls to ``p_db`` (paper profile:
-        ``p_db <= min_power``), and 0.0 when even ``d_min`` does not reach it.
+        ``p_db <= min_power``), and 0.0 when even ``d_min`` does not reach it. Cached:
+        the world asks for the same few ranges every tick.
         """
         p_db = float(p_db)
         p0 = self.p0_db if p0_db is None else float(p0_db)
+        cache = self.__dict__.setdefault("_range_cache", {})
+        key = (p_db, p0)
+        if key not in cache:
+            cache[key] = self._range_for_power(p_db, p0)
+        return cache[key]
+
+    def _range_for_power(self, p_db: float, p0: float) -> float:
         lo = self.d_min_m
         if float(self.mean_power(lo, p0)) < p_db:
             return 0.0

@@ -19,7 +19,13 @@ import simpy
 from uuvnet import __version__
 from uuvnet.agent import AgentParams, UUVAgent
 from uuvnet.channel import AcousticChannel
-from uuvnet.checks import bfs_check, connected_to, discovered_graph, link_pairs
+from uuvnet.checks import (
+    Theorem1Monitor,
+    bfs_check,
+    connected_to,
+    discovered_graph,
+    link_pairs,
+)
 from uuvnet.config import Scenario, config_hash
 from uuvnet.deployment import deploy
 from uuvnet.frames import random_attitudes
@@ -109,6 +115,9 @@ class Simulation:
         self._t1_open: set[tuple[int, int | None]] = set()
         self.min_distance = np.inf
         self.p_link = th.p_thres_db - scenario.run.theorem1_margin_db
+        self.t1_monitor = Theorem1Monitor(
+            self.obstacles, self.signal, self.p_link, blocked=self.world.los_blocked
+        )
         self.world.tick_hooks.append(self._on_tick)
 
     # ------------------------------------------------------------ observers
@@ -220,6 +229,8 @@ class Simulation:
             self.min_distance = min(self.min_distance, float(d[:, 1].min()))
             if world.ticks % self.scenario.run.theorem1_every_ticks == 0:
                 self._theorem1(t, tree)
+        else:
+            self._t1_open.clear()
         centers = self.obstacles.moving_spheres()[0]
         for obs in self.observers:
             obs.on_tick(t, world.positions, status, centers)
@@ -227,18 +238,15 @@ class Simulation:
     def _theorem1(self, t: float, tree) -> None:
         """Theorem 1: every moving UUV stays connected to the root in the true graph."""
         w = self.world
-        pairs = link_pairs(
-            w.positions,
-            w.p0,
-            w.emitting,
-            self.obstacles,
-            self.signal,
-            self.p_link,
-            tree,
-            blocked=w.los_blocked,
+        # "while a UUV moves": from its first step towards p_1 until it meets the root,
+        # pauses for encounter handshakes included (the pilot publishes its target)
+        targets = np.fromiter(
+            (-1 if b.target is None else b.target for b in w.bodies), np.int64, self.n
         )
-        linked = connected_to(self.root, self.n, pairs)
-        for u in np.flatnonzero(w.moving & ~linked).tolist():
+        cut = self.t1_monitor.disconnected(
+            w.positions, w.p0, w.emitting, (targets >= 0) & w.healthy, self.root, tree, targets
+        )
+        for u in cut.tolist():
             self.t1_samples += 1
             self.t1_uuvs.add(u)
             target = w.bodies[u].target

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 from uuvnet.config import Scenario
 from uuvnet.frames import drift_attitudes, rotation, sensor_offsets
 from uuvnet.observe import UUVStatus
-from uuvnet.obstacles import ObstacleField
+from uuvnet.obstacles import ObstacleField, SphereSet
 from uuvnet.ports import Body
 from uuvnet.signal import SignalModel
 
@@ -67,6 +67,13 @@ class World:
         self.ticks = 0
         self._tree: cKDTree | None = None
         self.last_moved = np.full(self.n, -1, dtype=np.int64)  # tick each UUV last moved
+        self._audience: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+        # clearance: distance to the nearest obstacle surface, a free ball around each UUV
+        # (spheres only: a mesh distance query per tick would cost more than it saves)
+        self._use_clearance = all(isinstance(p, SphereSet) for p in obstacles.parts)
+        self.clearance = np.zeros(self.n)
+        if self._use_clearance and not obstacles.moving:
+            self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
         self._los_keys = np.zeros(0, dtype=np.int64)  # sorted pair keys lo * n + hi
         self._los_blocked = np.zeros(0, dtype=bool)
         self._los_tick = np.zeros(0, dtype=np.int64)
@@ -95,6 +102,17 @@ class World:
         j = np.asarray(j, dtype=np.int64)
         if self.obstacles.moving:
             return self.obstacles.segment_blocked(self.positions[i], self.positions[j])
+        out = np.zeros(len(i), dtype=bool)
+        # a segment shorter than either end's clearance lies in an obstacle-free ball
+        d = np.linalg.norm(self.positions[i] - self.positions[j], axis=1)
+        need = d > np.maximum(self.clearance[i], self.clearance[j])
+        if need.all():
+            return self._los_cached(i, j)
+        if need.any():
+            out[need] = self._los_cached(i[need], j[need])
+        return out
+
+    def _los_cached(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         lo, hi = np.minimum(i, j), np.maximum(i, j)
         key = lo * self.n + hi
         keys = self._los_keys
@@ -130,7 +148,18 @@ class World:
         return self._max_range_cache[key]
 
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
-        """Medium protocol: who hears ``sender`` now (LOS clear, above the detection floor)."""
+        """Medium protocol: who hears ``sender`` now (LOS clear, above the detection floor).
+
+        Cached until the next motion: a UUV answering several messages between two
+        ticks is heard by the same UUVs each time.
+        """
+        key = (sender, p0_db)
+        hit = self._audience.get(key)
+        if hit is None:
+            hit = self._audience[key] = self._compute_audience(sender, p0_db)
+        return hit
+
+    def _compute_audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         r = self.hearing_range(self.detect_floor_db, p0_db)
         ids = np.asarray(self.kdtree().query_ball_point(self.positions[sender], r), dtype=int)
         ids = ids[ids != sender]
@@ -215,9 +244,16 @@ class World:
             if touched.any():
                 self.contacts += touched
                 self.last_moved[touched] = self.ticks
+                self._audience.clear()
                 self.positions = np.clip(pushed, 0.0, self.box)
-        self.penetrations += int(self.obstacles.contains(self.positions).sum())
+        moved = np.flatnonzero(self.last_moved == self.ticks)
+        if moved.size:  # nobody else changed place: only they can have entered anything
+            self.penetrations += int(self.obstacles.contains(self.positions[moved]).sum())
+            if self._use_clearance and not self.obstacles.moving:
+                sd = self.obstacles.signed_distance(self.positions[moved])
+                self.clearance[moved] = np.maximum(sd, 0.0)
         self._tree = None
+        self._audience.clear()
 
     def _serve_requests(self) -> None:
         """One vectorised measurement pass for every request queued since the last tick."""
