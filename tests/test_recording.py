@@ -447,3 +447,30 @@ def test_live_stream_reaches_a_viewer_server_paced_by_realtime_factor(tmp_path):
         assert len(rec.events) == len(run.events)
     finally:
         _stop(proc)
+
+
+def test_live_web_starts_a_web_viewer_that_outlives_the_run(tmp_path, capfd):
+    import urllib.request
+
+    obs = RerunRecorder(tmp_path / "also.rrd", live="web")
+    try:
+        run = Synthetic(ticks=15)
+        run.drive(obs)
+        assert obs.live_viewer_pid is not None and obs.live_viewer_url is not None
+        err = capfd.readouterr().err
+        assert obs.live_viewer_url in err and f"kill -- -{obs.live_viewer_pid}" in err
+        assert obs.live_url.startswith("rerun+http://127.0.0.1:")
+        web_port = int(obs.live_viewer_url.split(":")[2].split("/")[0])
+        with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=10) as resp:
+            assert resp.status == 200  # still serving after on_finish
+        # the file sink got the same stream
+        assert len(load_rrd(tmp_path / "also.rrd").times) == len(run.times) + 1
+    finally:
+        if obs.live_viewer_pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(obs.live_viewer_pid, signal.SIGTERM)
+
+
+def test_live_target_must_be_known():
+    with pytest.raises(ValueError, match="live target"):
+        RerunRecorder(live="somewhere")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import simpy
 import trimesh
 
@@ -179,4 +180,20 @@ def test_cached_line_of_sight_equals_a_fresh_test_after_motion():
         cached = world.los_blocked(i, j)
         fresh = world.obstacles.segment_blocked(world.positions[i], world.positions[j])
         np.testing.assert_array_equal(cached, fresh, err_msg=f"step {step}")
-    assert world._los_keys.size <= i.size  # each pair cached at most once
+    assert len(world._los) <= i.size  # each pair cached at most once
+
+
+def test_reach_agrees_with_audience_for_every_pair():
+    rng = np.random.default_rng(5)
+    centers = rng.uniform(20, 80, (10, 3))
+    radii = rng.uniform(2, 5, 10)
+    pos = rng.uniform(30, 70, (40, 3))
+    env, world, _ = make_world(pos, spheres=list(zip(map(tuple, centers), radii, strict=True)))
+    for s in range(40):
+        ids, dists = world.audience(s, 100.0)
+        heard = dict(zip(ids.tolist(), dists.tolist(), strict=True))
+        for r in range(40):
+            d = world.reach(s, r, 100.0)
+            assert (d is not None) == (r in heard)
+            if d is not None:
+                assert d == pytest.approx(heard[r])

@@ -224,6 +224,7 @@ class AcousticChannel:
         self.env = env
         self.cfg = cfg
         self.medium = medium
+        self._reach = getattr(medium, "reach", None)  # optional fast path for unicasts
         self.propagation = PropagationDelay.from_config(cfg)
         self.loss = BernoulliLoss(cfg.loss_probability, rng)
         self._rng = rng
@@ -326,7 +327,14 @@ class AcousticChannel:
             if self._half_duplex:
                 self._register_tx(sender, t_tx, t_tx + dur)
 
-        ids, dists = self.medium.audience(sender, msg.p0_db)
+        if to is not None and not self._track and self._reach is not None:
+            # No occupancy to track: a unicast only needs its one link (cheaper than the
+            # whole audience; same decision, see Medium.reach).
+            d = self._reach(sender, to, msg.p0_db)
+            ids = np.array([to] if d is not None else [], dtype=np.int64)
+            dists = np.array([d] if d is not None else [], dtype=float)
+        else:
+            ids, dists = self.medium.audience(sender, msg.p0_db)
         modems = self._modems
         pairs = sorted(zip(ids.tolist(), dists.tolist(), strict=True))
         for r, _ in pairs:

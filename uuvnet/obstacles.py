@@ -105,7 +105,7 @@ class SphereSet(Obstacle):
     """
 
     #: below this many (query, sphere) pairs, test all pairs instead of querying the tree
-    brute_force_pairs: int = 32_768
+    brute_force_pairs: int = 512  # measured: the tree wins above ~512 pairs (docs/findings.md)
     #: segments / points handled per tree query batch
     chunk: int = 4096
     #: vectorised radial push-out rounds before the exact ray sweep fallback

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -21,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.compute  # noqa: F401  (rerun imports it lazily on the first AnnotationContext)
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -176,9 +179,11 @@ class RerunRecorder(Observer):
     path:
         The .rrd file to write (``None``: no file, live only).
     live:
-        ``None`` (no live viewer), ``"spawn"`` (start a native viewer and stream to it), or
-        a gRPC URL ``rerun+http://HOST:PORT/proxy`` of a running viewer or
-        ``rerun --serve-web`` server.
+        ``None`` (no live viewer); ``"spawn"``: start the native viewer and stream to it
+        (with no display, a web viewer on 127.0.0.1 instead, as ``"web"``); ``"web"``:
+        start ``rerun --serve-web`` on 127.0.0.1, print its URL, stream to it (the server
+        outlives the run); or the gRPC URL ``rerun+http://HOST:PORT/proxy`` of a viewer
+        or ``rerun --serve-web`` / ``--serve-grpc`` server already running.
     show_messages:
         Also draw every delivered message as an arrow (sender to receiver) at the tick it
         was delivered in. Makes the simulation call :meth:`on_message`, which costs time.
@@ -209,6 +214,10 @@ class RerunRecorder(Observer):
     ) -> None:
         if path is None and live is None:
             raise ValueError("RerunRecorder needs a path, a live target, or both")
+        if live is not None and live not in ("spawn", "web") and "://" not in live:
+            raise ValueError(
+                f"live target {live!r}: expected 'spawn', 'web' or rerun+http://HOST:PORT/proxy"
+            )
         if realtime_factor is not None and not realtime_factor > 0:
             raise ValueError(f"realtime_factor must be > 0, got {realtime_factor}")
         if trail_s < 0:
@@ -223,7 +232,9 @@ class RerunRecorder(Observer):
         self.chunk_ticks = max(1, int(chunk_ticks))
         self.live_flush_s = float(live_flush_s)
         self.recording_name = recording_name
-        self.live_url: str | None = None
+        self.live_url: str | None = None  # where the live stream goes
+        self.live_viewer_url: str | None = None  # web viewer page, for live "web"
+        self.live_viewer_pid: int | None = None  # its process (group) id
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         self._setup: RunSetup | None = None
         self._finished = False
@@ -254,16 +265,40 @@ class RerunRecorder(Observer):
             self.path.parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(self.path)))
         if self.live is not None:
-            if self.live == "spawn":
-                port = _free_port()
-                rr.spawn(port=port, connect=False, recording=self.rec)
-                self.live_url = f"rerun+http://127.0.0.1:{port}/proxy"
-            else:
-                self.live_url = self.live
+            self.live_url = self._start_viewer(self.live)
             sinks.append(rr.GrpcSink(self.live_url))
         self.rec.set_sinks(*sinks)
         # active and default: a live viewer that already knows the application switches too
         self.rec.send_blueprint(blueprint, make_active=True, make_default=True)
+
+    def _start_viewer(self, live: str) -> str:
+        """The gRPC URL to stream to; starts a viewer for ``"spawn"`` and ``"web"``."""
+        from uuvnet.replay import WebViewerServer, free_port, has_display, rerun_executable
+
+        if live == "spawn" and has_display():
+            port = free_port()
+            rr.spawn(
+                port=port, connect=False, executable_path=rerun_executable(), recording=self.rec
+            )
+            return f"rerun+http://127.0.0.1:{port}/proxy"
+        if live in ("spawn", "web"):
+            # no display (or asked for): a web viewer on 127.0.0.1 that outlives the run
+            server = WebViewerServer(None, log=subprocess.DEVNULL).start()
+            self.live_viewer_url = server.url
+            self.live_viewer_pid = server.pid
+            print(
+                f"Live Rerun web viewer: {server.url}\n"
+                f"(it keeps running after the run; stop it with: kill -- -{server.pid})",
+                file=sys.stderr,
+                flush=True,
+            )
+            return server.grpc_url
+        if not live.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            raise ValueError(
+                f"live target {live!r}: expected 'spawn', 'web' or a gRPC URL "
+                "rerun+http://HOST:PORT/proxy"
+            )
+        return live
 
     # ------------------------------------------------------------------- hooks
     def on_setup(self, setup: RunSetup) -> None:

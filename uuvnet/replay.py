@@ -79,19 +79,21 @@ def instructions(path: str | Path) -> str:
 class WebViewerServer:
     """``rerun --serve-web`` on 127.0.0.1 serving one recording, in its own process group.
 
-    Use as a context manager; :attr:`url` is the page to open. :meth:`stop` kills the
-    whole process group (the native viewer binary and anything it started).
+    With ``path=None`` it serves no file: SDKs stream to its gRPC port (:attr:`grpc_url`)
+    and the web viewer shows what arrives (live mode). Use as a context manager;
+    :attr:`url` is the page to open. :meth:`stop` kills the whole process group (the
+    native viewer binary and anything it started).
     """
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         web_port: int | None = None,
         grpc_port: int | None = None,
         host: str = "127.0.0.1",
         log: IO[Any] | int | None = subprocess.DEVNULL,
     ) -> None:
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)
         self.host = host
         self.web_port = web_port or free_port(host)
         self.grpc_port = grpc_port or free_port(host)
@@ -100,24 +102,26 @@ class WebViewerServer:
 
     @property
     def url(self) -> str:
+        """The web viewer's page, connected to this server."""
         return web_viewer_url(self.web_port, self.grpc_port, self.host)
 
+    @property
+    def grpc_url(self) -> str:
+        """Where an SDK streams to (``RecordingStream.connect_grpc`` / ``GrpcSink``)."""
+        return f"rerun+http://{self.host}:{self.grpc_port}/proxy"
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.proc is None else self.proc.pid
+
     def command(self) -> list[str]:
-        return [
-            rerun_executable(),
-            "--serve-web",
-            "--bind",
-            self.host,
-            "--web-viewer-port",
-            str(self.web_port),
-            "--port",
-            str(self.grpc_port),
-            str(self.path),
-        ]
+        cmd = [rerun_executable(), "--serve-web", "--bind", self.host]
+        cmd += ["--web-viewer-port", str(self.web_port), "--port", str(self.grpc_port)]
+        return cmd + ([] if self.path is None else [str(self.path)])
 
     def start(self, timeout_s: float = 30.0) -> WebViewerServer:
         """Start the server and wait (bounded) until both ports accept connections."""
-        if not self.path.exists():
+        if self.path is not None and not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such recording")
         self.proc = subprocess.Popen(
             self.command(),

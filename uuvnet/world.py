@@ -74,9 +74,7 @@ class World:
         self.clearance = np.zeros(self.n)
         if self._use_clearance and not obstacles.moving:
             self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
-        self._los_keys = np.zeros(0, dtype=np.int64)  # sorted pair keys lo * n + hi
-        self._los_blocked = np.zeros(0, dtype=bool)
-        self._los_tick = np.zeros(0, dtype=np.int64)
+        self._los: dict[int, tuple[bool, int]] = {}  # pair key -> (blocked, tick tested)
         self._max_range_cache: dict[float, float] = {}
 
     # ----------------------------------------------------------------- queries
@@ -113,30 +111,26 @@ class World:
         return out
 
     def _los_cached(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Cache lookups by pair; an entry is valid if neither end moved since it was made."""
         lo, hi = np.minimum(i, j), np.maximum(i, j)
-        key = lo * self.n + hi
-        keys = self._los_keys
-        idx = np.minimum(np.searchsorted(keys, key), max(len(keys) - 1, 0))
-        valid = np.zeros(len(key), dtype=bool)
-        if len(keys):
-            stamp = self._los_tick[idx]
-            valid = (
-                (keys[idx] == key)
-                & (self.last_moved[lo] <= stamp)
-                & (self.last_moved[hi] <= stamp)
-            )
-        out = np.empty(len(key), dtype=bool)
-        out[valid] = self._los_blocked[idx[valid]]
-        todo = ~valid
-        if todo.any():
-            fresh = self.obstacles.segment_blocked(self.positions[i[todo]], self.positions[j[todo]])
-            out[todo] = fresh
-            all_keys = np.concatenate([key[todo], keys])  # new entries first: they win
-            all_vals = np.concatenate([fresh, self._los_blocked])
-            all_ticks = np.concatenate([np.full(len(fresh), self.ticks), self._los_tick])
-            self._los_keys, first = np.unique(all_keys, return_index=True)
-            self._los_blocked = all_vals[first]
-            self._los_tick = all_ticks[first]
+        keys = (lo * self.n + hi).tolist()
+        since = np.maximum(self.last_moved[lo], self.last_moved[hi]).tolist()
+        cache = self._los
+        out = np.empty(len(keys), dtype=bool)
+        todo = []
+        for k, (key, moved) in enumerate(zip(keys, since, strict=True)):
+            entry = cache.get(key)
+            if entry is not None and entry[1] >= moved:
+                out[k] = entry[0]
+            else:
+                todo.append(k)
+        if todo:
+            idx = np.asarray(todo)
+            fresh = self.obstacles.segment_blocked(self.positions[lo[idx]], self.positions[hi[idx]])
+            out[idx] = fresh
+            tick = self.ticks
+            for k, value in zip(todo, fresh.tolist(), strict=True):
+                cache[keys[k]] = (value, tick)
         return out
 
     def hearing_range(self, floor_db: float, p0_db: float) -> float:
@@ -158,6 +152,22 @@ class World:
         if hit is None:
             hit = self._audience[key] = self._compute_audience(sender, p0_db)
         return hit
+
+    def reach(self, sender: int, receiver: int, p0_db: float) -> float | None:
+        """Distance from sender to receiver if the receiver is in the sender's audience.
+
+        The same rule as :meth:`audience` for one pair (the channel's unicast fast path).
+        """
+        if receiver == sender:
+            return None
+        d = float(np.linalg.norm(self.positions[receiver] - self.positions[sender]))
+        if d > self.hearing_range(self.detect_floor_db, p0_db):
+            return None
+        if float(self.signal.mean_power(d, p0_db)) < self.detect_floor_db:
+            return None
+        if self.los_blocked(np.array([sender]), np.array([receiver]))[0]:
+            return None
+        return d
 
     def _compute_audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         r = self.hearing_range(self.detect_floor_db, p0_db)
@@ -261,37 +271,34 @@ class World:
             return
         requests = list(self.requests)
         self.requests.clear()
-        recv_parts, emit_parts, owner_parts = [], [], []
-        emitting = self.emitting
+        recv: list[int] = []
+        emit: list[int] = []
+        owner: list[int] = []
         for k, (uuv, wanted, _event) in enumerate(requests):
             if wanted is None:
                 r = self.hearing_range(self.detect_floor_db, float(self.p0.max()))
-                cand = np.asarray(self.kdtree().query_ball_point(self.positions[uuv], r), int)
-            else:
-                cand = np.asarray(wanted, dtype=int)
-            cand = cand[(cand != uuv) & emitting[cand]] if cand.size else cand
-            recv_parts.append(np.full(cand.size, uuv, dtype=int))
-            emit_parts.append(cand)
-            owner_parts.append(np.full(cand.size, k, dtype=int))
-        recv = np.concatenate(recv_parts)
-        emit = np.concatenate(emit_parts)
-        owner = np.concatenate(owner_parts)
-        readings = np.zeros((0, 6))
-        if recv.size:
-            d = np.linalg.norm(self.positions[emit] - self.positions[recv], axis=1)
-            ok = self.signal.mean_power(d, self.p0[emit]) >= self.detect_floor_db
-            recv, emit, owner = recv[ok], emit[ok], owner[ok]
-            if recv.size:
-                clear = ~self.los_blocked(recv, emit)
-                recv, emit, owner = recv[clear], emit[clear], owner[clear]
-            if recv.size:
-                sensors = self.positions[recv][:, None, :] + np.einsum(
-                    "nij,sj->nsi", self.rot[recv], self.offsets
-                )
-                ds = np.linalg.norm(sensors - self.positions[emit][:, None, :], axis=2)
-                readings = self.signal.sample(ds, self.p0[emit][:, None], self.rng)
+                wanted = self.kdtree().query_ball_point(self.positions[uuv], r)
+            for e in wanted:
+                recv.append(uuv)
+                emit.append(e)
+                owner.append(k)
         results: list[dict[int, np.ndarray]] = [{} for _ in requests]
-        for row, (k, e) in enumerate(zip(owner.tolist(), emit.tolist(), strict=True)):
-            results[k][e] = readings[row]
+        if recv:
+            recv_a, emit_a, owner_a = np.array(recv), np.array(emit), np.array(owner)
+            ok = (recv_a != emit_a) & self.emitting[emit_a]
+            d = np.linalg.norm(self.positions[emit_a] - self.positions[recv_a], axis=1)
+            ok &= self.signal.mean_power(d, self.p0[emit_a]) >= self.detect_floor_db
+            recv_a, emit_a, owner_a = recv_a[ok], emit_a[ok], owner_a[ok]
+            if recv_a.size:
+                clear = ~self.los_blocked(recv_a, emit_a)
+                recv_a, emit_a, owner_a = recv_a[clear], emit_a[clear], owner_a[clear]
+            if recv_a.size:
+                sensors = self.positions[recv_a][:, None, :] + np.einsum(
+                    "nij,sj->nsi", self.rot[recv_a], self.offsets
+                )
+                ds = np.linalg.norm(sensors - self.positions[emit_a][:, None, :], axis=2)
+                readings = self.signal.sample(ds, self.p0[emit_a][:, None], self.rng)
+                for row, (k, e) in enumerate(zip(owner_a.tolist(), emit_a.tolist(), strict=True)):
+                    results[k][e] = readings[row]
         for (_uuv, _wanted, event), value in zip(requests, results, strict=True):
             event.succeed(value)
