@@ -474,3 +474,21 @@ def test_live_web_starts_a_web_viewer_that_outlives_the_run(tmp_path, capfd):
 def test_live_target_must_be_known():
     with pytest.raises(ValueError, match="live target"):
         RerunRecorder(live="somewhere")
+
+
+def test_big_fleets_are_sent_in_smaller_chunks(tmp_path, monkeypatch):
+    monkeypatch.setattr(recording, "MAX_BUFFERED_POINTS", 24)  # 6 UUVs: 4 ticks a chunk
+    run = Synthetic(ticks=30)
+    obs = RerunRecorder(tmp_path / "c.rrd")
+    run.drive(obs)
+    assert obs._chunk == 4
+    chunks = [
+        c
+        for c in rr.chunk.RrdReader(tmp_path / "c.rrd").stream().to_chunks()
+        if str(c.entity_path) == "/world/uuvs" and not c.is_static
+    ]
+    assert sum(c.num_rows for c in chunks) == 31
+    rec = load_rrd(tmp_path / "c.rrd")
+    np.testing.assert_allclose(rec.positions[1:], run.positions, atol=1e-4)
+    moved = (np.linalg.norm(np.diff(rec.positions, axis=0), axis=2) > 1e-9).sum()
+    assert sum(len(s) for s in rec.trails[0][1]) == moved  # no segment lost between chunks

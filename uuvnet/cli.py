@@ -378,3 +378,19 @@ def run(
             console.print(f"recording: {record}  (replay: uuvnet replay {record})")
     if not result.success:
         raise SystemExit(1)
+
+
+# --------------------------------------------------------------------------- the rest
+
+
+def _register_commands() -> None:
+    """Commands that live with their modules (replay, figures, Monte Carlo batches)."""
+    from .batch import mc_command
+    from .plotting import plot_command
+    from .replay import replay_command
+
+    for command in (replay_command, plot_command, mc_command):
+        main.add_command(command)
+
+
+_register_commands()

@@ -76,6 +76,7 @@ EVENT_LEVELS = {
 }
 
 TRAIL_TIERS = 3  # trails fade in this many steps towards the background colour
+MAX_BUFFERED_POINTS = 250_000  # UUV positions buffered before a columnar send
 
 
 def uuv_palette(n: int) -> np.ndarray:
@@ -195,8 +196,15 @@ class RerunRecorder(Observer):
     uuv_radius_m:
         Radius of the UUV points (the root's box is about twice as large).
     chunk_ticks:
-        Ticks buffered before a columnar send (a live recorder also sends every
+        Ticks buffered before a columnar send (fewer for big fleets, so that at most
+        :data:`MAX_BUFFERED_POINTS` positions wait; a live recorder sends every
         ``live_flush_s`` wall seconds).
+    recording_name:
+        Name shown in the viewer (default ``"<scenario> seed <seed>"``).
+
+    Attributes set when live: ``live_url`` (the gRPC URL streamed to) and, for the web
+    viewer, ``live_viewer_url`` (the page to open) and ``live_viewer_pid`` (its process
+    group, which outlives the run).
     """
 
     def __init__(
@@ -308,6 +316,8 @@ class RerunRecorder(Observer):
         self._setup = setup
         self._root = int(setup.root)
         self._palette = uuv_palette(setup.n_uuvs)
+        # big fleets send smaller chunks: at most about MAX_BUFFERED_POINTS positions buffered
+        self._chunk = max(1, min(self.chunk_ticks, MAX_BUFFERED_POINTS // max(1, setup.n_uuvs)))
         self._open_sinks(make_blueprint(self.trail_s, setup.workspace_m))
         rec = self.rec
         name = self.recording_name or f"{setup.scenario} seed {setup.seed}"
@@ -432,7 +442,7 @@ class RerunRecorder(Observer):
             if now - self._last_flush_wall >= self.live_flush_s:
                 self._flush()
                 self._last_flush_wall = now
-        elif len(self._t) >= self.chunk_ticks:
+        elif len(self._t) >= self._chunk:
             self._flush()
 
     def _pace(self, t: float) -> None:
