@@ -157,7 +157,7 @@ def test_agent_holds_no_reference_to_world_state():
     for agent in sim.agents[:4]:
         objs = reachable(agent)
         kinds = {type(o).__name__ for o in objs}
-        assert {"Body", "Modem", "Telemetry", "Store", "AgentParams"} <= kinds
+        assert {"Body", "Modem", "Telemetry", "Mailbox", "AgentParams"} <= kinds
         for obj in objs:
             assert not isinstance(obj, (World, AcousticChannel, Simulation, Obstacle))
             assert id(obj) not in world_arrays

@@ -23,6 +23,7 @@ from uuvnet.channel import (
 from uuvnet.config import ChannelConfig
 from uuvnet.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
 from uuvnet.observe import Observer
+from uuvnet.ports import Mailbox
 
 
 class FakeMedium:
@@ -427,9 +428,10 @@ def test_modem_holds_no_channel_or_world() -> None:
     assert not hasattr(modem, "__dict__")
     for v in values:
         assert v is not ch and v is not medium
-        assert isinstance(v, int | bool | simpy.Store)
-    for store in (modem.inbox, modem._outbox):
-        assert ch not in vars(store).values() and medium not in vars(store).values()
+        assert isinstance(v, int | bool | Mailbox)
+    for box in (modem.inbox, modem._outbox):
+        held = [getattr(box, name) for name in Mailbox.__slots__]
+        assert ch not in held and medium not in held
     assert isinstance(medium, Medium)
 
 

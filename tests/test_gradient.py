@@ -128,3 +128,19 @@ def test_speed_law_eq17() -> None:
     np.testing.assert_allclose(
         speed(p, np.array([100, 100, 110, 110]), 1.0, 20.0), [20.0, 0.2, 10.15, 9.0]
     )
+
+
+def test_scalar_estimator_equals_the_vectorised_functions():
+    """The agent's per-tick GradientEstimator gives eqs 10-17 exactly as the array API."""
+    from uuvnet.gradient import GradientEstimator
+
+    rng = np.random.default_rng(9)
+    offsets = frames.sensor_offsets(1.0)
+    est = GradientEstimator(offsets, beta=10.0, s_max=2.0)
+    readings = rng.normal(90, 5, (200, 6))
+    p_e = rng.uniform(85, 100, 200)
+    for r, pe in zip(readings, p_e, strict=True):
+        h, s, p = est.step(r, pe)
+        np.testing.assert_allclose(h, heading_body(r, offsets), atol=1e-12)
+        assert s == pytest.approx(float(speed(r.mean(), pe, 10.0, 2.0)))
+        assert p == pytest.approx(r.mean())

@@ -122,22 +122,23 @@ class BudgetExceeded(Exception):
 
 
 class TickTimer:
-    """Wraps ``world.tick`` (on the instance) and every tick hook with timers."""
+    """Wraps ``world.tick`` (on the instance) and every tick hook with timers; keeps the
+    per-tick durations so costs can be compared over the same simulated window."""
 
     def __init__(self, world: Any, deadline: float | None) -> None:
-        self.n = 0
-        self.tick_s = 0.0
+        self.samples: list[tuple[float, float, float]] = []  # (t, tick s, hooks s)
         self.hook_s = 0.0
         self.deadline = deadline
         tick = world.tick
+        env = world.env
         clock = time.perf_counter
 
         def timed_tick() -> None:
+            h0 = self.hook_s
             t0 = clock()
             tick()
             t1 = clock()
-            self.tick_s += t1 - t0
-            self.n += 1
+            self.samples.append((env.now, t1 - t0, self.hook_s - h0))
             if self.deadline is not None and t1 > self.deadline:
                 raise BudgetExceeded
 
@@ -152,17 +153,30 @@ class TickTimer:
         world.tick = timed_tick
         world.tick_hooks[:] = [timed_hook(h) for h in world.tick_hooks]
 
-    def figures(self) -> dict[str, Any]:
-        if self.n == 0:
-            return {"ticks_timed": 0}
-        return {
-            "ticks_timed": self.n,
-            "tick_us": 1e6 * self.tick_s / self.n,
-            "world_tick_us": 1e6 * (self.tick_s - self.hook_s) / self.n,
-            "hooks_tick_us": 1e6 * self.hook_s / self.n,
-            "tick_total_s": self.tick_s,
-            "hooks_total_s": self.hook_s,
-        }
+    @property
+    def n(self) -> int:
+        return len(self.samples)
+
+    @property
+    def tick_s(self) -> float:
+        return sum(s[1] for s in self.samples)
+
+    def figures(self, window_s: float | None = None) -> dict[str, Any]:
+        """Mean us per tick (whole run, and over simulated t <= window_s)."""
+        out: dict[str, Any] = {"ticks_timed": self.n}
+        for suffix, rows in (
+            ("", self.samples),
+            ("_window", [s for s in self.samples if window_s and s[0] <= window_s + 1e-9]),
+        ):
+            if rows:
+                tick = sum(r[1] for r in rows) / len(rows)
+                hook = sum(r[2] for r in rows) / len(rows)
+                out[f"tick_us{suffix}"] = 1e6 * tick
+                out[f"world_tick_us{suffix}"] = 1e6 * (tick - hook)
+                out[f"hooks_tick_us{suffix}"] = 1e6 * hook
+        out["window_s"] = window_s
+        out["window_complete"] = bool(window_s and self.samples and self.samples[-1][0] >= window_s)
+        return out
 
 
 # --------------------------------------------------------------------------- child side
@@ -175,6 +189,7 @@ def one_run(
     budget_s: float | None = None,
     observers: list[Any] | None = None,
     profile: bool = False,
+    window_s: float | None = None,
 ) -> dict[str, Any]:
     """One timed run in this process (the world's tick wrapped by a timer)."""
     from uuvnet.scenario import load_scenario_with_path
@@ -223,7 +238,7 @@ def one_run(
         other_us_per_tick=(
             1e6 * (run_s - timer.tick_s) / timer.n if timer.n else None
         ),  # agents, channel, SimPy
-        **timer.figures(),
+        **timer.figures(window_s),
     )
     return out
 
@@ -248,7 +263,14 @@ def child_scale(spec: dict[str, Any]) -> dict[str, Any]:
 
     rss0 = maxrss_mb()
     ov = scale_overrides(spec["n"], spec.get("t_max"))
-    run = one_run("paper", spec.get("seed", 0), ov, spec.get("budget_s"), profile=spec["profile"])
+    run = one_run(
+        "paper",
+        spec.get("seed", 0),
+        ov,
+        spec.get("budget_s"),
+        profile=spec["profile"],
+        window_s=spec.get("window_s"),
+    )
     run.update(overrides=ov, rss_after_import_mb=rss0, peak_rss_mb=maxrss_mb())
     return run
 
@@ -401,6 +423,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default=",".join(CASES), help=f"cases to run ({','.join(CASES)})")
     ap.add_argument("--timeout", type=float, default=900.0, help="wall budget per case, s")
     ap.add_argument("--t-max", type=float, default=None, help="run.t_max_s of the scale runs")
+    ap.add_argument(
+        "--window",
+        type=float,
+        default=120.0,
+        help="simulated seconds over which per-tick costs are compared across N",
+    )
     ap.add_argument("--workers", type=int, default=2, help="processes of the batch case")
     ap.add_argument("--batch-runs", type=int, default=None, help="runs of the batch case")
     ap.add_argument("--json", type=Path, default=None, help="also write all figures here")
@@ -474,6 +502,7 @@ def main(argv: list[str] | None = None) -> int:
                 "t_max": args.t_max,
                 "budget_s": args.timeout,
                 "profile": args.profile,
+                "window_s": args.window,
             }
             res = in_child(spec, args.timeout)
             res.update(n=n, box_m=side, spheres=spheres)

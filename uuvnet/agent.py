@@ -36,7 +36,7 @@ from uuvnet.messages import (
     Stop,
     SubtreeReport,
 )
-from uuvnet.ports import Body, Telemetry
+from uuvnet.ports import Body, Mailbox, Telemetry
 
 INF = math.inf
 
@@ -91,7 +91,7 @@ class AgentParams:
 
 
 class Modem:  # structural type of uuvnet.channel.Modem, so the agent need not import it
-    inbox: simpy.Store
+    inbox: Mailbox
 
     def send(self, msg: Message) -> None: ...
 
@@ -411,20 +411,22 @@ class UUVAgent:
         p = self.params
         self.target = target
         self.body.target = target
-        moves: deque[tuple[np.ndarray, float]] = deque(maxlen=max(p.backtrack_memory, 1))
+        moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=max(p.backtrack_memory, 1))
+        wanted = (target,)
+        step = self.gradient.step
         while True:
-            readings = (yield self.body.sense((target,))).get(target)
+            readings = (yield self.body.sense(wanted)).get(target)
             if readings is None:
                 if moves:
-                    direction, s = moves.pop()
-                    self.body.command(-direction, s)
+                    (dx, dy, dz), s = moves.pop()
+                    self.body.command((-dx, -dy, -dz), s)
                     continue
                 else:
                     readings = yield from self._probe_search(target)
                     if readings is None:
                         continue
             p_e = self.p_e_for(target)
-            direction, s, p_mean = self.gradient.step(readings, p_e)  # eqs 6, 10-17
+            direction, s, p_mean = step(readings, p_e)  # eqs 6, 10-17
             if p_mean > p_e:
                 self.body.halt()
                 confirmed = yield from self._request_encounter(target)
@@ -442,8 +444,9 @@ class UUVAgent:
         axes = offsets / np.linalg.norm(offsets, axis=1, keepdims=True)
         probe_speed = 0.5 * self.params.s_max_m_s
         for ticks in (2, 4, 8):
-            for axis in axes:
-                for direction in (axis, -axis):  # out, then back to where we were
+            for axis in axes.tolist():
+                back = tuple(-x for x in axis)
+                for direction in (tuple(axis), back):  # out, then back to where we were
                     self.body.command(direction, probe_speed)
                     for _ in range(ticks):
                         readings = (yield self.body.sense((target,))).get(target)

@@ -17,7 +17,7 @@ overlaps the receiver's own transmission fails (``half_duplex``). Intervals that
 touch do not overlap, so with an infinite bitrate (zero durations) nothing ever collides.
 
 A :class:`Modem` is the agent's only handle: it holds its ``inbox`` and a shared outgoing
-``simpy.Store``, nothing of the channel or of the world. One channel process drains the
+``Mailbox``, nothing of the channel or of the world. One channel process drains the
 outbox; each delivery is a ``Timeout`` with a callback (no process per delivery), one
 timeout per distinct arrival time, and deliveries due at the same instant are made in
 receiver-id order (then send order), so identical seeds give identical runs.
@@ -35,6 +35,7 @@ import simpy
 from uuvnet.config import ChannelConfig
 from uuvnet.messages import MESSAGE_KINDS, Message
 from uuvnet.observe import Observer
+from uuvnet.ports import Mailbox
 
 __all__ = [
     "COUNTERS",
@@ -158,7 +159,7 @@ class Modem:
 
     __slots__ = ("uuv_id", "inbox", "_outbox", "enabled")
 
-    def __init__(self, uuv_id: int, inbox: simpy.Store, outbox: simpy.Store) -> None:
+    def __init__(self, uuv_id: int, inbox: Mailbox, outbox: Mailbox) -> None:
         self.uuv_id = uuv_id
         self.inbox = inbox
         self._outbox = outbox
@@ -237,7 +238,7 @@ class AcousticChannel:
         self._collisions = bool(cfg.collisions) and finite
         self._track = self._half_duplex or self._collisions
         self._msg_observers = [o for o in observers if o.wants_messages]
-        self._outbox = simpy.Store(env)
+        self._outbox = Mailbox(env)
         self._modems: dict[int, Modem] = {}
         self._disabled: set[int] = set()
         self._counts: dict[str, dict[str, int]] = {
@@ -268,7 +269,7 @@ class AcousticChannel:
         """The modem of ``uuv_id`` (created on first call; the same object afterwards)."""
         m = self._modems.get(uuv_id)
         if m is None:
-            m = Modem(uuv_id, simpy.Store(self.env), self._outbox)
+            m = Modem(uuv_id, Mailbox(self.env), self._outbox)
             m.enabled = uuv_id not in self._disabled
             self._modems[uuv_id] = m
         return m
@@ -302,7 +303,7 @@ class AcousticChannel:
             sender, msg = yield outbox.get()
             self._transmit(sender, msg)
             while items:  # further sends made at the same instant
-                sender, msg = items.pop(0)
+                sender, msg = items.popleft()
                 self._transmit(sender, msg)
 
     def _transmit(self, sender: int, msg: Message) -> None:

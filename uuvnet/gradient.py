@@ -70,22 +70,29 @@ def speed(p_mean: ArrayLike, p_e_db: ArrayLike, beta: float, s_max: float) -> fl
 
 class GradientEstimator:
     """Eqs 6 and 10-17 for one UUV's six readings at a time, with the pseudo-inverse
-    precomputed: the per-tick cost of a moving agent (scalar maths, no broadcasting)."""
+    precomputed: the per-tick cost of a moving agent, in plain floats (a 3x6 product is
+    cheaper in Python than the overhead of numpy calls on such small arrays)."""
 
     __slots__ = ("_pinv", "_row_sums", "beta", "s_max")
 
     def __init__(self, offsets: ArrayLike, beta: float, s_max: float) -> None:
-        self._pinv = pseudo_inverse(offsets)
-        self._row_sums = self._pinv.sum(axis=1)
+        pinv = pseudo_inverse(offsets)
+        self._pinv = [tuple(row) for row in pinv.tolist()]
+        self._row_sums = [float(x) for x in pinv.sum(axis=1)]
         self.beta = float(beta)
         self.s_max = float(s_max)
 
-    def step(self, readings: np.ndarray, p_e_db: float) -> tuple[np.ndarray, float, float]:
-        """``(unit heading (3,) in the body frame, speed (eq 17), P(u_i) (eq 6))``."""
-        p_mean = float(readings.sum()) / len(readings)
-        g = self._pinv @ readings - p_mean * self._row_sums  # pinv @ (P_S - P), eq 15
-        norm = float(np.sqrt(g @ g))
-        heading = g / norm if norm > 0.0 else np.zeros(3)
+    def step(self, readings: ArrayLike, p_e_db: float) -> tuple[tuple[float, ...], float, float]:
+        """``(unit heading in the body frame, speed (eq 17), P(u_i) (eq 6))``."""
+        r = readings.tolist() if isinstance(readings, np.ndarray) else list(readings)
+        p_mean = sum(r) / len(r)
+        # pinv @ (P_S - P(u_i)), eq 15 corrected
+        g = [
+            sum(a * b for a, b in zip(row, r, strict=True)) - p_mean * rs
+            for row, rs in zip(self._pinv, self._row_sums, strict=True)
+        ]
+        norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) ** 0.5
+        heading = (g[0] / norm, g[1] / norm, g[2] / norm) if norm > 0.0 else (0.0, 0.0, 0.0)
         s = self.beta * (p_e_db - p_mean)
         s = 0.0 if s < 0.0 else (self.s_max if s > self.s_max else s)
         return heading, s, p_mean

@@ -8,6 +8,7 @@ and nothing else; the world rotates commands by the true attitude (eq 16).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterable
 
 import numpy as np
@@ -44,7 +45,7 @@ class Body:
 
     def command(self, direction_body: np.ndarray, speed: float) -> None:
         """Move along a body-frame direction at ``speed`` m/s from the next tick on (eq 8)."""
-        self.direction = np.asarray(direction_body, dtype=float)
+        self.direction = direction_body  # any 3-sequence; the world reads it each tick
         self.speed = float(speed)
 
     def halt(self) -> None:
@@ -84,3 +85,36 @@ class Telemetry:
         out, self.pending = self.pending, []
         self._wake = self._env.event()
         return out
+
+
+class Mailbox:
+    """FIFO of messages with one reader: a lighter ``simpy.Store`` for modems.
+
+    ``put`` hands an item straight to a waiting reader (one event) or queues it; ``get``
+    returns an event that fires with the next item.
+    """
+
+    __slots__ = ("_env", "items", "_getter")
+
+    def __init__(self, env: simpy.Environment) -> None:
+        self._env = env
+        self.items: deque = deque()
+        self._getter: simpy.Event | None = None
+
+    def put(self, item) -> None:
+        getter = self._getter
+        if getter is not None:
+            self._getter = None
+            getter.succeed(item)
+        else:
+            self.items.append(item)
+
+    def get(self) -> simpy.Event:
+        event = self._env.event()
+        if self.items:
+            event.succeed(self.items.popleft())
+        elif self._getter is not None:
+            raise RuntimeError("a Mailbox has one reader")
+        else:
+            self._getter = event
+        return event

@@ -70,6 +70,7 @@ class World:
         self._audience: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         # clearance: distance to the nearest obstacle surface, a free ball around each UUV
         # (spheres only: a mesh distance query per tick would cost more than it saves)
+        self._moving_obstacles = bool(obstacles.moving)
         self._use_clearance = all(isinstance(p, SphereSet) for p in obstacles.parts)
         self.clearance = np.zeros(self.n)
         if self._use_clearance and not obstacles.moving:
@@ -98,7 +99,7 @@ class World:
         moved since they were last tested (static obstacles only)."""
         i = np.asarray(i, dtype=np.int64)
         j = np.asarray(j, dtype=np.int64)
-        if self.obstacles.moving:
+        if self._moving_obstacles:
             return self.obstacles.segment_blocked(self.positions[i], self.positions[j])
         out = np.zeros(len(i), dtype=bool)
         # a segment shorter than either end's clearance lies in an obstacle-free ball
@@ -160,11 +161,14 @@ class World:
         """
         if receiver == sender:
             return None
-        d = float(np.linalg.norm(self.positions[receiver] - self.positions[sender]))
+        a, b = self.positions[sender].tolist(), self.positions[receiver].tolist()
+        d = ((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2) ** 0.5
         if d > self.hearing_range(self.detect_floor_db, p0_db):
             return None
         if float(self.signal.mean_power(d, p0_db)) < self.detect_floor_db:
             return None
+        if d <= max(self.clearance[sender], self.clearance[receiver]):
+            return d  # the segment lies in an obstacle-free ball
         if self.los_blocked(np.array([sender]), np.array([receiver]))[0]:
             return None
         return d
@@ -207,7 +211,7 @@ class World:
         """Advance truth by one dt and answer the pending sense requests."""
         self.ticks += 1
         t = self.env.now
-        if self.obstacles.moving:
+        if self._moving_obstacles:
             self.obstacles.advance(t)
         self._sync_power()
         self._move()
@@ -228,7 +232,7 @@ class World:
         speeds = np.fromiter((b.speed for b in self.bodies), float, self.n)
         movers = np.flatnonzero((speeds > 0) & self.healthy)
         self.moving[:] = False
-        if movers.size == 0 and not self.obstacles.moving:
+        if movers.size == 0 and not self._moving_obstacles:
             return
         if movers.size:
             self.moving[movers] = True
@@ -249,7 +253,7 @@ class World:
             self.path_length[movers] += np.linalg.norm(new - old, axis=1)
             self.positions[movers] = new
             self.last_moved[movers] = self.ticks
-        if self.obstacles.moving:  # a moving sphere may sweep over anyone
+        if self._moving_obstacles:  # a moving sphere may sweep over anyone
             pushed, touched = self.obstacles.push_out(self.positions, self.margin)
             if touched.any():
                 self.contacts += touched
@@ -259,7 +263,7 @@ class World:
         moved = np.flatnonzero(self.last_moved == self.ticks)
         if moved.size:  # nobody else changed place: only they can have entered anything
             self.penetrations += int(self.obstacles.contains(self.positions[moved]).sum())
-            if self._use_clearance and not self.obstacles.moving:
+            if self._use_clearance and not self._moving_obstacles:
                 sd = self.obstacles.signed_distance(self.positions[moved])
                 self.clearance[moved] = np.maximum(sd, 0.0)
         self._tree = None
