@@ -20,7 +20,8 @@ and reports what it measured up to then):
   wrapped on the instance by a timer (and each tick hook, the simulation's checks, by
   another), which gives us per tick for the world alone and the fitted exponent of tick
   cost against N.
-* ``record`` — paper runs (seeds 0-2) with and without ``uuvnet.recording.RerunRecorder``.
+* ``record`` — paper runs (seeds 0-2, best of 2 each) with and without
+  ``uuvnet.recording.RerunRecorder(path)`` as observer.
 
 The last lines printed are a markdown table for the README.
 """
@@ -126,8 +127,9 @@ class TickTimer:
     per-tick durations so costs can be compared over the same simulated window."""
 
     def __init__(self, world: Any, deadline: float | None) -> None:
-        self.samples: list[tuple[float, float, float]] = []  # (t, tick s, hooks s)
+        self.samples: list[tuple[float, float, float, float]] = []  # t, tick, hooks, clock
         self.hook_s = 0.0
+        self.start = time.perf_counter()
         self.deadline = deadline
         tick = world.tick
         env = world.env
@@ -138,7 +140,7 @@ class TickTimer:
             t0 = clock()
             tick()
             t1 = clock()
-            self.samples.append((env.now, t1 - t0, self.hook_s - h0))
+            self.samples.append((env.now, t1 - t0, self.hook_s - h0, t1))
             if self.deadline is not None and t1 > self.deadline:
                 raise BudgetExceeded
 
@@ -174,6 +176,10 @@ class TickTimer:
                 out[f"tick_us{suffix}"] = 1e6 * tick
                 out[f"world_tick_us{suffix}"] = 1e6 * (tick - hook)
                 out[f"hooks_tick_us{suffix}"] = 1e6 * hook
+                if suffix:  # the whole run's figures come from the run's own clock
+                    wall = rows[-1][3] - self.start
+                    out[f"other_us_per_tick{suffix}"] = 1e6 * (wall / len(rows) - tick)
+                    out[f"sim_per_wall{suffix}"] = rows[-1][0] / wall if wall > 0 else None
         out["window_s"] = window_s
         out["window_complete"] = bool(window_s and self.samples and self.samples[-1][0] >= window_s)
         return out
@@ -234,11 +240,10 @@ def one_run(
         wall_s=t_end - t0,
         build_s=t_built - t0,
         run_s=run_s,
-        sim_per_wall=out["sim_time_s"] / run_s if run_s > 0 else None,
-        other_us_per_tick=(
-            1e6 * (run_s - timer.tick_s) / timer.n if timer.n else None
-        ),  # agents, channel, SimPy
         **timer.figures(window_s),
+        # the whole run (after the tick figures: includes the end of the run)
+        sim_per_wall=out["sim_time_s"] / run_s if run_s > 0 else None,
+        other_us_per_tick=(1e6 * (run_s - timer.tick_s) / timer.n if timer.n else None),
     )
     return out
 
@@ -313,14 +318,20 @@ def child_record(spec: dict[str, Any]) -> dict[str, Any]:
     plain, recorded, sizes = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         uuvnet.run("quick", seed=0, record_trajectory=False)  # warm up imports and caches
-        for seed in spec["seeds"]:  # interleaved, so machine load hits both alike
-            t0 = time.perf_counter()
-            uuvnet.run("paper", seed=seed, record_trajectory=False)
-            plain.append(time.perf_counter() - t0)
-            path = Path(tmp) / f"paper-{seed}.rrd"
-            t0 = time.perf_counter()
-            uuvnet.run("paper", seed=seed, observers=[RerunRecorder(path)], record_trajectory=False)
-            recorded.append(time.perf_counter() - t0)
+        for seed in spec["seeds"]:
+            # interleaved and repeated (best of ``reps``), so machine load hits both alike
+            best_plain = best_rec = math.inf
+            for rep in range(spec.get("reps", 2)):
+                t0 = time.perf_counter()
+                uuvnet.run("paper", seed=seed, record_trajectory=False)
+                best_plain = min(best_plain, time.perf_counter() - t0)
+                path = Path(tmp) / f"paper-{seed}-{rep}.rrd"
+                rec = RerunRecorder(path)
+                t0 = time.perf_counter()
+                uuvnet.run("paper", seed=seed, observers=[rec], record_trajectory=False)
+                best_rec = min(best_rec, time.perf_counter() - t0)
+            plain.append(best_plain)
+            recorded.append(best_rec)
             sizes.append(path.stat().st_size / 1e6 if path.exists() else None)
     ratios = [r / p for r, p in zip(recorded, plain, strict=True)]
     return {
@@ -517,26 +528,35 @@ def main(argv: list[str] | None = None) -> int:
             )
             print(
                 f"  wall {res['wall_s']:.1f} s (build {res['build_s']:.1f} s), {state}, "
-                f"{_f(res['sim_per_wall'])} sim s/wall s, peak RSS {res['peak_rss_mb']:.0f} MB; "
-                f"per tick: world {_f(res.get('world_tick_us'))} us, hooks "
-                f"{_f(res.get('hooks_tick_us'))} us, agents+channel "
-                f"{_f(res.get('other_us_per_tick'))} us",
+                f"{_f(res['sim_per_wall'])} sim s/wall s, peak RSS {res['peak_rss_mb']:.0f} MB",
                 flush=True,
             )
-        ok = [r for r in results["scale"] if r.get("world_tick_us")]
-        results["tick_exponent_world"] = fit_exponent(
-            [r["n"] for r in ok], [r["world_tick_us"] for r in ok]
-        )
-        results["tick_exponent_total"] = fit_exponent(
-            [r["n"] for r in ok], [r["tick_us"] for r in ok]
-        )
-        results["run_exponent_per_sim_s"] = fit_exponent(
-            [r["n"] for r in ok], [1.0 / r["sim_per_wall"] for r in ok]
-        )
+            for label, sfx in (("whole run", ""), (f"t <= {args.window:g} s", "_window")):
+                if res.get(f"tick_us{sfx}") is None:
+                    continue
+                print(
+                    f"  us per tick, {label}: world {_f(res.get(f'world_tick_us{sfx}'))}, "
+                    f"tick hooks (simulation checks) {_f(res.get(f'hooks_tick_us{sfx}'))}, "
+                    f"between ticks (agents, channel, SimPy) "
+                    f"{_f(res.get(f'other_us_per_tick{sfx}'))}",
+                    flush=True,
+                )
+        fits: dict[str, Any] = {}
+        win = [r for r in results["scale"] if r.get("window_complete")]
+        for key, col in (
+            ("world", "world_tick_us_window"),
+            ("world+hooks", "tick_us_window"),
+            ("between ticks", "other_us_per_tick_window"),
+            ("wall per sim s", None),
+        ):
+            ys = [(1.0 / r["sim_per_wall_window"]) if col is None else r.get(col) for r in win]
+            fits[key] = fit_exponent([r["n"] for r in win], ys)
+        results["exponents_window"] = fits
+        results["exponent_sizes"] = [r["n"] for r in win]
         print(
-            f"  fitted exponent of per-tick cost vs N: world {_f(results['tick_exponent_world'])}"
-            f", world + hooks {_f(results['tick_exponent_total'])}; of wall per simulated "
-            f"second: {_f(results['run_exponent_per_sim_s'])}",
+            f"  fitted exponent vs N over t <= {args.window:g} s (sizes "
+            f"{', '.join(map(str, results['exponent_sizes'])) or '-'}): "
+            + ", ".join(f"{k} {_f(v, '{:.2f}')}" for k, v in fits.items()),
             flush=True,
         )
 
@@ -552,7 +572,8 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"  plain {', '.join(f'{x:.2f}' for x in res['plain_s'])} s, recorded "
                 f"{', '.join(f'{x:.2f}' for x in res['recorded_s'])} s: overhead median "
-                f"{res['overhead_pct_median']:.0f} % (total {res['overhead_pct_total']:.0f} %)",
+                f"{res['overhead_pct_median']:.0f} % (total {res['overhead_pct_total']:.0f} %), "
+                f".rrd {', '.join(_f(x, '{:.1f}') for x in res['rrd_mb'])} MB",
                 flush=True,
             )
 
@@ -600,11 +621,15 @@ def markdown(results: dict[str, Any], n_batch: int, args: argparse.Namespace) ->
         )
     lines = rows
     if results.get("scale"):
+        fits = results.get("exponents_window", {})
+        sizes = ", ".join(map(str, results.get("exponent_sizes", [])))
         lines.append("")
         lines.append(
-            f"World per-tick cost grows like N^{_f(results.get('tick_exponent_world'), '{:.2f}')}"
-            f" (N^{_f(results.get('tick_exponent_total'), '{:.2f}')} with the simulation's "
-            "per-tick checks)."
+            f"Over the first {args.window:g} simulated seconds ({sizes} UUVs) the world's "
+            f"per-tick cost grows like N^{_f(fits.get('world'), '{:.2f}')}, with the "
+            f"simulation's per-tick checks N^{_f(fits.get('world+hooks'), '{:.2f}')}, the work "
+            f"between ticks (agents, channel) N^{_f(fits.get('between ticks'), '{:.2f}')}, "
+            f"wall time per simulated second N^{_f(fits.get('wall per sim s'), '{:.2f}')}."
         )
     rec = results.get("record")
     if rec and "overhead_pct_median" in rec:

@@ -86,13 +86,18 @@ class GradientEstimator:
         """``(unit heading in the body frame, speed (eq 17), P(u_i) (eq 6))``."""
         r = readings.tolist() if isinstance(readings, np.ndarray) else list(readings)
         p_mean = sum(r) / len(r)
+        (a0, a1, a2), (s0, s1, s2) = self._pinv, self._row_sums
+        if len(r) == 6:  # the paper's six sensors, unrolled
+            r0, r1, r2, r3, r4, r5 = r
+            g0 = a0[0] * r0 + a0[1] * r1 + a0[2] * r2 + a0[3] * r3 + a0[4] * r4 + a0[5] * r5
+            g1 = a1[0] * r0 + a1[1] * r1 + a1[2] * r2 + a1[3] * r3 + a1[4] * r4 + a1[5] * r5
+            g2 = a2[0] * r0 + a2[1] * r1 + a2[2] * r2 + a2[3] * r3 + a2[4] * r4 + a2[5] * r5
+        else:
+            g0, g1, g2 = (sum(a * b for a, b in zip(row, r, strict=True)) for row in self._pinv)
         # pinv @ (P_S - P(u_i)), eq 15 corrected
-        g = [
-            sum(a * b for a, b in zip(row, r, strict=True)) - p_mean * rs
-            for row, rs in zip(self._pinv, self._row_sums, strict=True)
-        ]
-        norm = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) ** 0.5
-        heading = (g[0] / norm, g[1] / norm, g[2] / norm) if norm > 0.0 else (0.0, 0.0, 0.0)
+        g0, g1, g2 = g0 - p_mean * s0, g1 - p_mean * s1, g2 - p_mean * s2
+        norm = (g0 * g0 + g1 * g1 + g2 * g2) ** 0.5
+        heading = (g0 / norm, g1 / norm, g2 / norm) if norm > 0.0 else (0.0, 0.0, 0.0)
         s = self.beta * (p_e_db - p_mean)
         s = 0.0 if s < 0.0 else (self.s_max if s > self.s_max else s)
         return heading, s, p_mean

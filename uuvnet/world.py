@@ -24,6 +24,9 @@ from uuvnet.signal import SignalModel
 
 TickHook = Callable[[float], None]
 
+#: below this clearance bound (m) a moved UUV's distance to the obstacles is recomputed
+CLEARANCE_REFRESH_M = 3.0
+
 
 class World:
     """Truth of one run and the per-tick physics."""
@@ -228,44 +231,59 @@ class World:
                 self.p0[i] = body.p0_db
 
     def _move(self) -> None:
-        """Eq 8 with eq 16's rotation; reactive avoidance; box clip."""
+        """Eq 8 with eq 16's rotation; reactive avoidance; box clip.
+
+        With static spheres every UUV keeps a lower bound of its clearance (distance to
+        the nearest surface): a move of length L lowers it by at most L, so a mover whose
+        bound exceeds its step plus the margin needs no avoidance or tunnelling test, and
+        the bound is recomputed exactly only when it gets small (``CLEARANCE_REFRESH_M``).
+        """
         speeds = np.fromiter((b.speed for b in self.bodies), float, self.n)
         movers = np.flatnonzero((speeds > 0) & self.healthy)
         self.moving[:] = False
         if movers.size == 0 and not self._moving_obstacles:
             return
+        bounded = self._use_clearance and not self._moving_obstacles
         if movers.size:
             self.moving[movers] = True
             dirs = np.array([self.bodies[i].direction for i in movers], dtype=float)
             norms = np.linalg.norm(dirs, axis=1, keepdims=True)
             dirs = np.divide(dirs, norms, out=np.zeros_like(dirs), where=norms > 0)
             world_dirs = np.einsum("nij,nj->ni", self.rot[movers], dirs)
-            step = world_dirs * (np.minimum(speeds[movers], self.s_max) * self.dt)[:, None]
+            length = np.minimum(speeds[movers], self.s_max) * self.dt
             old = self.positions[movers]
-            new = np.clip(old + step, 0.0, self.box)
-            new, touched = self.obstacles.push_out(new, self.margin)
-            tunnel = self.obstacles.segment_blocked(old, new)
-            if tunnel.any():  # never pass through a thin obstacle: stay put this tick
-                new[tunnel] = old[tunnel]
-                touched = touched | tunnel
-            new = np.clip(new, 0.0, self.box)
+            new = np.clip(old + world_dirs * length[:, None], 0.0, self.box)
+            touched = np.zeros(movers.size, dtype=bool)
+            near = self.clearance[movers] <= length + self.margin if bounded else ~touched
+            if near.any():
+                sub = np.flatnonzero(near)
+                pushed, hit = self.obstacles.push_out(new[sub], self.margin)
+                tunnel = self.obstacles.segment_blocked(old[sub], pushed)
+                pushed[tunnel] = old[sub][tunnel]  # never pass through a thin obstacle
+                new[sub] = np.clip(pushed, 0.0, self.box)
+                touched[sub] = hit | tunnel
             self.contacts[movers] += touched
-            self.path_length[movers] += np.linalg.norm(new - old, axis=1)
+            moved_by = np.linalg.norm(new - old, axis=1)
+            self.path_length[movers] += moved_by
             self.positions[movers] = new
             self.last_moved[movers] = self.ticks
+            if bounded:
+                self.clearance[movers] = np.maximum(self.clearance[movers] - moved_by, 0.0)
         if self._moving_obstacles:  # a moving sphere may sweep over anyone
             pushed, touched = self.obstacles.push_out(self.positions, self.margin)
             if touched.any():
                 self.contacts += touched
                 self.last_moved[touched] = self.ticks
-                self._audience.clear()
                 self.positions = np.clip(pushed, 0.0, self.box)
         moved = np.flatnonzero(self.last_moved == self.ticks)
-        if moved.size:  # nobody else changed place: only they can have entered anything
-            self.penetrations += int(self.obstacles.contains(self.positions[moved]).sum())
-            if self._use_clearance and not self._moving_obstacles:
+        if bounded and moved.size:
+            moved = moved[self.clearance[moved] < CLEARANCE_REFRESH_M]
+            if moved.size:
                 sd = self.obstacles.signed_distance(self.positions[moved])
                 self.clearance[moved] = np.maximum(sd, 0.0)
+                self.penetrations += int((sd < 0).sum())
+        elif moved.size:  # only those that changed place can have entered anything
+            self.penetrations += int(self.obstacles.contains(self.positions[moved]).sum())
         self._tree = None
         self._audience.clear()
 
