@@ -74,7 +74,8 @@ def test_sense_readings_are_eq5_at_each_rotated_sensor():
     env, world, signal = make_world(pos, sigma=0.0, attitudes=att)
     event = world.bodies[0].sense((1,))
     world.tick()
-    readings = event.value[1]
+    assert event.triggered
+    readings = world.bodies[0].latest[1]
     sensors = pos[0] + (rotation(*att[0]) @ sensor_offsets(1.0).T).T
     d = np.linalg.norm(sensors - pos[1], axis=1)
     expected = 100 - 20 * np.log10(d) + 0.05 * (d - 1)
@@ -88,7 +89,8 @@ def test_noise_is_independent_per_sensor_and_sample():
     for _ in range(400):
         ev = world.bodies[0].sense((1,))
         world.tick()
-        samples.append(ev.value[1])
+        assert ev.triggered
+        samples.append(world.bodies[0].latest[1])
     samples = np.array(samples)
     resid = samples - samples.mean(axis=0)
     assert abs(resid.std() - 1.0) < 0.06
@@ -101,7 +103,9 @@ def test_occluded_emitter_is_not_detected_and_not_in_audience():
     env, world, _ = make_world(pos, spheres=[((44.0, 50.0, 50.0), 1.5)])
     ev = world.bodies[0].sense(None)
     world.tick()
-    assert set(ev.value) == {2}  # u1 hidden behind the sphere, u2 in the clear
+    assert ev.triggered and set(world.bodies[0].latest) == {
+        2
+    }  # u1 hidden behind the sphere, u2 in the clear
     ids, d = world.audience(0, 100.0)
     assert ids.tolist() == [2]
     np.testing.assert_allclose(d, [6.0])
@@ -126,7 +130,7 @@ def test_dead_uuv_stops_emitting_static_beacon_keeps_emitting():
     world.break_uuv(2, "static_beacon")
     ev = world.bodies[0].sense(None)
     world.tick()
-    assert set(ev.value) == {2}
+    assert ev.triggered and set(world.bodies[0].latest) == {2}
     world.bodies[2].command(np.array([1.0, 0, 0]), 1.0)
     world.tick()
     np.testing.assert_allclose(world.positions[2], pos[2])

@@ -231,8 +231,8 @@ class UUVAgent:
         sums: dict[int, float] = {}
         counts: dict[int, int] = {}
         for _ in range(self.params.neighbour_samples):
-            readings = yield self.body.sense(None)
-            for emitter, values in readings.items():
+            yield self.body.sense(None)
+            for emitter, values in self.body.latest.items():
                 sums[emitter] = sums.get(emitter, 0.0) + float(values.mean())
                 counts[emitter] = counts.get(emitter, 0) + 1
         need = (self.params.neighbour_samples + 1) // 2
@@ -415,7 +415,8 @@ class UUVAgent:
         wanted = (target,)
         step = self.gradient.step
         while True:
-            readings = (yield self.body.sense(wanted)).get(target)
+            yield self.body.sense(wanted)
+            readings = self.body.latest.get(target)
             if readings is None:
                 if moves:
                     (dx, dy, dz), s = moves.pop()
@@ -449,7 +450,8 @@ class UUVAgent:
                 for direction in (tuple(axis), back):  # out, then back to where we were
                     self.body.command(direction, probe_speed)
                     for _ in range(ticks):
-                        readings = (yield self.body.sense((target,))).get(target)
+                        yield self.body.sense((target,))
+                        readings = self.body.latest.get(target)
                         if readings is not None:
                             self.body.halt()
                             return readings
@@ -470,11 +472,14 @@ class UUVAgent:
         return False
 
     def _on_encounter_request(self, msg: EncounterRequest) -> None:
-        if msg.to == self.id:
-            self.env.process(self._confirm_encounter(msg.sender))
+        if msg.to == self.id:  # measure the mover at the next tick, then answer
+            mover = msg.sender
+            self.body.sense((mover,)).callbacks.append(lambda _ev: self._confirm_encounter(mover))
 
-    def _confirm_encounter(self, mover: int):
-        readings = (yield self.body.sense((mover,))).get(mover)
+    def _confirm_encounter(self, mover: int) -> None:
+        if not self.alive:
+            return
+        readings = self.body.latest.get(mover)
         ok = readings is not None and float(readings.mean()) > self.p_e_for(mover)
         self._send(EncounterReply, to=mover, confirmed=ok)
         if ok:

@@ -17,33 +17,48 @@ import simpy
 Readings = dict[int, np.ndarray]  # emitter id -> six sensor intensities (dB), body frame
 
 
+class SenseClock:
+    """The world's next sampling instant, shared by every body: one SimPy event per tick
+    for all the UUVs that asked to sense (not one event each)."""
+
+    __slots__ = ("event",)
+
+    def __init__(self, env: simpy.Environment) -> None:
+        self.event = env.event()
+
+
 class Body:
     """Sensor and actuator port of one UUV.
 
-    ``sense`` returns an event the world triggers at its next tick with the readings of
-    the requested emitters that the UUV can hear (line of sight clear, above the
-    detection floor); ``None`` asks for every emitter it can hear (neighbour discovery).
+    ``sense`` queues a request for the world's next tick and returns the event of that
+    tick; once it has fired, :attr:`latest` holds the readings of the requested emitters
+    that the UUV can hear (line of sight clear, above the detection floor). ``None`` asks
+    for every emitter it can hear (neighbour discovery). Several requests made before one
+    tick share that tick's sample.
     """
 
-    __slots__ = ("uuv_id", "_env", "_requests", "direction", "speed", "p0_db", "target")
+    __slots__ = ("uuv_id", "_clock", "_requests", "direction", "speed", "p0_db", "target", "latest")
 
-    def __init__(self, env: simpy.Environment, uuv_id: int, requests: list, p0_db: float) -> None:
+    def __init__(self, clock: SenseClock, uuv_id: int, requests: list, p0_db: float) -> None:
         self.uuv_id = uuv_id
-        self._env = env
-        self._requests = requests  # shared queue of (uuv_id, emitters, event)
-        self.direction = np.zeros(3)
+        self._clock = clock
+        self._requests = requests  # shared queue of (uuv_id, emitters)
+        self.direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
         self.speed = 0.0
         self.p0_db = p0_db
         self.target: int | None = None  # telemetry only: what the pilot is tracking
+        self.latest: Readings = {}
 
     def sense(self, emitters: Iterable[int] | None = None) -> simpy.Event:
         """Ask for one sample of the six sensors for ``emitters`` at the next tick."""
-        event = self._env.event()
-        wanted = None if emitters is None else tuple(emitters)
-        self._requests.append((self.uuv_id, wanted, event))
-        return event
+        self._requests.append((self.uuv_id, None if emitters is None else tuple(emitters)))
+        return self._clock.event
 
-    def command(self, direction_body: np.ndarray, speed: float) -> None:
+    def reading(self, emitter: int) -> np.ndarray | None:
+        """The six readings of ``emitter`` from the last sample, or None if not heard."""
+        return self.latest.get(emitter)
+
+    def command(self, direction_body, speed: float) -> None:
         """Move along a body-frame direction at ``speed`` m/s from the next tick on (eq 8)."""
         self.direction = direction_body  # any 3-sequence; the world reads it each tick
         self.speed = float(speed)

@@ -19,7 +19,7 @@ from uuvnet.config import Scenario
 from uuvnet.frames import drift_attitudes, rotation, sensor_offsets
 from uuvnet.observe import UUVStatus
 from uuvnet.obstacles import ObstacleField, SphereSet
-from uuvnet.ports import Body
+from uuvnet.ports import Body, SenseClock
 from uuvnet.signal import SignalModel
 
 TickHook = Callable[[float], None]
@@ -62,7 +62,10 @@ class World:
         self.moving = np.zeros(self.n, dtype=bool)
         self.p0 = np.full(self.n, scenario.signal.p0_db)
         self.requests: list = []
-        self.bodies = [Body(env, i, self.requests, scenario.signal.p0_db) for i in range(self.n)]
+        self.clock = SenseClock(env)
+        self.bodies = [
+            Body(self.clock, i, self.requests, scenario.signal.p0_db) for i in range(self.n)
+        ]
         self.path_length = np.zeros(self.n)
         self.contacts = np.zeros(self.n, dtype=int)
         self.penetrations = 0
@@ -288,39 +291,39 @@ class World:
         self._audience.clear()
 
     def _serve_requests(self) -> None:
-        """One vectorised measurement pass for every request queued since the last tick."""
+        """One vectorised measurement pass for every request queued since the last tick,
+        then one event wakes every UUV that asked."""
         if not self.requests:
             return
         requests = list(self.requests)
         self.requests.clear()
         recv: list[int] = []
         emit: list[int] = []
-        owner: list[int] = []
-        for k, (uuv, wanted, _event) in enumerate(requests):
+        bodies = self.bodies
+        for uuv, wanted in requests:
+            bodies[uuv].latest = {}
             if wanted is None:
                 r = self.hearing_range(self.detect_floor_db, float(self.p0.max()))
                 wanted = self.kdtree().query_ball_point(self.positions[uuv], r)
             for e in wanted:
                 recv.append(uuv)
                 emit.append(e)
-                owner.append(k)
-        results: list[dict[int, np.ndarray]] = [{} for _ in requests]
         if recv:
-            recv_a, emit_a, owner_a = np.array(recv), np.array(emit), np.array(owner)
+            recv_a, emit_a = np.array(recv), np.array(emit)
             ok = (recv_a != emit_a) & self.emitting[emit_a]
             d = np.linalg.norm(self.positions[emit_a] - self.positions[recv_a], axis=1)
             ok &= self.signal.mean_power(d, self.p0[emit_a]) >= self.detect_floor_db
-            recv_a, emit_a, owner_a = recv_a[ok], emit_a[ok], owner_a[ok]
+            recv_a, emit_a = recv_a[ok], emit_a[ok]
             if recv_a.size:
                 clear = ~self.los_blocked(recv_a, emit_a)
-                recv_a, emit_a, owner_a = recv_a[clear], emit_a[clear], owner_a[clear]
+                recv_a, emit_a = recv_a[clear], emit_a[clear]
             if recv_a.size:
                 sensors = self.positions[recv_a][:, None, :] + np.einsum(
                     "nij,sj->nsi", self.rot[recv_a], self.offsets
                 )
                 ds = np.linalg.norm(sensors - self.positions[emit_a][:, None, :], axis=2)
                 readings = self.signal.sample(ds, self.p0[emit_a][:, None], self.rng)
-                for row, (k, e) in enumerate(zip(owner_a.tolist(), emit_a.tolist(), strict=True)):
-                    results[k][e] = readings[row]
-        for (_uuv, _wanted, event), value in zip(requests, results, strict=True):
-            event.succeed(value)
+                for row, (u, e) in enumerate(zip(recv_a.tolist(), emit_a.tolist(), strict=True)):
+                    bodies[u].latest[e] = readings[row]
+        event, self.clock.event = self.clock.event, self.env.event()
+        event.succeed()
