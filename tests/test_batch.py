@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import statistics
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +67,21 @@ def test_worker_count_does_not_change_results(tmp_path: Path, reference) -> None
     run_batch("quick", SEEDS[:2], out, workers=1, progress=False)
     got = _by_seed(read_records(out))
     assert got == {s: reference[s] for s in SEEDS[:2]}
+
+
+def test_pool_started_while_threads_run(tmp_path: Path, reference) -> None:
+    """With other threads alive the workers start by forkserver, not fork: same results."""
+    stop = threading.Event()
+    thread = threading.Thread(target=stop.wait, daemon=True)
+    thread.start()
+    try:
+        assert batch._mp_context().get_start_method() in ("forkserver", "spawn")
+        out = tmp_path / "threads.jsonl"
+        run_batch("quick", SEEDS[2:], out, workers=2, progress=False)
+    finally:
+        stop.set()
+        thread.join()
+    assert _by_seed(read_records(out)) == {s: reference[s] for s in SEEDS[2:]}
 
 
 def test_summary_statistics(batch4, reference) -> None:

@@ -12,7 +12,7 @@ and reports what it measured up to then):
 
 * ``paper``  — the paper scenario (50 UUVs), seeds 0-4, median wall time.
 * ``batch``  — a 100-run paper batch (``--quick``: 20) with :func:`uuvnet.batch.run_batch` on
-  2 worker processes (peak RSS per worker sampled from ``/proc/PID/status`` VmHWM).
+  2 worker processes (peak RSS: the largest worker's, from ``RUSAGE_CHILDREN``).
 * ``scale``  — single runs of 200, 1000, 5000 UUVs (``--sizes``): the paper's walk
   deployment in a cube of side ``L = 200 * sqrt(N / 50)`` m (the walk's extent grows no
   faster than a random walk's, so it fits with room to spare) holding
@@ -38,7 +38,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -77,45 +76,6 @@ def maxrss_mb(who: int = resource.RUSAGE_SELF) -> float:
     """Peak resident set size in MB (Linux reports kB, macOS bytes)."""
     r = resource.getrusage(who).ru_maxrss
     return r / (1024.0 * 1024.0) if sys.platform == "darwin" else r / 1024.0
-
-
-def vm_hwm_mb(pid: int) -> float | None:
-    """Peak RSS of a live process (Linux /proc VmHWM), None when unavailable."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
-class DescendantPeak:
-    """Samples the VmHWM of every descendant process (pool workers) in a thread."""
-
-    def __init__(self, every_s: float = 0.25) -> None:
-        import psutil
-
-        self.me = psutil.Process()
-        self.every = every_s
-        self.peaks: dict[int, float] = {}
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-
-    def _loop(self) -> None:
-        while not self.stop.wait(self.every):
-            for p in self.me.children(recursive=True):
-                hwm = vm_hwm_mb(p.pid)
-                if hwm is not None:
-                    self.peaks[p.pid] = max(self.peaks.get(p.pid, 0.0), hwm)
-
-    def __enter__(self) -> DescendantPeak:
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop.set()
-        self.thread.join()
 
 
 class BudgetExceeded(Exception):
@@ -286,12 +246,10 @@ def child_batch(spec: dict[str, Any]) -> dict[str, Any]:
     rss0 = maxrss_mb()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.jsonl"
-        with DescendantPeak() as peaks:
-            summary = run_batch(
-                "paper", range(spec["runs"]), out, workers=spec["workers"], progress=False
-            )
+        summary = run_batch(
+            "paper", range(spec["runs"]), out, workers=spec["workers"], progress=False
+        )
         per_run = [r["wall_time_s"] for r in read_records(out)]
-    worker_peaks = sorted(peaks.peaks.values(), reverse=True)[: spec["workers"]]
     return {
         "runs": summary.n_executed,
         "workers": spec["workers"],
@@ -304,7 +262,8 @@ def child_batch(spec: dict[str, Any]) -> dict[str, Any]:
         "sim_time_total_s": (summary.sim_time_s.mean or 0.0) * summary.sim_time_s.n,
         "parent_peak_rss_mb": maxrss_mb(),
         "parent_rss_after_import_mb": rss0,
-        "worker_peak_rss_mb": worker_peaks,
+        # the workers are this process's children (fork), joined by now: the largest one
+        "worker_peak_rss_mb": maxrss_mb(resource.RUSAGE_CHILDREN),
     }
 
 
@@ -496,7 +455,8 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"  wall {res['wall_s']:.1f} s, {res['runs_per_s']:.3g} runs/s, success "
                 f"{100 * res['success_rate']:.0f} %, median run {res['median_run_wall_s']:.2f} s, "
-                f"worker peak RSS {', '.join(f'{m:.0f}' for m in res['worker_peak_rss_mb'])} MB",
+                f"largest worker peak RSS {res['worker_peak_rss_mb']:.0f} MB; sum of run wall "
+                f"times {res['sum_run_wall_s']:.1f} s",
                 flush=True,
             )
         else:
@@ -599,7 +559,7 @@ def markdown(results: dict[str, Any], n_batch: int, args: argparse.Namespace) ->
         )
     b = results.get("batch")
     if b and "error" not in b:
-        peak = max(b["worker_peak_rss_mb"]) if b["worker_peak_rss_mb"] else None
+        peak = b["worker_peak_rss_mb"]
         rows.append(
             f"| paper batch, {b['runs']} runs, {b['workers']} processes | 50 | "
             f"{b['wall_s']:.1f} s | {b['sim_time_total_s'] / b['wall_s']:.0f} | "

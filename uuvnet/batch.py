@@ -22,10 +22,11 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -408,9 +409,13 @@ def _ignore_sigint() -> None:
 
 
 def _mp_context() -> multiprocessing.context.BaseContext:
-    """``forkserver`` (POSIX, this module preloaded: workers start fast and clean, without
-    the parent's threads) or ``spawn``."""
-    if sys.platform != "win32" and "forkserver" in multiprocessing.get_all_start_methods():
+    """How worker processes start: ``fork`` on Linux when this process runs no other
+    thread (fast, and scripts need no ``if __name__ == "__main__"`` guard), else
+    ``forkserver`` with this module preloaded (safe with threads), else ``spawn``."""
+    methods = multiprocessing.get_all_start_methods()
+    if sys.platform.startswith("linux") and threading.active_count() == 1 and "fork" in methods:
+        return multiprocessing.get_context("fork")
+    if sys.platform != "win32" and "forkserver" in methods:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload([__name__])
         return ctx
@@ -422,28 +427,38 @@ def _iter_inprocess(scenario: Scenario, base_dir: str, seeds: list[int]) -> Iter
         yield s, run_one(scenario, s, base_dir), None
 
 
-def _iter_processes(
-    scenario: Scenario, base_dir: str, seeds: list[int], workers: int
+def _start_pool(
+    scenario: Scenario, base_dir: str, seeds: list[int], workers: int, stack: ExitStack
 ) -> Iterator[_Outcome]:
+    """Start the worker processes and queue every run now (before the progress thread
+    exists); ``stack`` stops them: at once on an exception (Ctrl-C), else when done."""
     ex = ProcessPoolExecutor(
         max_workers=workers, mp_context=_mp_context(), initializer=_ignore_sigint
     )
-    try:
-        futures = {ex.submit(run_one, scenario, s, base_dir): s for s in seeds}
-        for fut in as_completed(futures):
-            seed = futures[fut]
-            try:
-                rec = fut.result()
-            except Exception as e:  # BrokenProcessPool: a worker died (killed, OOM, ...)
-                yield seed, None, f"{type(e).__name__}: {e}"
-            else:
-                yield seed, rec, None
-    except BaseException:  # Ctrl-C, or the consumer stopped: stop the workers now
-        for p in list((getattr(ex, "_processes", None) or {}).values()):
-            p.terminate()
-        ex.shutdown(wait=True, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
+
+    def stop(exc_type: type[BaseException] | None, *_: object) -> bool:
+        if exc_type is not None:
+            for p in list((getattr(ex, "_processes", None) or {}).values()):
+                p.terminate()
+            ex.shutdown(wait=True, cancel_futures=True)
+        else:
+            ex.shutdown(wait=True)
+        return False
+
+    stack.push(stop)
+    futures = {ex.submit(run_one, scenario, s, base_dir): s for s in seeds}
+    return _iter_futures(futures)
+
+
+def _iter_futures(futures: dict[Future[dict[str, Any]], int]) -> Iterator[_Outcome]:
+    for fut in as_completed(futures):
+        seed = futures[fut]
+        try:
+            rec = fut.result()
+        except Exception as e:  # BrokenProcessPool: a worker died (killed, OOM, ...)
+            yield seed, None, f"{type(e).__name__}: {e}"
+        else:
+            yield seed, rec, None
 
 
 def _dask_client(
@@ -586,7 +601,7 @@ def run_batch(
         elif n_workers == 1:
             outcomes = _iter_inprocess(sc, str(base_dir), todo)
         else:
-            outcomes = _iter_processes(sc, str(base_dir), todo, n_workers)
+            outcomes = _start_pool(sc, str(base_dir), todo, n_workers, stack)
         writer = _Appender(out)
         stack.callback(writer.close)
         stack.callback(getattr(outcomes, "close", lambda: None))  # runs first (LIFO)
