@@ -30,17 +30,21 @@ def reference_cut(positions, p0, emitting, moving, root, obstacles, signal, p_li
     return sorted(int(u) for u in np.flatnonzero(moving & emitting) if u not in comp)
 
 
+@pytest.mark.parametrize("cluster", [False, True])
 @pytest.mark.parametrize("seed", range(6))
-def test_theorem1_monitor_matches_networkx(seed):
+def test_theorem1_monitor_matches_networkx(seed, cluster):
     rng = np.random.default_rng(seed)
     n = 60
     signal = SignalModel(SignalConfig())
     obstacles = ObstacleField([SphereSet(rng.uniform(0, 40, (8, 3)), rng.uniform(1, 4, 8))])
     positions = rng.uniform(0, 40, (n, 3))
+    if cluster:  # arrivals gathered around the root, as at the end of a run (contracted)
+        positions[1:25] = positions[0] + rng.normal(0, 0.4, (24, 3))
     p0 = np.full(n, 100.0)
     p0[rng.choice(n, 5, replace=False)] = 110.0
     emitting = rng.random(n) > 0.1
-    root = int(np.flatnonzero(emitting)[0])
+    emitting[0] = True
+    root = 0
     monitor = Theorem1Monitor(obstacles, signal, 79.45)
     for _step in range(5):  # movers change place; standing ones keep theirs
         moving = rng.random(n) < 0.3

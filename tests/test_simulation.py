@@ -151,3 +151,41 @@ def test_paper_scenario_seeds_0_to_19(seed):
     assert s["obstacle_penetrations"] == 0
     assert s["bfs_hops_match_networkx"] and s["bfs_invalid_parents"] == 0
     assert 20 < s["rendezvous_time_s"] < 600  # the paper's order: one run took 148 s
+
+
+def run_with_rebuild(seed: int, at_s: float, new_root: int | None):
+    """A stop flooded mid-run by one UUV: Algorithm 1 re-runs from where the fleet is."""
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, seed, base_dir=path.parent)
+    initiator = new_root if new_root is not None else 0
+
+    def trigger():
+        yield sim.env.timeout(at_s)
+        sim.agents[initiator].initiate_stop("test", root=new_root)
+
+    sim.env.process(trigger())
+    return sim, sim.run()
+
+
+def test_rebuild_mid_run_with_a_new_root_reaches_it():
+    sim, r = run_with_rebuild(seed=1, at_s=12.0, new_root=3)
+    s = r.summary
+    assert s["success"] and s["rebuilds"] == 1 and s["root"] == 3
+    built = [e for e in r.events if e.kind == "tree_built"]
+    assert [e.data["root"] for e in built] == [11, 3]
+    assert built[1].data["rebuilt"] and built[1].t > 12.0
+    assert built[1].data["bfs_hops_match_networkx"]
+    stops = [e for e in r.events if e.kind == "stop"]
+    assert len(stops) == 1 and stops[0].uuv == 3
+    assert all(a.epoch == 1 for a in sim.agents)
+    final = r.trajectory[-1]
+    assert np.linalg.norm(final - final[3], axis=1).max() < 1.0  # gathered at u3
+
+
+def test_rebuild_mid_run_keeps_the_root():
+    sim, r = run_with_rebuild(seed=2, at_s=8.0, new_root=None)
+    assert r.summary["success"] and r.summary["rebuilds"] == 1 and r.summary["root"] == 11
+    moving = r.status == int(UUVStatus.MOVING)
+    k_stop = int(np.searchsorted(r.times, 8.0))
+    # everyone halts for neighbour discovery right after the stop flood
+    assert not moving[k_stop + 1 : k_stop + 4].any()

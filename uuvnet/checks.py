@@ -110,10 +110,17 @@ def bfs_check(
 class Theorem1Monitor:
     """Theorem 1 per tick, incrementally: which moving UUVs are cut off from the root?
 
-    Links among standing UUVs do not change while they stand, so their connected
-    components are computed once per change of the standing set (or of any power); each
-    tick then only tests the links of the movers, and joins movers and components in a
-    small graph. Same answer as :func:`connected_to` on :func:`link_pairs` of everyone.
+    * Links among standing UUVs do not change while they stand, so their connected
+      components are computed once per change of the standing set (or of any power).
+      The UUVs gathered at the root are contracted first: every standing UUV inside the
+      root's obstacle-free ball and within link range is linked to the root, so the
+      dense cluster of arrivals costs no pair tests.
+    * Each tick, a mover linked to a standing target in the root's component is connected
+      (the argument of Theorem 1's proof); only when some mover is not are all the
+      movers' links tested, against the components and each other.
+
+    Exact: the same answer as :func:`connected_to` on :func:`link_pairs` of everyone
+    (``tests/test_checks.py`` compares them with networkx).
     """
 
     def __init__(
@@ -127,39 +134,83 @@ class Theorem1Monitor:
         self._labels = np.zeros(0, dtype=np.int64)
         self.recomputes = 0
 
-    def _standing_components(self, positions, p0, standing, tree) -> np.ndarray:
-        key = (standing.tobytes(), p0.tobytes())
-        if key != self._key:
-            n = len(positions)
-            pairs = link_pairs(
-                positions, p0, standing, self.obstacles, self.signal, self.p_link_db,
-                tree, self.blocked,
-            )  # fmt: skip
-            if pairs.size:
-                adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-                _, labels = connected_components(adj, directed=False)
-            else:
-                labels = np.arange(n)
-            self._labels = labels
-            self._key = key
-            self.recomputes += 1
-        return self._labels
+    def _range(self, p0_db: float) -> float:
+        return float(self.signal.range_for_power(self.p_link_db, p0_db))
+
+    def _linked(self, positions, p0, i, j) -> np.ndarray:
+        """Power both ways and line of sight, for index arrays i, j."""
+        if i.size == 0:
+            return np.zeros(0, dtype=bool)
+        d = np.linalg.norm(positions[i] - positions[j], axis=1)
+        ok = (self.signal.mean_power(d, p0[i]) >= self.p_link_db) & (
+            self.signal.mean_power(d, p0[j]) >= self.p_link_db
+        )
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            ok[idx] = ~self._blocked(positions, i[idx], j[idx])
+        return ok
+
+    def _standing_components(self, positions, p0, standing, root) -> np.ndarray:
+        key = (standing.tobytes(), p0.tobytes(), root)
+        if key == self._key:
+            return self._labels
+        n = len(positions)
+        labels = np.arange(n)
+        ids = np.flatnonzero(standing)
+        if standing[root] and ids.size > 1:
+            # the root's cluster: inside its free ball and within range, linked for sure
+            clearance = float(self.obstacles.signed_distance(positions[root][None])[0])
+            rho = min(max(clearance, 0.0), self._range(float(p0[ids].min())))
+            d_root = np.linalg.norm(positions[ids] - positions[root], axis=1)
+            core = ids[d_root <= rho]
+            rest = ids[d_root > rho]
+        else:
+            core, rest = ids[:0], ids
+        r = self._range(float(p0.max()))
+        pairs = [np.zeros((0, 2), dtype=np.int64)]
+        if rest.size > 1:
+            local = cKDTree(positions[rest]).query_pairs(r, output_type="ndarray")
+            if local.size:
+                cand = rest[local]
+                pairs.append(cand[self._linked(positions, p0, cand[:, 0], cand[:, 1])])
+        if core.size and rest.size:  # links from the rest to the root's cluster
+            lists = cKDTree(positions[core]).query_ball_point(positions[rest], r)
+            a = np.repeat(rest, [len(x) for x in lists])
+            b = core[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=len(a))]
+            if a.size:
+                ok = self._nearest_first(positions, p0, a, b, a)
+                pairs.append(np.stack([a[ok], np.full(int(ok.sum()), root)], axis=1))
+        edges = np.concatenate(pairs)
+        if core.size:
+            edges = np.concatenate([edges, np.stack([core, np.full(core.size, root)], axis=1)])
+        if edges.size:
+            adj = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+            _, labels = connected_components(adj, directed=False)
+        self._labels, self._key = labels, key
+        self.recomputes += 1
+        return labels
+
+    def _nearest_first(self, positions, p0, a, b, group) -> np.ndarray:
+        """Links a-b tested nearest first within each group, the others of a group only
+        while none of it is linked; returns the mask of linked pairs found."""
+        d = np.linalg.norm(positions[a] - positions[b], axis=1)
+        order = np.lexsort((d, group))
+        inv = np.empty_like(order)
+        inv[order] = np.arange(len(order))
+        a_s, b_s, g_s = a[order], b[order], group[order]
+        first = np.ones(len(g_s), dtype=bool)
+        first[1:] = g_s[1:] != g_s[:-1]
+        ok = np.zeros(len(g_s), dtype=bool)
+        ok[first] = self._linked(positions, p0, a_s[first], b_s[first])
+        more = ~first & ~np.isin(g_s, g_s[ok])
+        if more.any():
+            ok[more] = self._linked(positions, p0, a_s[more], b_s[more])
+        return ok[inv]
 
     def _blocked(self, positions, i, j):
         if self.blocked is None:
             return self.obstacles.segment_blocked(positions[i], positions[j])
         return self.blocked(i, j)
-
-    def _all_linked_to_targets(self, positions, p0, standing, labels, root, movers, tgt):
-        if (tgt < 0).any() or not standing[tgt].all() or not standing[root]:
-            return False
-        if (labels[tgt] != labels[root]).any():
-            return False
-        d = np.linalg.norm(positions[movers] - positions[tgt], axis=1)
-        ok = (self.signal.mean_power(d, p0[movers]) >= self.p_link_db) & (
-            self.signal.mean_power(d, p0[tgt]) >= self.p_link_db
-        )
-        return bool(ok.all()) and not self._blocked(positions, movers, tgt).any()
 
     def disconnected(
         self,
@@ -174,58 +225,48 @@ class Theorem1Monitor:
         """Ids of moving UUVs not connected to ``root`` in the true neighbour graph.
 
         ``targets`` (each mover's current path node, -1 for none) enables the fast path
-        of Theorem 1's own proof: a mover linked to a standing target in the root's
-        component is connected; only when some mover is not is the full test made.
+        of Theorem 1's proof: a mover linked to a standing target in the root's component
+        is connected.
         """
         movers = np.flatnonzero(moving & emitting)
         if movers.size == 0:
             return movers
         standing = emitting & ~moving
-        labels = self._standing_components(positions, p0, standing, tree)
+        labels = self._standing_components(positions, p0, standing, root)
         n = len(positions)
-        if targets is not None and self._all_linked_to_targets(
-            positions, p0, standing, labels, root, movers, targets[movers]
-        ):
-            return movers[:0]
-        r = float(self.signal.range_for_power(self.p_link_db, float(p0.max())))
+        root_node = int(labels[root]) if standing[root] else n + root
+        via_target = np.zeros(n, dtype=bool)  # movers connected through their target
+        if targets is not None:
+            tgt = targets[movers]
+            cand = (tgt >= 0) & standing[np.maximum(tgt, 0)]
+            cand &= labels[np.maximum(tgt, 0)] == root_node
+            if cand.any():
+                m = movers[cand]
+                via_target[m[self._linked(positions, p0, m, targets[m])]] = True
+        todo = movers[~via_target[movers]]
+        if todo.size == 0:
+            return todo
+        # some mover is not linked to its target: test every mover's links (a connected
+        # mover can still bridge another component to the root's)
+        r = self._range(float(p0.max()))
         lists = tree.query_ball_point(positions[movers], r)
         m_idx = np.repeat(movers, [len(x) for x in lists])
         other = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=len(m_idx))
         keep = (other != m_idx) & emitting[other]
         m_idx, other = m_idx[keep], other[keep]
-        if m_idx.size:
-            d = np.linalg.norm(positions[m_idx] - positions[other], axis=1)
-            ok = (self.signal.mean_power(d, p0[m_idx]) >= self.p_link_db) & (
-                self.signal.mean_power(d, p0[other]) >= self.p_link_db
-            )
-            m_idx, other = m_idx[ok], other[ok]
-        # a mover needs one clear link per neighbouring component: test the nearest
-        # candidate of each (mover, component) first, the others only where it is blocked
+        # nodes: a standing UUV is its component, a mover is n + its id
         a_node = n + m_idx
         b_node = np.where(moving[other], n + other, labels[other])
-        group = a_node * (2 * n) + b_node
-        d = np.linalg.norm(positions[m_idx] - positions[other], axis=1)
-        order = np.lexsort((d, group))
-        m_idx, other, group = m_idx[order], other[order], group[order]
-        a_node, b_node = a_node[order], b_node[order]
-        first = np.ones(len(group), dtype=bool)
-        first[1:] = group[1:] != group[:-1]
-        clear = np.zeros(len(group), dtype=bool)
-        if first.any():
-            clear[first] = ~self._blocked(positions, m_idx[first], other[first])
-        linked_groups = group[clear]
-        rest = ~first & ~np.isin(group, linked_groups)
-        if rest.any():
-            clear[rest] = ~self._blocked(positions, m_idx[rest], other[rest])
-        span = 2 * n
-        edges = np.unique(a_node[clear] * span + b_node[clear])
+        ok = self._nearest_first(positions, p0, m_idx, other, a_node * (2 * n) + b_node)
         adjacency: dict[int, set[int]] = {}
-        for na, nb in zip((edges // span).tolist(), (edges % span).tolist(), strict=True):
+        known = np.flatnonzero(via_target)
+        pairs_a = np.concatenate([a_node[ok], n + known])
+        pairs_b = np.concatenate([b_node[ok], np.full(known.size, root_node)])
+        for na, nb in zip(pairs_a.tolist(), pairs_b.tolist(), strict=True):
             adjacency.setdefault(na, set()).add(nb)
             adjacency.setdefault(nb, set()).add(na)
-        start = n + root if moving[root] else int(labels[root])
-        seen = {start}
-        frontier = [start]
+        seen = {root_node}
+        frontier = [root_node]
         while frontier:
             nxt = []
             for u in frontier:
@@ -234,4 +275,4 @@ class Theorem1Monitor:
                         seen.add(v)
                         nxt.append(v)
             frontier = nxt
-        return np.array([u for u in movers.tolist() if n + u not in seen], dtype=np.int64)
+        return np.array([u for u in todo.tolist() if n + u not in seen], dtype=np.int64)
