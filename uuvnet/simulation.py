@@ -164,9 +164,19 @@ class Simulation:
         elif kind == "rendezvous":
             self.rendezvous_t = t
             if not self.done.triggered:
-                grace = self.env.timeout(self.scenario.motion.dt_s)
-                grace.callbacks.append(lambda _e: self.done.succeed())
+                self.env.process(self._wind_down())
         self._emit(Event(t, kind, uuv, data))
+
+    def _wind_down(self):
+        """After the root's rendezvous, let the movers hear their last confirmation (on a
+        lossy channel a reply may need a retry), at most a few encounter timeouts."""
+        m = self.scenario.motion
+        deadline = self.env.now + m.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
+        while True:
+            yield self.env.timeout(m.dt_s)
+            if self.must_arrive <= set(self.arrival) or self.env.now >= deadline:
+                break
+        self.done.succeed()
 
     def _snapshot_tree(self, epoch: int, root: int) -> dict:
         """Read the tree the agents built (instrumentation, not protocol)."""
