@@ -21,9 +21,8 @@ from uuvnet.channel import (
     sound_speed,
 )
 from uuvnet.config import ChannelConfig
-from uuvnet.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
+from uuvnet.messages import MESSAGE_KINDS, HopCount, Mailbox, Message, Ping, Start
 from uuvnet.observe import Observer
-from uuvnet.ports import Mailbox
 
 
 class FakeMedium:

@@ -28,6 +28,7 @@ from uuvnet.messages import (
     EncounterReply,
     EncounterRequest,
     HopCount,
+    Mailbox,
     Message,
     ParentAck,
     Ping,
@@ -36,7 +37,7 @@ from uuvnet.messages import (
     Stop,
     SubtreeReport,
 )
-from uuvnet.ports import Body, Mailbox, Telemetry
+from uuvnet.ports import Body, Telemetry
 
 INF = math.inf
 

@@ -33,9 +33,8 @@ import numpy as np
 import simpy
 
 from uuvnet.config import ChannelConfig
-from uuvnet.messages import MESSAGE_KINDS, Message
+from uuvnet.messages import MESSAGE_KINDS, Mailbox, Message
 from uuvnet.observe import Observer
-from uuvnet.ports import Mailbox
 
 __all__ = [
     "COUNTERS",
