@@ -615,6 +615,14 @@ def _argv(args: argparse.Namespace) -> list[str]:
         out.append(f"--only {args.only}")
     if args.t_max is not None:
         out.append(f"--t-max {args.t_max:g}")
+    if args.timeout != 900.0:
+        out.append(f"--timeout {args.timeout:g}")
+    if args.window != 120.0:
+        out.append(f"--window {args.window:g}")
+    if args.batch_runs is not None:
+        out.append(f"--batch-runs {args.batch_runs}")
+    if args.workers != 2:
+        out.append(f"--workers {args.workers}")
     return out
 
 
