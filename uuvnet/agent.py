@@ -61,6 +61,12 @@ class AgentParams:
     max_retries: int
     backtrack_memory: int
     unreliable_channel: bool = False  # loss or collisions possible: repeat reports
+    detect_faults: bool = False  # pings, missing encounter replies, lost signal (4.3)
+    approach: str = "discard"  # or "waypoint" (4.3.2)
+    ping_interval_s: float = 2.0
+    missed_acks: int = 2
+    lost_signal_s: float = 3.0
+    dt_s: float = 0.3
 
     @classmethod
     def from_scenario(
@@ -71,7 +77,7 @@ class AgentParams:
         p_e_db: float,
         sensor_offsets: np.ndarray,
     ) -> AgentParams:
-        m, c = scenario.motion, scenario.channel
+        m, c, f = scenario.motion, scenario.channel, scenario.faults
         return cls(
             uuv_id=uuv_id,
             fleet=tuple(range(scenario.fleet.n_uuvs)),
@@ -88,6 +94,12 @@ class AgentParams:
             max_retries=c.max_retries,
             backtrack_memory=m.backtrack_memory,
             unreliable_channel=c.loss_probability > 0 or c.collisions or c.half_duplex,
+            detect_faults=(bool(f.schedule) if f.detection is None else bool(f.detection)),
+            approach=f.approach,
+            ping_interval_s=f.ping_interval_s,
+            missed_acks=f.missed_acks,
+            lost_signal_s=f.lost_signal_s,
+            dt_s=m.dt_s,
         )
 
 
@@ -123,6 +135,7 @@ class UUVAgent:
         self.gradient = GradientEstimator(params.sensor_offsets, params.beta, params.s_max_m_s)
         self.bfs_broadcasts = 0
         self.encounter_retries = 0
+        self._last_request_unanswered = False
         self.probe_rounds = 0
         self.alive = True
         self._reset_tree()
@@ -152,6 +165,8 @@ class UUVAgent:
         self._encounter_reply: simpy.Event | None = None
         self.target: int | None = None
         self.arrived = False
+        self._ping_missed: dict[int, int] = {}
+        self._ping_seq = 0
 
     @property
     def is_root(self) -> bool:
@@ -189,7 +204,7 @@ class UUVAgent:
             EncounterRequest: self._on_encounter_request,
             EncounterReply: self._on_encounter_reply,
             Ping: self._on_ping,
-            PingAck: lambda msg: None,
+            PingAck: self._on_ping_ack,
         }
         while True:
             msg = yield self.modem.inbox.get()
@@ -204,8 +219,10 @@ class UUVAgent:
         """Pilot process: discovery, tree, wait for descendants, visit the path."""
         while True:
             try:
+                epoch = self.epoch
                 yield from self._one_epoch()
-                yield self.env.event()  # done: stand still until a rebuild interrupts
+                if self.epoch == epoch:
+                    yield self.env.event()  # done: stand still until a rebuild interrupts
             except simpy.Interrupt:
                 self.body.halt()
                 if not self.alive:
@@ -214,13 +231,18 @@ class UUVAgent:
     def _one_epoch(self):
         yield from self._discover()
         yield self.started
+        if self.params.detect_faults:
+            self.env.process(self._ping_children(self.epoch))
         if not self.wait_list <= self.encountered:
             yield self._released
         if self.is_root:
             self.telemetry.emit("rendezvous", self.id, epoch=self.epoch)
             return
+        epoch = self.epoch
         for target in self.path:
             yield from self._visit(target)
+            if self.epoch != epoch:
+                return  # I flooded a stop myself: start over
         self.arrived = True
         self.body.target = None
         self.telemetry.emit("arrived", self.id, root=self.root)
@@ -329,7 +351,20 @@ class UUVAgent:
             return
         self.children.add(msg.sender)
         self.reports[msg.sender] = msg.descendants
+        if not msg.waypoints <= self.waypoints:  # a static faulty descendant (4.3.2)
+            self._add_waypoints(msg.waypoints)
         self._check_complete()
+
+    def _add_waypoints(self, waypoints: frozenset[int]) -> None:
+        """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
+        that no one above waits for a UUV that cannot move (4.3.2)."""
+        self.waypoints = self.waypoints | waypoints
+        if self.parent is not None and self.started.triggered:
+            self._send(
+                SubtreeReport, to=self.parent, descendants=self.descendants,
+                waypoints=self.waypoints,
+            )  # fmt: skip
+        self._maybe_release()
 
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
@@ -415,6 +450,8 @@ class UUVAgent:
         moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=max(p.backtrack_memory, 1))
         wanted = (target,)
         step = self.gradient.step
+        heard = False  # heard on this visit
+        unanswered = 0  # encounter requests in a row with no reply
         while True:
             yield self.body.sense(wanted)
             readings = self.body.latest.get(target)
@@ -423,17 +460,37 @@ class UUVAgent:
                     (dx, dy, dz), s = moves.pop()
                     self.body.command((-dx, -dy, -dz), s)
                     continue
+                self.body.halt()
+                if heard and p.detect_faults:
+                    # back where it was last heard: silent for lost_signal_s means dead
+                    readings = yield from self._listen(target, p.lost_signal_s)
+                    if readings is None:
+                        self._fault_detected(target, "lost_signal", beacon=False)
+                        return
                 else:
                     readings = yield from self._probe_search(target)
                     if readings is None:
+                        if p.detect_faults and self.probe_rounds >= 2:
+                            self._fault_detected(target, "lost_signal", beacon=False)
+                            return
                         continue
+            heard = True
             p_e = self.p_e_for(target)
             direction, s, p_mean = step(readings, p_e)  # eqs 6, 10-17
+            if p_mean > p_e and target in self.waypoints:
+                self.body.halt()  # a static faulty UUV: reached as a waypoint (4.3.2)
+                self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
+                return
             if p_mean > p_e:
                 self.body.halt()
                 confirmed = yield from self._request_encounter(target)
                 if confirmed:
                     self.telemetry.emit("encounter", self.id, target=target)
+                    return
+                unanswered = unanswered + 1 if self._last_request_unanswered else 0
+                if p.detect_faults and unanswered >= p.missed_acks:
+                    # its beacon is on but it does not answer: a static faulty UUV
+                    self._fault_detected(target, "no_encounter_reply", beacon=True)
                     return
                 continue
             self.body.command(direction, s)
@@ -467,10 +524,59 @@ class UUVAgent:
         timeout = self.env.timeout(self.params.encounter_timeout_s)
         yield reply | timeout
         self._encounter_reply = None
+        self._last_request_unanswered = not reply.triggered
         if reply.triggered:
             return bool(reply.value)
         self.encounter_retries += 1
         return False
+
+    def _listen(self, target: int, seconds: float):
+        """Stand still and sense ``target`` for ``seconds``; its readings or None."""
+        for _ in range(max(1, round(seconds / self.params.dt_s))):
+            yield self.body.sense((target,))
+            readings = self.body.latest.get(target)
+            if readings is not None:
+                return readings
+        return None
+
+    # ------------------------------------------------------------ fault detection
+    def _ping_children(self, epoch: int):
+        """Ping the children I still wait for; ``missed_acks`` pings in a row without an
+        acknowledgement mean the child is faulty (section 4.3.1, SPEC 8)."""
+        p = self.params
+        while self.epoch == epoch and self.alive and not self._released.triggered:
+            waiting = sorted((self.children & self.wait_list) - self.encountered)
+            for c in waiting:
+                missed = self._ping_missed.get(c, -1) + 1  # -1: nothing outstanding yet
+                self._ping_missed[c] = missed
+                if missed >= p.missed_acks:
+                    yield self.body.sense((c,))  # is its beacon still on?
+                    if self.epoch != epoch:
+                        return
+                    beacon = c in self.body.latest
+                    self._fault_detected(c, "missed_ping_acks", beacon=beacon)
+                    if self.epoch != epoch:
+                        return
+                    continue
+                self._ping_seq += 1
+                self._send(Ping, to=c, seq=self._ping_seq)
+            yield self.env.timeout(p.ping_interval_s)
+
+    def _on_ping_ack(self, msg: PingAck) -> None:
+        if msg.to == self.id:
+            self._ping_missed[msg.sender] = -1
+
+    def _fault_detected(self, faulty: int, how: str, beacon: bool) -> None:
+        """Local detection (4.3): use a static faulty UUV as a waypoint (4.3.2), or
+        discard it and rebuild the tree without it (4.3.1)."""
+        if faulty in self.faulty or faulty in self.waypoints:
+            return
+        self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
+        if self.params.approach == "waypoint" and beacon and faulty != self.root:
+            self._add_waypoints(frozenset({faulty}))
+            return
+        new_root = self.id if faulty == self.root else None
+        self.initiate_stop(f"{how} of u{faulty}", faulty=frozenset({faulty}), root=new_root)
 
     def _on_encounter_request(self, msg: EncounterRequest) -> None:
         if msg.to == self.id:  # measure the mover at the next tick, then answer
@@ -515,8 +621,33 @@ class UUVAgent:
         self._adopt(stop)
 
     def _on_stop(self, msg: Stop) -> None:
-        if msg.epoch > self.epoch:
-            self._adopt(msg)
+        """Adopt a newer stop; merge one that knows something I do not (two UUVs may flood
+        stops at once): union of faulty UUVs and waypoints, the higher power, the lowest
+        proposed healthy root, under a new epoch. Merging only grows, so it converges."""
+        faulty = self.faulty | msg.faulty
+        waypoints = self.waypoints | msg.waypoints
+        power = max(self.p0_db, msg.power_db)
+        roots = [r for r in (self.root, msg.root) if r not in faulty]
+        root = min(roots) if roots else min(msg.root, self.root)
+        merged = (faulty, waypoints, power, root)
+        if merged == (msg.faulty, msg.waypoints, msg.power_db, msg.root):
+            if msg.epoch > self.epoch:
+                self._adopt(msg)  # newer, and nothing of mine is missing from it
+            return
+        mine = (self.faulty, self.waypoints, self.p0_db, self.root)
+        if merged == mine and msg.epoch <= self.epoch:
+            return  # old news: its sender will get mine from my own flood
+        stop = Stop(
+            sender=self.id,
+            epoch=max(self.epoch, msg.epoch) + 1,
+            p0_db=self.p0_db,
+            root=root,
+            faulty=faulty,
+            waypoints=waypoints,
+            power_db=power,
+            reason=msg.reason,
+        )
+        self._adopt(stop)
 
     def _adopt(self, stop: Stop) -> None:
         """Join the new epoch: forward the stop, halt, and restart Algorithm 1."""

@@ -286,6 +286,8 @@ def _summary_table(summary: dict[str, Any]) -> Table:
         ("success", "yes" if summary["success"] else "NO"),
         ("rendezvous time", "-" if rdv is None else f"{rdv:.1f} s"),
         ("UUVs (healthy)", f"{summary['n_uuvs']} ({summary['n_healthy']})"),
+        ("healthy connected to the root / arrived",
+         f"{summary['n_connected']} / {summary['n_arrived']}"),
         ("root", str(summary["root"])),
         ("tree depth", str(summary["tree_depth"])),
         ("rebuilds / power raises", f"{summary['rebuilds']} / {summary['power_raises']}"),

@@ -162,6 +162,9 @@ class FaultsConfig(Section):
 
     schedule: list[FaultEvent] = []
     approach: Literal["discard", "waypoint"] = "discard"
+    detection: bool | None = Field(
+        None, description="fault detection protocol (pings...); default: on iff a schedule"
+    )
     ping_interval_s: PositiveFloat = 2.0
     missed_acks: int = Field(2, ge=1, le=100)
     lost_signal_s: PositiveFloat = 3.0

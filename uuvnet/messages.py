@@ -74,9 +74,10 @@ class SubtreeReport(Message):
 
     kind: ClassVar[str] = "subtree_report"
     descendants: frozenset[int] = field(default_factory=frozenset)
+    waypoints: frozenset[int] = field(default_factory=frozenset)  # static faulty, 4.3.2
 
     def payload_bits(self) -> int:
-        return ID_BITS * (1 + len(self.descendants))
+        return ID_BITS * (1 + len(self.descendants) + len(self.waypoints))
 
 
 @dataclass(frozen=True, slots=True)

@@ -174,7 +174,7 @@ class Simulation:
         deadline = self.env.now + m.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
         while True:
             yield self.env.timeout(m.dt_s)
-            if self.must_arrive <= set(self.arrival) or self.env.now >= deadline:
+            if self.must_arrive - set(self.faulty) <= set(self.arrival) or self.env.now >= deadline:
                 break
         self.done.succeed()
 
@@ -306,12 +306,17 @@ class Simulation:
         stats = self.channel.stats()
         healthy = [u for u in range(self.n) if u not in self.faulty]
         enc = np.asarray(self.encounter_distances)
-        arrived_all = all(u in self.arrival for u in self.must_arrive)
+        arrived_all = all(u in self.arrival for u in self.must_arrive if u not in self.faulty)
         summary = {
             "success": self.rendezvous_t is not None and arrived_all,
             "rendezvous_time_s": self.rendezvous_t,
             "n_uuvs": self.n,
             "n_healthy": len(healthy),
+            # healthy UUVs connected to the root in truth when the last tree was built
+            # (the root included), and how many of them reached it
+            "n_connected": 1 + len(self.must_arrive - set(self.faulty)),
+            "n_arrived": 1
+            + sum(1 for u in self.must_arrive - set(self.faulty) if u in self.arrival),
             "root": self.root,
             "arrival_time_s": {u: self.arrival.get(u) for u in range(self.n)},
             "path_length_m": {u: round(float(w.path_length[u]), 3) for u in range(self.n)},
