@@ -98,3 +98,38 @@ def test_broken_uuvs_are_red_in_the_status_after_their_fault():
     k = int(np.searchsorted(r.times, 2.0 + 1e-9))
     beacon = int(UUVStatus.BEACON)
     assert (r.status[k:, BROKEN] == beacon).all() and (r.status[: k - 1, BROKEN] != beacon).all()
+
+
+def test_discard_with_a_split_fleet_raises_power_until_every_healthy_uuv_arrives():
+    """paper-discard: 25 of 50 dead at t = 20 s usually split the fleet (SPEC 9); the
+    UUVs left out of the rebuilt tree raise their power and everyone rebuilds."""
+    r = uuvnet.run("paper-discard", seed=0, record_trajectory=False)
+    s = r.summary
+    assert s["success"] and s["n_healthy"] == 25
+    assert s["n_connected"] == s["n_arrived"] == 25  # the root and all 24 others
+    assert s["power_raises"] >= 1 and s["final_p0_db"] > 100.0
+    assert s["final_p0_db"] <= 120.0  # power_max_db
+    raised = [e for e in r.events if e.kind == "power_raised"]
+    stops = [e for e in r.events if e.kind == "stop"]
+    assert raised and all(any(st.uuv == e.uuv and st.t == e.t for st in stops) for e in raised)
+    # the last tree spans every healthy UUV and none of the dead
+    last = r.tree_edges[-1]
+    members = {u for edge in last["edges"] for u in edge}
+    dead = {int(u) for u in s["faulty"]}
+    assert not members & dead and len(members) == 25
+
+
+def test_paper_waypoint_seed_0_reaches_rendezvous_through_the_static_beacons():
+    r = uuvnet.run("paper-waypoint", seed=0, record_trajectory=False)
+    s = r.summary
+    assert s["success"] and s["rebuilds"] == 0 and s["n_arrived"] == 25
+    beacons = {int(u) for u, kind in s["faulty"].items() if kind == "static_beacon"}
+    assert len(beacons) == 25
+    # the local tests (pings, missing encounter replies) never accuse a healthy UUV; the
+    # patience rule may (docs/protocol.md), but here that did not stop the rendezvous
+    direct = {
+        e.data["faulty"]
+        for e in r.events
+        if e.kind == "fault_detected" and e.data["how"] != "patience"
+    }
+    assert direct and direct <= beacons

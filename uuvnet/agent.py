@@ -66,6 +66,10 @@ class AgentParams:
     ping_interval_s: float = 2.0
     missed_acks: int = 2
     lost_signal_s: float = 3.0
+    waypoint_patience_s: float = 60.0
+    bfs_timeout_s: float = 10.0
+    power_step_db: float = 10.0
+    power_max_db: float = 120.0
     dt_s: float = 0.3
 
     @classmethod
@@ -99,6 +103,10 @@ class AgentParams:
             ping_interval_s=f.ping_interval_s,
             missed_acks=f.missed_acks,
             lost_signal_s=f.lost_signal_s,
+            waypoint_patience_s=f.waypoint_patience_s,
+            bfs_timeout_s=f.bfs_timeout_s,
+            power_step_db=f.power_step_db,
+            power_max_db=f.power_max_db,
             dt_s=m.dt_s,
         )
 
@@ -167,6 +175,7 @@ class UUVAgent:
         self.arrived = False
         self._ping_missed: dict[int, int] = {}
         self._ping_seq = 0
+        self.met_waypoints: frozenset[int] = frozenset()  # static faulty UUVs I passed
 
     @property
     def is_root(self) -> bool:
@@ -230,6 +239,10 @@ class UUVAgent:
 
     def _one_epoch(self):
         yield from self._discover()
+        if self.params.detect_faults and not self.is_root:
+            timer = self.env.timeout(self.params.bfs_timeout_s)
+            epoch = self.epoch
+            timer.callbacks.append(lambda _ev: self._check_isolated(epoch))
         yield self.started
         if self.params.detect_faults:
             self.env.process(self._ping_children(self.epoch))
@@ -245,7 +258,7 @@ class UUVAgent:
                 return  # I flooded a stop myself: start over
         self.arrived = True
         self.body.target = None
-        self.telemetry.emit("arrived", self.id, root=self.root)
+        self.telemetry.emit("arrived", self.id, root=self.root, epoch=self.epoch)
 
     # ------------------------------------------------------------ Algorithm 1
     def _discover(self):
@@ -358,7 +371,10 @@ class UUVAgent:
     def _add_waypoints(self, waypoints: frozenset[int]) -> None:
         """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
         that no one above waits for a UUV that cannot move (4.3.2)."""
+        new_children = (waypoints - self.waypoints) & self.children
         self.waypoints = self.waypoints | waypoints
+        for child in sorted(new_children):
+            self._watch_waypoint_subtree(child, self.epoch)
         if self.parent is not None and self.started.triggered:
             self._send(
                 SubtreeReport, to=self.parent, descendants=self.descendants,
@@ -479,6 +495,7 @@ class UUVAgent:
             direction, s, p_mean = step(readings, p_e)  # eqs 6, 10-17
             if p_mean > p_e and target in self.waypoints:
                 self.body.halt()  # a static faulty UUV: reached as a waypoint (4.3.2)
+                self.met_waypoints = self.met_waypoints | {target}
                 self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
                 return
             if p_mean > p_e:
@@ -520,7 +537,7 @@ class UUVAgent:
     def _request_encounter(self, target: int):
         """Ask the target to confirm the encounter (both sides above P_e)."""
         self._encounter_reply = reply = self.env.event()
-        self._send(EncounterRequest, to=target)
+        self._send(EncounterRequest, to=target, waypoints=self.met_waypoints)
         timeout = self.env.timeout(self.params.encounter_timeout_s)
         yield reply | timeout
         self._encounter_reply = None
@@ -541,11 +558,18 @@ class UUVAgent:
 
     # ------------------------------------------------------------ fault detection
     def _ping_children(self, epoch: int):
-        """Ping the children I still wait for; ``missed_acks`` pings in a row without an
-        acknowledgement mean the child is faulty (section 4.3.1, SPEC 8)."""
+        """Ping the descendants I still wait for (children, and others I can hear);
+        ``missed_acks`` pings in a row without an acknowledgement mean faulty (4.3.1)."""
         p = self.params
         while self.epoch == epoch and self.alive and not self._released.triggered:
-            waiting = sorted((self.children & self.wait_list) - self.encountered)
+            # my children, and any descendant I still wait for whose beacon I hear (one
+            # that broke after it passed a UUV below me sits where it broke)
+            yield self.body.sense(None)
+            if self.epoch != epoch:
+                return
+            heard = self.body.latest.keys()
+            pending = self.wait_list - self.encountered
+            waiting = sorted((pending & self.children) | (pending & heard))
             for c in waiting:
                 missed = self._ping_missed.get(c, -1) + 1  # -1: nothing outstanding yet
                 self._ping_missed[c] = missed
@@ -566,6 +590,46 @@ class UUVAgent:
         if msg.to == self.id:
             self._ping_missed[msg.sender] = -1
 
+    def _watch_waypoint_subtree(self, child: int, epoch: int):
+        """Decision (the paper is silent): the healthy UUVs below a static faulty child
+        come through it, but a faulty UUV below it whose own parent is faulty is detected
+        by no one. Wait for the child's subtree while its members keep arriving; after
+        ``waypoint_patience_s`` without an arrival from it, stop waiting for the rest."""
+        members = set(self.reports.get(child, frozenset()))
+        patience = self.params.waypoint_patience_s
+
+        def watch():
+            seen = len(members & self.encountered)
+            while self.epoch == epoch and not self._released.triggered:
+                yield self.env.timeout(patience)
+                now = len(members & self.encountered)
+                if self.epoch != epoch or self._released.triggered:
+                    return
+                if now == seen:  # no one from that subtree for patience seconds
+                    missing = frozenset(members - self.encountered - self.waypoints)
+                    if missing:
+                        self.telemetry.emit(
+                            "fault_detected", self.id, faulty=sorted(missing), how="patience"
+                        )
+                        self._add_waypoints(missing)
+                    return
+                seen = now
+
+        self.env.process(watch())
+
+    def _check_isolated(self, epoch: int) -> None:
+        """No hop count within ``bfs_timeout_s`` of discovery: I am not in the tree. Raise
+        my power one step and flood a stop at that power, so the whole fleet rebuilds
+        with a longer range (section 4.3; the merge keeps the highest power)."""
+        if epoch != self.epoch or self.hops < INF or not self.alive:
+            return
+        p = self.params
+        power = min(self.p0_db + p.power_step_db, p.power_max_db)
+        if power <= self.p0_db:
+            return  # already at the maximum: stay where I am
+        self.telemetry.emit("power_raised", self.id, p0_db=power, epoch=self.epoch + 1)
+        self.initiate_stop("not in the tree", power_db=power)
+
     def _fault_detected(self, faulty: int, how: str, beacon: bool) -> None:
         """Local detection (4.3): use a static faulty UUV as a waypoint (4.3.2), or
         discard it and rebuild the tree without it (4.3.1)."""
@@ -573,6 +637,7 @@ class UUVAgent:
             return
         self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
         if self.params.approach == "waypoint" and beacon and faulty != self.root:
+            self.met_waypoints = self.met_waypoints | {faulty}
             self._add_waypoints(frozenset({faulty}))
             return
         new_root = self.id if faulty == self.root else None
@@ -581,6 +646,9 @@ class UUVAgent:
     def _on_encounter_request(self, msg: EncounterRequest) -> None:
         if msg.to == self.id:  # measure the mover at the next tick, then answer
             mover = msg.sender
+            news = msg.waypoints - self.waypoints - {self.id}
+            if news and self.params.detect_faults:
+                self._add_waypoints(frozenset(news))
             self.body.sense((mover,)).callbacks.append(lambda _ev: self._confirm_encounter(mover))
 
     def _confirm_encounter(self, mover: int) -> None:

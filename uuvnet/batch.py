@@ -309,7 +309,8 @@ class BatchSummary:
             rps = self.runs_per_s
             rows.append(("runs per second", "-" if rps is None else f"{rps:.3g}"))
             where = self.scheduler or "local processes"
-            rows.append(("executed on", f"{where}, {self.workers} workers"))
+            plural = "" if self.workers == 1 else "s"
+            rows.append(("executed on", f"{where}, {self.workers} worker{plural}"))
         if self.n_unreadable_lines:
             rows.append(("unreadable lines", str(self.n_unreadable_lines)))
         for k, v in rows:

@@ -168,6 +168,10 @@ class FaultsConfig(Section):
     ping_interval_s: PositiveFloat = 2.0
     missed_acks: int = Field(2, ge=1, le=100)
     lost_signal_s: PositiveFloat = 3.0
+    waypoint_patience_s: PositiveFloat = Field(
+        60.0,
+        description="wait this long after the last arrival from a static faulty child's subtree",
+    )
     power_step_db: PositiveFloat = 10.0
     power_max_db: float = Field(120.0, ge=0, le=300)
     bfs_timeout_s: PositiveFloat = 10.0

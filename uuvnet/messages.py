@@ -109,9 +109,17 @@ class Stop(Message):
 
 @dataclass(frozen=True, slots=True)
 class EncounterRequest(Message):
-    """Mover to target: "I measure you above P_e"; the target checks the reverse."""
+    """Mover to target: "I measure you above P_e"; the target checks the reverse.
+
+    ``waypoints`` are the static faulty UUVs the mover has met on its way (4.3.2), so the
+    ancestors it meets stop waiting for them.
+    """
 
     kind: ClassVar[str] = "encounter"
+    waypoints: frozenset[int] = field(default_factory=frozenset)
+
+    def payload_bits(self) -> int:
+        return ID_BITS * len(self.waypoints)
 
 
 @dataclass(frozen=True, slots=True)

@@ -105,6 +105,9 @@ class Simulation:
         self.faulty: dict[int, str] = {}
         self.rendezvous_t: float | None = None
         self.must_arrive: set[int] = set()  # healthy UUVs connected to the root (truth)
+        self.arrival_epoch: dict[int, int] = {}
+        self._winding_down = False
+        self.tree_epoch = 0
         self.done = self.env.event()
         self.times: list[float] = []
         self.traj: list[np.ndarray] = []
@@ -161,20 +164,33 @@ class Simulation:
             data = {**data, "distance_m": round(d, 3)}
         elif kind == "arrived":
             self.arrival[uuv] = t
+            self.arrival_epoch[uuv] = data["epoch"]
         elif kind == "rendezvous":
             self.rendezvous_t = t
-            if not self.done.triggered:
+            if not self._winding_down:
+                self._winding_down = True
                 self.env.process(self._wind_down())
         self._emit(Event(t, kind, uuv, data))
 
+    def _all_arrived(self) -> bool:
+        """Every healthy UUV that must reach the root did, in the current tree's epoch."""
+        return all(
+            self.arrival_epoch.get(u) == self.tree_epoch
+            for u in self.must_arrive
+            if u not in self.faulty
+        )
+
     def _wind_down(self):
         """After the root's rendezvous, let the movers hear their last confirmation (on a
-        lossy channel a reply may need a retry), at most a few encounter timeouts."""
+        lossy channel a reply may need a retry, at most a few encounter timeouts). With
+        fault handling on, UUVs left out of the tree may still raise their power and
+        rebuild: then the run goes on until they too have arrived (or ``t_max``)."""
         m = self.scenario.motion
         deadline = self.env.now + m.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
+        patient = self.agents[0].params.detect_faults
         while True:
             yield self.env.timeout(m.dt_s)
-            if self.must_arrive - set(self.faulty) <= set(self.arrival) or self.env.now >= deadline:
+            if self._all_arrived() or (self.env.now >= deadline and not patient):
                 break
         self.done.succeed()
 
@@ -189,11 +205,16 @@ class Simulation:
         check = bfs_check(graph, root, hops, {a.id: a.parent for a in agents if a.id in members})
         depth = int(max(hops.values())) if hops else 0
         w = self.world
+        # with power raising on, "connected" means connected at the maximum power
+        p0 = w.p0
+        if self.agents[0].params.detect_faults:
+            p0 = np.maximum(w.p0, self.scenario.faults.power_max_db)
         pairs = link_pairs(
-            w.positions, w.p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
+            w.positions, p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
         )
         linked = connected_to(root, self.n, pairs)
         self.must_arrive = {u for u in np.flatnonzero(linked & w.healthy).tolist() if u != root}
+        self.tree_epoch = epoch
         tree = {"epoch": epoch, "root": root, "edges": edges, "depth": depth, **check}
         self.trees.append(tree)
         if not self.bfs:
@@ -306,7 +327,11 @@ class Simulation:
         stats = self.channel.stats()
         healthy = [u for u in range(self.n) if u not in self.faulty]
         enc = np.asarray(self.encounter_distances)
-        arrived_all = all(u in self.arrival for u in self.must_arrive if u not in self.faulty)
+        arrived_all = self._all_arrived()
+        if self.rendezvous_t is not None and arrived_all:
+            # the last encounter: a UUV the root stopped waiting for may arrive later
+            last = [self.arrival[u] for u in self.must_arrive if u in self.arrival]
+            self.rendezvous_t = max([self.rendezvous_t, *last])
         summary = {
             "success": self.rendezvous_t is not None and arrived_all,
             "rendezvous_time_s": self.rendezvous_t,
@@ -316,14 +341,22 @@ class Simulation:
             # (the root included), and how many of them reached it
             "n_connected": 1 + len(self.must_arrive - set(self.faulty)),
             "n_arrived": 1
-            + sum(1 for u in self.must_arrive - set(self.faulty) if u in self.arrival),
+            + sum(
+                1
+                for u in self.must_arrive - set(self.faulty)
+                if self.arrival_epoch.get(u) == self.tree_epoch
+            ),
             "root": self.root,
             "arrival_time_s": {u: self.arrival.get(u) for u in range(self.n)},
             "path_length_m": {u: round(float(w.path_length[u]), 3) for u in range(self.n)},
             "tree_depth": self.trees[0]["depth"] if self.trees else None,
             "tree_depths": [t["depth"] for t in self.trees],
             "rebuilds": max(0, len(self.trees) - 1),
-            "power_raises": sum(1 for e in self.events if e.kind == "power_raised"),
+            # fleet power levels above the nominal P0 that a rebuild adopted, and how
+            # many UUVs asked for one (several left-out UUVs may ask at once)
+            "power_raises": len({e.data["p0_db"] for e in self.events if e.kind == "power_raised"}),
+            "power_raise_requests": sum(1 for e in self.events if e.kind == "power_raised"),
+            "final_p0_db": float(w.p0[w.healthy].max()) if w.healthy.any() else None,
             "messages_sent": stats["sent"],
             "messages_delivered": stats["delivered"],
             "messages_lost": stats.get("lost", {}),
