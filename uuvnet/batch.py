@@ -17,6 +17,7 @@ See ``docs/batch.md``.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -27,7 +28,7 @@ import time
 import traceback
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -409,6 +410,19 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT while processes are started (they inherit the disposition)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _mp_context() -> multiprocessing.context.BaseContext:
     """How worker processes start: ``fork`` on Linux when this process runs no other
     thread (fast, and scripts need no ``if __name__ == "__main__"`` guard), else
@@ -474,9 +488,12 @@ def _dask_client(
             "threads_per_worker": 1,  # the simulation holds the GIL: one run per process
             "processes": True,
             "dashboard_address": ":0",  # any free port: never clash with another cluster
+            "silence_logs": logging.ERROR,  # not the warnings about runs cancelled by Ctrl-C
         }
         opts.update(cluster_options or {})
-        cluster = stack.enter_context(LocalCluster(**opts))
+        with _sigint_ignored():  # the worker processes inherit it: Ctrl-C is ours alone
+            cluster = LocalCluster(**opts)
+        stack.enter_context(cluster)
         client = stack.enter_context(Client(cluster))
         return client, workers
     try:
