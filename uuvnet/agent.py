@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import simpy
@@ -705,17 +705,9 @@ class UUVAgent:
         mine = (self.faulty, self.waypoints, self.p0_db, self.root)
         if merged == mine and msg.epoch <= self.epoch:
             return  # old news: its sender will get mine from my own flood
-        stop = Stop(
-            sender=self.id,
-            epoch=max(self.epoch, msg.epoch) + 1,
-            p0_db=self.p0_db,
-            root=root,
-            faulty=faulty,
-            waypoints=waypoints,
-            power_db=power,
-            reason=msg.reason,
-        )
-        self._adopt(stop)
+        epoch = max(self.epoch, msg.epoch) + 1
+        self._adopt(replace(msg, epoch=epoch, root=root, faulty=faulty, waypoints=waypoints,
+                            power_db=power))  # fmt: skip
 
     def _adopt(self, stop: Stop) -> None:
         """Join the new epoch: forward the stop, halt, and restart Algorithm 1."""
@@ -726,19 +718,8 @@ class UUVAgent:
         if stop.power_db != self.p0_db:
             self.p0_db = stop.power_db
             self.body.set_power(stop.power_db)
-        if self.alive:
-            self.modem.send(
-                Stop(
-                    sender=self.id,
-                    epoch=stop.epoch,
-                    p0_db=self.p0_db,
-                    root=stop.root,
-                    faulty=stop.faulty,
-                    waypoints=stop.waypoints,
-                    power_db=stop.power_db,
-                    reason=stop.reason,
-                )
-            )
+        if self.alive:  # forward the flood as my own message
+            self.modem.send(replace(stop, sender=self.id, p0_db=self.p0_db))
         self.body.halt()
         self.body.target = None
         self._reset_tree()
