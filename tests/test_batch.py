@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import statistics
 import threading
@@ -173,6 +174,46 @@ def test_failing_run_is_recorded_and_batch_goes_on(tmp_path: Path, monkeypatch) 
     retried = run_batch("quick", SEEDS, out, workers=1, progress=False, retry_errors=True)
     assert retried.n_executed == 1 and retried.n_errors == 0 and retried.n_success == 4
     assert len(read_records(out)) == 5  # the retry is appended; the last record counts
+
+
+def test_interrupt_keeps_finished_runs(tmp_path: Path, monkeypatch) -> None:
+    original = Simulation.run
+
+    def ctrl_c_at_seed_2(self: Simulation):
+        if self.seed == 2:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(Simulation, "run", ctrl_c_at_seed_2)
+    out = tmp_path / "interrupted.jsonl"
+    with pytest.raises(KeyboardInterrupt):
+        run_batch("quick", SEEDS, out, workers=1, progress=False)
+    assert [r["seed"] for r in read_records(out)] == [0, 1]  # not recorded as a failure
+    monkeypatch.setattr(Simulation, "run", original)
+    again = run_batch("quick", SEEDS, out, workers=1, progress=False)
+    assert again.n_skipped == 2 and again.n_executed == 2 and again.n_success == 4
+
+
+def test_dead_worker_loses_only_its_runs(tmp_path: Path, monkeypatch) -> None:
+    if batch._mp_context().get_start_method() != "fork":
+        pytest.skip("needs fork workers (they inherit the patched Simulation.run)")
+    original = Simulation.run
+
+    def die_at_seed_1(self: Simulation):
+        if self.seed == 1:
+            os._exit(3)  # a killed worker: no exception, no result
+        return original(self)
+
+    monkeypatch.setattr(Simulation, "run", die_at_seed_1)
+    out = tmp_path / "dead.jsonl"
+    summary = run_batch("quick", [0, 1], out, workers=2, progress=False)
+    assert not summary.complete and 1 in summary.lost  # seed 0 may be lost with it
+    assert "BrokenProcessPool" in summary.lost[1]
+    assert summary.n_lost + summary.n_runs == 2
+    assert 1 not in [r["seed"] for r in read_records(out)]  # not recorded: rerun runs it
+    monkeypatch.setattr(Simulation, "run", original)
+    again = run_batch("quick", [0, 1], out, workers=2, progress=False)
+    assert again.n_executed == summary.n_lost and again.n_runs == 2 and again.complete
 
 
 def test_run_that_raises_in_a_worker_process(tmp_path: Path) -> None:

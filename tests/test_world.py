@@ -39,6 +39,16 @@ def make_world(positions, spheres=(), sigma=1.0, attitudes=None, seed=0):
     return env, world, signal
 
 
+def random_world(seed, n_spheres, r_range, n_uuvs, box):
+    """A world of random spheres in [20, 80]^3 and UUVs uniform in ``box`` (lo, hi)."""
+    rng = np.random.default_rng(seed)
+    centers = rng.uniform(20, 80, (n_spheres, 3))
+    radii = rng.uniform(*r_range, n_spheres)
+    pos = rng.uniform(*box, (n_uuvs, 3))
+    env, world, _ = make_world(pos, spheres=list(zip(map(tuple, centers), radii, strict=True)))
+    return rng, centers, radii, pos, world
+
+
 def test_motion_follows_eq8_and_eq16_rotation():
     rng = np.random.default_rng(3)
     att = rng.uniform(-np.pi, np.pi, (4, 3)) * [1, 0.5, 1]
@@ -137,11 +147,7 @@ def test_dead_uuv_stops_emitting_static_beacon_keeps_emitting():
 
 
 def test_analytic_occlusion_agrees_with_trimesh_ray_casts_in_the_world():
-    rng = np.random.default_rng(7)
-    centers = rng.uniform(20, 80, (15, 3))
-    radii = rng.uniform(2, 6, 15)
-    pos = rng.uniform(10, 90, (60, 3))
-    env, world, _ = make_world(pos, spheres=list(zip(map(tuple, centers), radii, strict=True)))
+    _, centers, radii, pos, world = random_world(7, 15, (2, 6), 60, (10, 90))
     meshes = [
         trimesh.creation.icosphere(subdivisions=4, radius=r).apply_translation(c)
         for c, r in zip(centers, radii, strict=True)
@@ -167,12 +173,7 @@ def test_analytic_occlusion_agrees_with_trimesh_ray_casts_in_the_world():
 
 
 def test_cached_line_of_sight_equals_a_fresh_test_after_motion():
-    rng = np.random.default_rng(11)
-    centers = rng.uniform(20, 80, (20, 3))
-    radii = rng.uniform(2, 6, 20)
-    pos = rng.uniform(10, 90, (30, 3))
-    spheres = list(zip(map(tuple, centers), radii, strict=True))
-    env, world, _ = make_world(pos, spheres=spheres)
+    rng, _, _, _, world = random_world(11, 20, (2, 6), 30, (10, 90))
     i, j = np.triu_indices(30, 1)
     for step in range(12):
         movers = rng.choice(30, size=5, replace=False)
@@ -188,11 +189,7 @@ def test_cached_line_of_sight_equals_a_fresh_test_after_motion():
 
 
 def test_reach_agrees_with_audience_for_every_pair():
-    rng = np.random.default_rng(5)
-    centers = rng.uniform(20, 80, (10, 3))
-    radii = rng.uniform(2, 5, 10)
-    pos = rng.uniform(30, 70, (40, 3))
-    env, world, _ = make_world(pos, spheres=list(zip(map(tuple, centers), radii, strict=True)))
+    *_, world = random_world(5, 10, (2, 5), 40, (30, 70))
     for s in range(40):
         ids, dists = world.audience(s, 100.0)
         heard = dict(zip(ids.tolist(), dists.tolist(), strict=True))
