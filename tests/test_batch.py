@@ -269,6 +269,8 @@ def test_mc_command(tmp_path: Path) -> None:
     res = runner.invoke(mc_command, ["quick", "--runs", "2", "--set", "fleet.n_uuvs=1"])
     assert res.exit_code == 2
     assert "scenario error" in res.output and "fleet.n_uuvs = 1" in res.output
+    res = runner.invoke(mc_command, ["quick", "--runs", "2", "--dask", "lcl"])
+    assert res.exit_code == 2 and "--dask" in res.output
 
 
 def test_mc_command_default_file_and_set(tmp_path: Path, monkeypatch) -> None:

@@ -47,7 +47,7 @@ class AgentParams:
     """What a UUV knows a priori: its id, the fleet's ids, thresholds and gains."""
 
     uuv_id: int
-    fleet: tuple[int, ...]
+    fleet: range  # every UUV's id is known to all (section 4.1); a range, not N ints each
     root: int
     p0_db: float
     p_thres_db: float
@@ -84,7 +84,7 @@ class AgentParams:
         m, c, f = scenario.motion, scenario.channel, scenario.faults
         return cls(
             uuv_id=uuv_id,
-            fleet=tuple(range(scenario.fleet.n_uuvs)),
+            fleet=range(scenario.fleet.n_uuvs),
             root=scenario.fleet.root_id,
             p0_db=scenario.signal.p0_db,
             p_thres_db=p_thres_db,

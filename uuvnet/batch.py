@@ -528,6 +528,14 @@ def _iter_dask(
         raise
 
 
+def _check_scheduler(scheduler: str | None) -> None:
+    if scheduler is not None and scheduler not in LOCAL_DASK and ":" not in scheduler:
+        raise ValueError(
+            f"scheduler = {scheduler!r}: expected 'local-dask' or a dask scheduler address "
+            "such as tcp://host:8786"
+        )
+
+
 def _check_meshes(scenario: Scenario, base_dir: Path) -> None:
     """Fail fast on a mesh file that does not exist (every run would fail on it)."""
     for i, m in enumerate(scenario.obstacles.meshes):
@@ -572,11 +580,7 @@ def run_batch(
     _check_meshes(sc, base_dir)
     if workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
-    if scheduler is not None and scheduler not in LOCAL_DASK and ":" not in scheduler:
-        raise ValueError(
-            f"scheduler = {scheduler!r}: expected 'local-dask' or a dask scheduler address "
-            "such as tcp://host:8786"
-        )
+    _check_scheduler(scheduler)
     wanted = list(dict.fromkeys(int(s) for s in seeds))
     h = config_hash(sc)
     out = Path(out)
@@ -738,6 +742,14 @@ def mc_command(
         scheduler = None
         if dask_address is not None:
             scheduler = "local-dask" if dask_address in LOCAL_DASK else dask_address
+            try:
+                _check_scheduler(scheduler)
+            except ValueError:
+                raise click.BadParameter(
+                    f"{dask_address!r}: give 'local' or a scheduler address such as "
+                    "tcp://host:8786",
+                    param_hint="'--dask'",
+                ) from None
         summary = run_batch(
             scenario,
             seeds,
