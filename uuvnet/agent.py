@@ -171,7 +171,6 @@ class UUVAgent:
         self.encountered: set[int] = set()  # descendants that have encountered me
         self._released = self.env.event()
         self._encounter_reply: simpy.Event | None = None
-        self.target: int | None = None
         self.arrived = False
         self._ping_missed: dict[int, int] = {}
         self._ping_seq = 0
@@ -461,7 +460,6 @@ class UUVAgent:
         moves are used up, search locally: short out-and-back probes along body axes.
         """
         p = self.params
-        self.target = target
         self.body.target = target
         moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=max(p.backtrack_memory, 1))
         wanted = (target,)

@@ -82,7 +82,7 @@ class World:
         if self._use_clearance and not obstacles.moving:
             self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
         self._los: dict[int, tuple[bool, int]] = {}  # pair key -> (blocked, tick tested)
-        self._max_range_cache: dict[float, float] = {}
+        self._diagonal = float(np.linalg.norm(self.box)) + 1.0
 
     # ----------------------------------------------------------------- queries
     @property
@@ -141,12 +141,9 @@ class World:
         return out
 
     def hearing_range(self, floor_db: float, p0_db: float) -> float:
-        """Largest distance at which an emitter of power p0 is above ``floor_db``."""
-        key = (round(floor_db, 6), round(p0_db, 6))
-        if key not in self._max_range_cache:
-            r = self.signal.range_for_power(floor_db, p0_db)
-            self._max_range_cache[key] = float(min(r, np.linalg.norm(self.box) + 1.0))
-        return self._max_range_cache[key]
+        """Largest distance at which an emitter of power p0 is above ``floor_db``, capped
+        at the box diagonal (SignalModel.range_for_power caches the solve)."""
+        return min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
 
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         """Medium protocol: who hears ``sender`` now (LOS clear, above the detection floor).
