@@ -40,12 +40,34 @@ def link_pairs(
     )
     pairs = pairs[ok]
     if pairs.size:
-        if blocked is None:
-            hit = obstacles.segment_blocked(positions[pairs[:, 0]], positions[pairs[:, 1]])
-        else:
-            hit = blocked(pairs[:, 0], pairs[:, 1])
-        pairs = pairs[~hit]
+        pairs = pairs[~_blocked(obstacles, blocked, positions, pairs[:, 0], pairs[:, 1])]
     return pairs
+
+
+def _blocked(obstacles, blocked, positions, i, j) -> np.ndarray:
+    """Line of sight i-j: the cached test ``blocked(i, j)`` when given, else the obstacles."""
+    if blocked is None:
+        return obstacles.segment_blocked(positions[i], positions[j])
+    return blocked(i, j)
+
+
+def reachable(start: int, a: list[int], b: list[int]) -> set[int]:
+    """Nodes reachable from ``start`` over the undirected edges a[k]-b[k] (BFS)."""
+    adjacency: dict[int, list[int]] = {}
+    for x, y in zip(a, b, strict=True):
+        adjacency.setdefault(x, []).append(y)
+        adjacency.setdefault(y, []).append(x)
+    seen = {start}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for u in frontier:
+            for v in adjacency.get(u, ()):
+                if v not in seen:
+                    seen.add(v)
+                    nxt.append(v)
+        frontier = nxt
+    return seen
 
 
 def connected_to(root: int, n: int, pairs: np.ndarray) -> np.ndarray:
@@ -55,21 +77,8 @@ def connected_to(root: int, n: int, pairs: np.ndarray) -> np.ndarray:
         mask[root] = True
         return mask
     if len(pairs) <= 4096:  # small graphs: a plain BFS beats building a sparse matrix
-        adjacency: dict[int, list[int]] = {}
-        for a, b in pairs.tolist():
-            adjacency.setdefault(a, []).append(b)
-            adjacency.setdefault(b, []).append(a)
         mask = np.zeros(n, dtype=bool)
-        mask[root] = True
-        frontier = [root]
-        while frontier:
-            nxt = []
-            for u in frontier:
-                for v in adjacency.get(u, ()):
-                    if not mask[v]:
-                        mask[v] = True
-                        nxt.append(v)
-            frontier = nxt
+        mask[list(reachable(root, pairs[:, 0].tolist(), pairs[:, 1].tolist()))] = True
         return mask
     adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(adj, directed=False)
@@ -208,9 +217,7 @@ class Theorem1Monitor:
         return ok[inv]
 
     def _blocked(self, positions, i, j):
-        if self.blocked is None:
-            return self.obstacles.segment_blocked(positions[i], positions[j])
-        return self.blocked(i, j)
+        return _blocked(self.obstacles, self.blocked, positions, i, j)
 
     def disconnected(
         self,
@@ -258,21 +265,8 @@ class Theorem1Monitor:
         a_node = n + m_idx
         b_node = np.where(moving[other], n + other, labels[other])
         ok = self._nearest_first(positions, p0, m_idx, other, a_node * (2 * n) + b_node)
-        adjacency: dict[int, set[int]] = {}
         known = np.flatnonzero(via_target)
         pairs_a = np.concatenate([a_node[ok], n + known])
         pairs_b = np.concatenate([b_node[ok], np.full(known.size, root_node)])
-        for na, nb in zip(pairs_a.tolist(), pairs_b.tolist(), strict=True):
-            adjacency.setdefault(na, set()).add(nb)
-            adjacency.setdefault(nb, set()).add(na)
-        seen = {root_node}
-        frontier = [root_node]
-        while frontier:
-            nxt = []
-            for u in frontier:
-                for v in adjacency.get(u, ()):
-                    if v not in seen:
-                        seen.add(v)
-                        nxt.append(v)
-            frontier = nxt
+        seen = reachable(root_node, pairs_a.tolist(), pairs_b.tolist())
         return np.array([u for u in todo.tolist() if n + u not in seen], dtype=np.int64)
