@@ -97,6 +97,8 @@ class Simulation:
             for i in range(self.n)
         ]
         self.root = scenario.fleet.root_id
+        # fault detection, rebuilds and power raising: the agents' protocol switch
+        self.fault_handling = self.agents[0].params.detect_faults
         self.events: list[Event] = []
         self.trees: list[dict] = []
         self.bfs: dict = {}
@@ -172,13 +174,16 @@ class Simulation:
                 self.env.process(self._wind_down())
         self._emit(Event(t, kind, uuv, data))
 
+    def _required(self) -> set[int]:
+        """Healthy UUVs that must reach the root (connected to it in truth)."""
+        return self.must_arrive - set(self.faulty)
+
+    def _arrived_now(self) -> set[int]:
+        """Those of them that reached it in the current tree's epoch."""
+        return {u for u in self._required() if self.arrival_epoch.get(u) == self.tree_epoch}
+
     def _all_arrived(self) -> bool:
-        """Every healthy UUV that must reach the root did, in the current tree's epoch."""
-        return all(
-            self.arrival_epoch.get(u) == self.tree_epoch
-            for u in self.must_arrive
-            if u not in self.faulty
-        )
+        return self._arrived_now() == self._required()
 
     def _wind_down(self):
         """After the root's rendezvous, let the movers hear their last confirmation (on a
@@ -187,7 +192,7 @@ class Simulation:
         rebuild: then the run goes on until they too have arrived (or ``t_max``)."""
         m = self.scenario.motion
         deadline = self.env.now + m.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
-        patient = self.agents[0].params.detect_faults
+        patient = self.fault_handling
         while True:
             yield self.env.timeout(m.dt_s)
             if self._all_arrived() or (self.env.now >= deadline and not patient):
@@ -207,7 +212,7 @@ class Simulation:
         w = self.world
         # with power raising on, "connected" means connected at the maximum power
         p0 = w.p0
-        if self.agents[0].params.detect_faults:
+        if self.fault_handling:
             p0 = np.maximum(w.p0, self.scenario.faults.power_max_db)
         pairs = link_pairs(
             w.positions, p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
@@ -339,13 +344,8 @@ class Simulation:
             "n_healthy": len(healthy),
             # healthy UUVs connected to the root in truth when the last tree was built
             # (the root included), and how many of them reached it
-            "n_connected": 1 + len(self.must_arrive - set(self.faulty)),
-            "n_arrived": 1
-            + sum(
-                1
-                for u in self.must_arrive - set(self.faulty)
-                if self.arrival_epoch.get(u) == self.tree_epoch
-            ),
+            "n_connected": 1 + len(self._required()),
+            "n_arrived": 1 + len(self._arrived_now()),
             "root": self.root,
             "arrival_time_s": {u: self.arrival.get(u) for u in range(self.n)},
             "path_length_m": {u: round(float(w.path_length[u]), 3) for u in range(self.n)},
