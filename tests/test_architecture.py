@@ -1,51 +1,129 @@
-"""Imports flow one way: tooling -> wiring -> world, channel, agent -> math and physics."""
+"""Imports flow one way: app -> sim -> (world, channel, agent) -> physics -> core.
+
+Every module of the package belongs to exactly one layer; a module may import its own
+layer's modules and those of the layers below, never above; the module import graph has
+no cycle (networkx finds none). Inside the tooling tier the same holds between its parts
+(scenario files and errors < recording, plotting, replay, batch < cli).
+"""
 
 from __future__ import annotations
 
 import ast
+from functools import cache
 from pathlib import Path
 
+import networkx as nx
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "uuvnet"
 
-BASE = {"config", "frames", "signal", "gradient", "obstacles", "deployment", "messages",
-        "observe", "ports"}  # fmt: skip
-PARTS = {"world", "channel", "agent"}
-WIRING = {"simulation", "checks", "results"}
-TOOLING = {"scenario", "recording", "plotting", "replay", "batch", "cli"}
+#: Layers, lowest first. A module may import modules of its own layer or lower ones.
+LAYERS: list[tuple[str, ...]] = [
+    ("uuvnet.core",),
+    ("uuvnet.physics",),
+    ("uuvnet.acoustics",),
+    ("uuvnet.robot",),
+    ("uuvnet.sim",),
+    ("uuvnet.app.errors", "uuvnet.app.scenarios"),
+    ("uuvnet.app.replay", "uuvnet.app.recording", "uuvnet.app.plotting", "uuvnet.app.batch"),
+    ("uuvnet.app.cli",),
+    ("uuvnet",),  # the package's run() API (lazy imports) and __init__ files
+]
+#: Peers inside one layer that must not import each other.
+SEALED_PEERS = {
+    "uuvnet.robot": {"uuvnet.acoustics.channel", "uuvnet.sim"},
+    "uuvnet.acoustics": {"uuvnet.robot"},
+}
 
 
-def uuvnet_imports(module: str) -> set[str]:
-    tree = ast.parse((PKG / f"{module}.py").read_text())
-    found = set()
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PKG.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def modules() -> dict[str, Path]:
+    return {module_name(p): p for p in PKG.rglob("*.py")}
+
+
+def imports_of(name: str, path: Path) -> set[str]:
+    """uuvnet modules imported by ``name`` (absolute or relative, at any depth)."""
+    tree = ast.parse(path.read_text())
+    pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            if node.level == 1 and node.module:
-                found.add(node.module.split(".")[0])
-            elif node.module and node.module.startswith("uuvnet."):
-                found.add(node.module.split(".")[1])
+            base = node.module or ""
+            if node.level:
+                anchor = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                base = ".".join([*anchor, *([base] if base else [])])
+            if base.startswith("uuvnet"):
+                found.add(base)
+                found |= {f"{base}.{a.name}" for a in node.names}
         elif isinstance(node, ast.Import):
-            found |= {a.name.split(".")[1] for a in node.names if a.name.startswith("uuvnet.")}
-    return found - {module}
+            found |= {a.name for a in node.names if a.name.startswith("uuvnet")}
+    known = modules()
+    return {m for m in found if m in known} - {name}
+
+
+def layer_of(name: str) -> int:
+    best, rank = -1, -1
+    for k, prefixes in enumerate(LAYERS):
+        for p in prefixes:
+            if (name == p or name.startswith(p + ".")) and len(p) > best:
+                best, rank = len(p), k
+    return rank
+
+
+def graph() -> nx.DiGraph:
+    return _graph(PKG)
+
+
+@cache
+def _graph(_pkg: Path) -> nx.DiGraph:
+    g = nx.DiGraph()
+    for name, path in modules().items():
+        g.add_node(name)
+        for m in imports_of(name, path):
+            if not name.startswith(m + ".") and m != "uuvnet":  # a package's own __init__
+                g.add_edge(name, m)
+    return g
 
 
 def test_every_module_is_in_a_layer():
-    modules = {p.stem for p in PKG.glob("*.py")} - {"__init__"}
-    assert modules == BASE | PARTS | WIRING | TOOLING
+    unplaced = [m for m in modules() if layer_of(m) < 0]
+    assert not unplaced
 
 
-@pytest.mark.parametrize("module", sorted(BASE))
-def test_math_and_physics_import_nothing_above_them(module):
-    assert uuvnet_imports(module) <= BASE
+@pytest.mark.parametrize("name", sorted(modules()))
+def test_imports_run_down_the_layers(name):
+    mine = layer_of(name)
+    up = {m for m in graph().successors(name) if layer_of(m) > mine}
+    assert not up, f"{name} imports a higher layer: {sorted(up)}"
 
 
-@pytest.mark.parametrize("module", sorted(PARTS))
-def test_world_channel_agent_do_not_import_each_other(module):
-    imported = uuvnet_imports(module)
-    assert imported <= BASE, imported - BASE
+def test_no_import_cycle():
+    cycles = list(nx.simple_cycles(graph()))
+    assert not cycles
 
 
-@pytest.mark.parametrize("module", sorted(WIRING))
-def test_wiring_imports_no_tooling(module):
-    assert not uuvnet_imports(module) & TOOLING
+@pytest.mark.parametrize("layer", sorted(SEALED_PEERS))
+def test_sealed_peers(layer):
+    for name in (m for m in modules() if m.startswith(layer + ".")):
+        bad = {m for m in graph().successors(name) for f in SEALED_PEERS[layer]
+               if m == f or m.startswith(f + ".")}  # fmt: skip
+        assert not bad, f"{name} imports {sorted(bad)}"
+
+
+def test_negative_control_an_upward_import_is_found(tmp_path, monkeypatch):
+    """A planted upward import (physics -> sim) and a planted cycle are both caught."""
+    fake = tmp_path / "uuvnet"
+    for p in PKG.rglob("*.py"):
+        dst = fake / p.relative_to(PKG)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.write_text(p.read_text())
+    signal = fake / "physics" / "signal.py"
+    signal.write_text(signal.read_text() + "\nfrom uuvnet.sim.world import World  # planted\n")
+    monkeypatch.setattr(__import__(__name__), "PKG", fake)
+    up = {m for m in graph().successors("uuvnet.physics.signal") if layer_of(m) > 1}
+    assert up == {"uuvnet.sim.world"}
+    assert list(nx.simple_cycles(graph()))  # world imports signal: a cycle now

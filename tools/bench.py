@@ -11,7 +11,7 @@ killed; ``--timeout`` is a per-case wall budget, after which a run stops at the 
 and reports what it measured up to then):
 
 * ``paper``  — the paper scenario (50 UUVs), seeds 0-4, median wall time.
-* ``batch``  — a 100-run paper batch (``--quick``: 20) with :func:`uuvnet.batch.run_batch` on
+* ``batch``  — a 100-run paper batch (``--quick``: 20) with :func:`uuvnet.app.batch.run_batch` on
   2 worker processes (peak RSS: the largest worker's, from ``RUSAGE_CHILDREN``).
 * ``scale``  — single runs of 200, 1000, 5000 UUVs (``--sizes``): the paper's walk
   deployment in a cube of side ``L = 200 * sqrt(N / 50)`` m (the walk's extent grows no
@@ -21,7 +21,7 @@ and reports what it measured up to then):
   another), which gives us per tick for the world alone and the fitted exponent of tick
   cost against N.
 * ``record`` — paper runs (seeds 0-2, best of 2 each) with and without
-  ``uuvnet.recording.RerunRecorder(path)`` as observer.
+  ``uuvnet.app.recording.RerunRecorder(path)`` as observer.
 
 The last lines printed are a markdown table for the README.
 """
@@ -158,8 +158,8 @@ def one_run(
     window_s: float | None = None,
 ) -> dict[str, Any]:
     """One timed run in this process (the world's tick wrapped by a timer)."""
-    from uuvnet.scenario import load_scenario_with_path
-    from uuvnet.simulation import Simulation
+    from uuvnet.app.scenarios import load_scenario_with_path
+    from uuvnet.sim.simulation import Simulation
 
     sc, path = load_scenario_with_path(scenario, overrides)
     prof = None
@@ -241,7 +241,7 @@ def child_scale(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def child_batch(spec: dict[str, Any]) -> dict[str, Any]:
-    from uuvnet.batch import read_records, run_batch
+    from uuvnet.app.batch import read_records, run_batch
 
     rss0 = maxrss_mb()
     with tempfile.TemporaryDirectory() as tmp:
@@ -269,9 +269,9 @@ def child_batch(spec: dict[str, Any]) -> dict[str, Any]:
 
 def child_record(spec: dict[str, Any]) -> dict[str, Any]:
     try:
-        from uuvnet.recording import RerunRecorder
+        from uuvnet.app.recording import RerunRecorder
     except ImportError as e:
-        return {"skipped": f"uuvnet.recording.RerunRecorder not available: {e}"}
+        return {"skipped": f"uuvnet.app.recording.RerunRecorder not available: {e}"}
     import uuvnet
 
     plain, recorded, sizes = [], [], []

@@ -18,9 +18,9 @@ import time
 import numpy as np
 import simpy
 
-from uuvnet.channel import AcousticChannel
-from uuvnet.config import ChannelConfig
-from uuvnet.messages import HopCount
+from uuvnet.acoustics.channel import AcousticChannel
+from uuvnet.acoustics.messages import HopCount
+from uuvnet.core.config import ChannelConfig
 
 
 class StarMedium:

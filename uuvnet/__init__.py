@@ -11,12 +11,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from uuvnet.core.version import __version__
 
 if TYPE_CHECKING:
-    from uuvnet.config import Scenario
-    from uuvnet.observe import Observer
-    from uuvnet.results import RunResult
+    from uuvnet.core.config import Scenario
+    from uuvnet.core.observe import Observer
+    from uuvnet.sim.results import RunResult
 
 
 def run(
@@ -27,9 +27,9 @@ def run(
     record_trajectory: bool = True,
 ) -> RunResult:
     """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once."""
-    from uuvnet.config import Scenario
-    from uuvnet.scenario import load_scenario_with_path
-    from uuvnet.simulation import Simulation
+    from uuvnet.app.scenarios import load_scenario_with_path
+    from uuvnet.core.config import Scenario
+    from uuvnet.sim.simulation import Simulation
 
     base_dir = None
     if not isinstance(scenario, Scenario):

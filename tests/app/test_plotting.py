@@ -1,0 +1,210 @@
+"""Paper-style figures from a RunResult, a results JSON and an .rrd recording."""
+
+from __future__ import annotations
+
+import matplotlib
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from matplotlib.colors import to_rgba
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Path3DCollection
+
+import uuvnet
+from uuvnet.app import plotting
+from uuvnet.app.cli.plot import plot_command
+from uuvnet.app.plotting import PlotData, draw, figure, load_plot_data
+from uuvnet.app.recording import RerunRecorder
+from uuvnet.core.observe import UUVStatus
+
+QUICK_FAULTS = {"faults.schedule": [{"time_s": 8.0, "kind": "dead", "count": 3}]}
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plot")
+    rrd = d / "quick.rrd"
+    result = uuvnet.run("quick", seed=1, observers=[RerunRecorder(rrd)])
+    js = d / "quick.json"
+    result.to_json(js, with_trajectory=True)
+    return {"result": result, "rrd": rrd, "json": js}
+
+
+@pytest.fixture(scope="module")
+def fault_sources(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plot_fault")
+    rrd = d / "fault.rrd"
+    result = uuvnet.run("quick", seed=2, observers=[RerunRecorder(rrd)], overrides=QUICK_FAULTS)
+    return {"result": result, "rrd": rrd}
+
+
+def _png(path) -> np.ndarray:
+    img = matplotlib.image.imread(path)
+    assert img.ndim == 3 and img.shape[2] in (3, 4)
+    return np.round(img[..., :3] * 255).astype(int)
+
+
+def _green(img: np.ndarray) -> int:
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return int(((g > 140) & (g - r > 70) & (g - b > 60)).sum())
+
+
+def _red(img: np.ndarray) -> int:
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return int(((r > 170) & (g < 90) & (b < 90)).sum())
+
+
+def _blue(img: np.ndarray) -> int:
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return int(((b > 170) & (r < 90) & (g < 130) & (b - g > 80)).sum())
+
+
+def _distinct(img: np.ndarray) -> int:
+    return len(np.unique(img.reshape(-1, 3), axis=0))
+
+
+@pytest.mark.parametrize("source", ["result", "rrd", "json"])
+def test_three_figures_are_written_and_not_blank(sources, source, tmp_path):
+    src = sources[source]
+    for which in ("initial", "t20", "final", "trajectories"):
+        out = figure(src, which, tmp_path / f"{which}.png")
+        assert out.stat().st_size > 20_000
+        img = _png(out)
+        assert img.shape[0] >= 700 and img.shape[1] >= 800
+        assert _distinct(img) > 300, which  # spheres, circles, text: far from blank
+        if which != "trajectories":
+            assert _green(img) > 50, f"{which}: no green UUV circles"
+    healthy_final = _png(tmp_path / "final.png")
+    assert _red(healthy_final) == 0  # nobody broke: no red in the final positions
+    assert _blue(_png(tmp_path / "initial.png")) > 100  # the blue initial tree
+
+
+def test_sources_give_the_same_plot_data(sources):
+    a = load_plot_data(sources["result"])
+    b = load_plot_data(sources["rrd"])
+    c = load_plot_data(sources["json"])
+    assert a.times[0] == 0.0 and b.times[0] == 0.0  # both with the deployed fleet
+    np.testing.assert_allclose(a.times, b.times, atol=1e-6)
+    np.testing.assert_allclose(a.trajectory, b.trajectory, atol=1e-4)
+    np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_allclose(a.times[1:], c.times, atol=1e-6)  # JSON: ticks only
+    np.testing.assert_allclose(a.trajectory[1:], c.trajectory, atol=1e-3)  # rounded to mm
+    for other in (b, c):
+        assert [t["edges"] for t in other.trees] == [t["edges"] for t in a.trees]
+        assert other.root == a.root
+        np.testing.assert_allclose(other.sphere_radii, a.sphere_radii, atol=1e-4)
+        np.testing.assert_allclose(other.workspace_m, a.workspace_m)
+
+
+def _path_points(fig) -> np.ndarray:
+    """The manoeuvre circles of a figure (the scatter with the most points)."""
+    ax = fig.axes[0]
+    scatters = [c for c in ax.collections if isinstance(c, Path3DCollection)]
+    biggest = max(scatters, key=lambda c: len(c._offsets3d[0]))
+    return np.column_stack([np.asarray(v, dtype=float) for v in biggest._offsets3d])
+
+
+def test_t20_draws_manoeuvres_up_to_the_time_only(sources):
+    data = load_plot_data(sources["result"])
+    for t in (20.0, 12.0):
+        fig = draw(data, "t20", t)
+        try:
+            pts = _path_points(fig)
+        finally:
+            matplotlib.pyplot.close(fig)
+        k = data.index_at(t)
+        allowed = data.trajectory[: k + 1].reshape(-1, 3)
+        assert _min_dist(pts, allowed).max() < 1e-6  # every circle is a position until t
+        # where every UUV is at t is drawn (the last circle of its path)
+        assert _min_dist(data.trajectory[k], pts).max() < 1e-6
+        # and no position only reached after t
+        later = data.trajectory[k + 1 :].reshape(-1, 3)
+        new = later[_min_dist(later, allowed) > 1e-3]
+        assert len(new) == 0 or _min_dist(new, pts).min() > 1e-6
+
+
+def _min_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """For every point of ``a``, the distance to the nearest point of ``b``."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(b).query(a)[0]
+
+
+def test_fault_run_broken_uuvs_are_red(fault_sources, tmp_path):
+    for key in ("result", "rrd"):
+        src = fault_sources[key]
+        initial = _png(figure(src, "initial", tmp_path / f"{key}_initial.png"))
+        final = _png(figure(src, "final", tmp_path / f"{key}_final.png"))
+        t20 = _png(figure(src, "t20", tmp_path / f"{key}_t20.png"))
+        assert _red(initial) == 0  # nobody is broken at t = 0
+        assert _red(final) > 50 and _green(final) > 50
+        assert _red(t20) > 50
+    data = load_plot_data(fault_sources["rrd"])
+    broken_final = np.flatnonzero(np.isin(data.status[-1], plotting.BROKEN))
+    assert sorted(broken_final.tolist()) == sorted(fault_sources["result"].summary["faulty"])
+
+
+def _toy(rebuild_t: float = 10.0) -> PlotData:
+    n, T = 5, 61
+    times = np.arange(T) * 0.3
+    traj = np.zeros((T, n, 3))
+    traj[:] = np.array([[10.0 + 8 * i, 20.0, 30.0] for i in range(n)])
+    traj[:, 0, 0] += times  # u0 swims north
+    status = np.full((T, n), int(UUVStatus.MOVING))
+    status[times >= rebuild_t, 2] = int(UUVStatus.DEAD)
+    return PlotData(
+        times=times,
+        trajectory=traj,
+        status=status,
+        root=n - 1,
+        workspace_m=np.array([60.0, 60.0, 60.0]),
+        sphere_centers=np.array([[30.0, 40.0, 30.0]]),
+        sphere_radii=np.array([5.0]),
+        trees=[
+            {"t": 0.5, "rebuilt": False, "edges": [(0, 1), (1, 2), (2, 3), (3, 4)], "root": 4},
+            {"t": rebuild_t, "rebuilt": True, "edges": [(0, 1), (1, 3), (3, 4)], "root": 4},
+        ],
+        title="toy",
+    )
+
+
+def _segment_colours(fig) -> list[tuple[tuple[float, ...], int]]:
+    out = []
+    for c in fig.axes[0].collections:
+        if isinstance(c, Line3DCollection):
+            out.append((tuple(np.round(c.get_colors()[0], 3)), len(c._segments3d)))
+    return out
+
+
+def test_rebuilt_tree_red_only_after_the_rebuild():
+    data = _toy(rebuild_t=10.0)
+    blue = tuple(np.round(to_rgba(plotting.BLUE), 3))
+    red = tuple(np.round(to_rgba(plotting.RED), 3))
+    before = draw(data, "t20", 5.0)
+    after = draw(data, "t20", 15.0)
+    try:
+        assert _segment_colours(before) == [(blue, 4)]
+        assert _segment_colours(after) == [(blue, 4), (red, 3)]
+    finally:
+        matplotlib.pyplot.close(before)
+        matplotlib.pyplot.close(after)
+
+
+def test_plot_command(sources, tmp_path):
+    runner = CliRunner()
+    for src in (sources["rrd"], sources["json"]):
+        out = tmp_path / f"{src.suffix[1:]}.png"
+        res = runner.invoke(
+            plot_command, [str(src), "--figure", "t20", "--out", str(out), "--time", "15"]
+        )
+        assert res.exit_code == 0, res.output
+        assert out.exists() and _distinct(_png(out)) > 300
+        assert "wrote" in res.output
+    # a results JSON without the trajectory: a clear error, not a traceback
+    bare = tmp_path / "bare.json"
+    sources["result"].to_json(bare)
+    res = runner.invoke(
+        plot_command, [str(bare), "--figure", "final", "--out", str(tmp_path / "x")]
+    )
+    assert res.exit_code != 0 and "with_trajectory=True" in res.output
+    res = runner.invoke(plot_command, [str(bare), "--figure", "nope", "--out", "x.png"])
+    assert res.exit_code != 0 and "initial" in res.output

@@ -1,0 +1,191 @@
+"""End-to-end runs: rendezvous, Theorem 1 accounting, determinism, delays, results JSON."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import uuvnet
+from uuvnet.app.scenarios import load_scenario_with_path
+from uuvnet.core.observe import Observer, UUVStatus
+from uuvnet.sim.simulation import Simulation
+
+SPEC10_KEYS = {
+    "success", "rendezvous_time_s", "n_uuvs", "n_healthy", "arrival_time_s", "path_length_m",
+    "tree_depth", "rebuilds", "power_raises", "messages_sent", "messages_delivered",
+    "bfs_broadcasts", "theorem1_violations", "obstacle_contacts", "min_uuv_distance_m",
+    "seed", "scenario", "scenario_hash", "version", "wall_time_s",
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def quick_runs():
+    return {seed: uuvnet.run("quick", seed=seed) for seed in range(6)}
+
+
+def test_quick_fleet_reaches_rendezvous(quick_runs):
+    for seed, r in quick_runs.items():
+        s = r.summary
+        assert s["success"], seed
+        assert s["obstacle_penetrations"] == 0
+        assert s["n_healthy"] == s["n_uuvs"] == 12
+        root = s["root"]
+        # every UUV but the root arrived, and the rendezvous is the last encounter
+        arrivals = [t for u, t in s["arrival_time_s"].items() if u != root]
+        assert all(t is not None for t in arrivals)
+        assert s["rendezvous_time_s"] == pytest.approx(max(arrivals), abs=0.05)
+        # every UUV ends within the encounter region of the root (truth)
+        final = r.trajectory[-1]
+        d = np.linalg.norm(final - final[root], axis=1)
+        assert d.max() < 1.0
+
+
+def test_arrival_order_respects_algorithm_2(quick_runs):
+    """A non-leaf moves only after all its descendants encountered it (line 8)."""
+    for r in quick_runs.values():
+        tree = r.tree_edges[0]
+        parent = dict(tree["edges"])
+        first_move = {}
+        moving = r.status == int(UUVStatus.MOVING)
+        for u in range(r.summary["n_uuvs"]):
+            ticks = np.flatnonzero(moving[:, u])
+            first_move[u] = r.times[ticks[0]] if ticks.size else None
+        encounter_t = {}
+        for e in r.events:
+            if e.kind == "encounter":
+                encounter_t[(e.uuv, e.data["target"])] = e.t
+        for child, par in parent.items():
+            if first_move.get(par) is None:
+                continue
+            # the child (and so its subtree) met the parent before the parent moved
+            assert encounter_t[(child, par)] <= first_move[par] + 1e-9
+
+
+def test_results_json_has_spec_keys(quick_runs, tmp_path):
+    r = quick_runs[0]
+    out = tmp_path / "r.json"
+    r.to_json(out)
+    data = json.loads(out.read_text())
+    assert set(data) >= SPEC10_KEYS
+    assert data["scenario"] == "quick" and data["seed"] == 0
+    assert data["messages_sent"]["hop_count"] >= 12
+    assert data["messages_delivered"]["encounter"] >= 11
+
+
+def test_identical_seeds_identical_results():
+    a = uuvnet.run("quick", seed=3)
+    b = uuvnet.run("quick", seed=3)
+    c = uuvnet.run("quick", seed=4)
+    strip = lambda s: {k: v for k, v in s.items() if k != "wall_time_s"}  # noqa: E731
+    assert strip(a.summary) == strip(b.summary)
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    assert not np.array_equal(a.trajectory[0], c.trajectory[0])
+
+
+def test_slower_sound_changes_timing_not_outcome():
+    fast = uuvnet.run("quick", seed=2)
+    slow = uuvnet.run("quick", seed=2, overrides={"channel.sound_speed_m_s": 15.0})
+    assert fast.success and slow.success
+    t_fast = next(e.t for e in fast.events if e.kind == "tree_built")
+    t_slow = next(e.t for e in slow.events if e.kind == "tree_built")
+    assert t_slow > t_fast + 0.5  # ~10 m hops at 15 m/s: messages take much longer
+    assert fast.tree_edges[0]["edges"] == slow.tree_edges[0]["edges"]
+    assert fast.summary["tree_depth"] == slow.summary["tree_depth"]
+
+
+class Counting(Observer):
+    def __init__(self):
+        self.ticks = 0
+        self.kinds = []
+        self.setup = None
+        self.finished = None
+
+    def on_setup(self, setup):
+        self.setup = setup
+
+    def on_tick(self, t, positions, status, moving_sphere_centers):
+        self.ticks += 1
+
+    def on_event(self, event):
+        self.kinds.append(event.kind)
+
+    def on_finish(self, result):
+        self.finished = result
+
+
+def test_observers_see_every_tick_and_event():
+    obs = Counting()
+    r = uuvnet.run("quick", seed=1, observers=[obs])
+    assert obs.ticks == len(r.times) == r.summary["ticks"]
+    assert obs.kinds == [e.kind for e in r.events]
+    assert {"deployed", "tree_built", "start", "encounter", "arrived", "rendezvous"} <= set(
+        obs.kinds
+    )
+    np.testing.assert_array_equal(obs.setup.initial_positions, r.trajectory[0])  # still at t=dt
+    assert obs.finished is r
+
+
+def test_theorem1_violations_are_counted_with_causes():
+    """Loosen the margin to nothing and a noisy measured edge shows up as a violation."""
+    scenario, path = load_scenario_with_path("paper", {"run.theorem1_margin_db": 0.0})
+    results = []
+    for seed in (0, 1):
+        sim = Simulation(scenario, seed, base_dir=path.parent, record_trajectory=False)
+        results.append(sim.run().summary)
+    for s in results:
+        assert s["success"]
+        assert sum(s["theorem1_causes"].values()) <= s["theorem1_violations"]
+        assert set(s["theorem1_causes"]) <= {
+            "edge_longer_than_range", "target_occluded", "target_disconnected", "no_target",
+        }  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(20))
+def test_paper_scenario_seeds_0_to_19(seed):
+    r = uuvnet.run("paper", seed=seed, record_trajectory=False)
+    s = r.summary
+    assert s["success"]
+    assert s["obstacle_penetrations"] == 0
+    assert s["bfs_hops_match_networkx"] and s["bfs_invalid_parents"] == 0
+    assert 20 < s["rendezvous_time_s"] < 600  # the paper's order: one run took 148 s
+
+
+def run_with_rebuild(seed: int, at_s: float, new_root: int | None):
+    """A stop flooded mid-run by one UUV: Algorithm 1 re-runs from where the fleet is."""
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, seed, base_dir=path.parent)
+    initiator = new_root if new_root is not None else 0
+
+    def trigger():
+        yield sim.env.timeout(at_s)
+        sim.agents[initiator].initiate_stop("test", root=new_root)
+
+    sim.env.process(trigger())
+    return sim, sim.run()
+
+
+def test_rebuild_mid_run_with_a_new_root_reaches_it():
+    sim, r = run_with_rebuild(seed=1, at_s=12.0, new_root=3)
+    s = r.summary
+    assert s["success"] and s["rebuilds"] == 1 and s["root"] == 3
+    built = [e for e in r.events if e.kind == "tree_built"]
+    assert [e.data["root"] for e in built] == [11, 3]
+    assert built[1].data["rebuilt"] and built[1].t > 12.0
+    assert built[1].data["bfs_hops_match_networkx"]
+    stops = [e for e in r.events if e.kind == "stop"]
+    assert len(stops) == 1 and stops[0].uuv == 3
+    assert all(a.epoch == 1 for a in sim.agents)
+    final = r.trajectory[-1]
+    assert np.linalg.norm(final - final[3], axis=1).max() < 1.0  # gathered at u3
+
+
+def test_rebuild_mid_run_keeps_the_root():
+    sim, r = run_with_rebuild(seed=2, at_s=8.0, new_root=None)
+    assert r.summary["success"] and r.summary["rebuilds"] == 1 and r.summary["root"] == 11
+    moving = r.status == int(UUVStatus.MOVING)
+    k_stop = int(np.searchsorted(r.times, 8.0))
+    # everyone halts for neighbour discovery right after the stop flood
+    assert not moving[k_stop + 1 : k_stop + 4].any()

@@ -1,0 +1,200 @@
+"""World physics: eq 8/16 motion, reactive avoidance, the vectorised sense pass, audience."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import simpy
+import trimesh
+
+from uuvnet.core.config import Scenario
+from uuvnet.physics.frames import rotation, sensor_offsets
+from uuvnet.physics.obstacles import ObstacleField, SphereSet
+from uuvnet.physics.signal import SignalModel, thresholds
+from uuvnet.sim.world import World
+
+
+def make_world(positions, spheres=(), sigma=1.0, attitudes=None, seed=0):
+    scenario = Scenario.model_validate(
+        {"workspace": {"size_m": [100, 100, 100]}, "signal": {"sigma_db": sigma}}
+    )
+    env = simpy.Environment()
+    centers = np.array([s[0] for s in spheres], float).reshape(-1, 3)
+    radii = np.array([s[1] for s in spheres], float)
+    field = ObstacleField([SphereSet(centers, radii)] if len(radii) else [])
+    signal = SignalModel(scenario.signal)
+    th = thresholds(signal, scenario.fleet)
+    n = len(positions)
+    att = np.zeros((n, 3)) if attitudes is None else np.asarray(attitudes, float)
+    world = World(
+        env,
+        scenario,
+        np.asarray(positions, float),
+        att,
+        field,
+        signal,
+        detect_floor_db=th.p_thres_db - 3.0,
+        rng=np.random.default_rng(seed),
+    )
+    return env, world, signal
+
+
+def random_world(seed, n_spheres, r_range, n_uuvs, box):
+    """A world of random spheres in [20, 80]^3 and UUVs uniform in ``box`` (lo, hi)."""
+    rng = np.random.default_rng(seed)
+    centers = rng.uniform(20, 80, (n_spheres, 3))
+    radii = rng.uniform(*r_range, n_spheres)
+    pos = rng.uniform(*box, (n_uuvs, 3))
+    env, world, _ = make_world(pos, spheres=list(zip(map(tuple, centers), radii, strict=True)))
+    return rng, centers, radii, pos, world
+
+
+def test_motion_follows_eq8_and_eq16_rotation():
+    rng = np.random.default_rng(3)
+    att = rng.uniform(-np.pi, np.pi, (4, 3)) * [1, 0.5, 1]
+    pos = np.array([[20, 20, 20], [40, 40, 40], [60, 60, 60], [80, 20, 50]], float)
+    env, world, _ = make_world(pos, attitudes=att)
+    body_dirs = rng.normal(size=(4, 3))
+    body_dirs /= np.linalg.norm(body_dirs, axis=1, keepdims=True)
+    speeds = [0.5, 1.0, 2.0, 5.0]  # the last one must be clipped to s_max = 2
+    for i in range(4):
+        world.bodies[i].command(body_dirs[i], speeds[i])
+    world.tick()
+    for i in range(4):
+        expected = pos[i] + rotation(*att[i]) @ body_dirs[i] * min(speeds[i], 2.0) * 0.3
+        np.testing.assert_allclose(world.positions[i], expected, atol=1e-12)
+    assert world.moving.all()
+    np.testing.assert_allclose(world.path_length, np.minimum(speeds, 2.0) * 0.3)
+
+
+def test_reactive_avoidance_never_enters_a_sphere_and_counts_contacts():
+    pos = np.array([[10.0, 50.0, 50.0]])
+    env, world, _ = make_world(pos, spheres=[((20.0, 50.0, 50.0), 5.0)])
+    world.bodies[0].command(np.array([1.0, 0.02, 0.0]), 2.0)  # straight into the sphere
+    for _ in range(60):
+        world.tick()
+        assert np.linalg.norm(world.positions[0] - [20, 50, 50]) >= 5.0 - 1e-9
+    assert world.contacts[0] > 0
+    assert world.penetrations == 0
+
+
+def test_sense_readings_are_eq5_at_each_rotated_sensor():
+    att = np.array([[0.3, -0.4, 1.1], [0.0, 0.0, 0.0]])
+    pos = np.array([[50.0, 50.0, 50.0], [54.0, 52.0, 49.0]])
+    env, world, signal = make_world(pos, sigma=0.0, attitudes=att)
+    event = world.bodies[0].sense((1,))
+    world.tick()
+    assert event.triggered
+    readings = world.bodies[0].latest[1]
+    sensors = pos[0] + (rotation(*att[0]) @ sensor_offsets(1.0).T).T
+    d = np.linalg.norm(sensors - pos[1], axis=1)
+    expected = 100 - 20 * np.log10(d) + 0.05 * (d - 1)
+    np.testing.assert_allclose(readings, expected, atol=1e-9)
+
+
+def test_noise_is_independent_per_sensor_and_sample():
+    pos = np.array([[50.0, 50.0, 50.0], [55.0, 50.0, 50.0]])
+    env, world, signal = make_world(pos, sigma=1.0)
+    samples = []
+    for _ in range(400):
+        ev = world.bodies[0].sense((1,))
+        world.tick()
+        assert ev.triggered
+        samples.append(world.bodies[0].latest[1])
+    samples = np.array(samples)
+    resid = samples - samples.mean(axis=0)
+    assert abs(resid.std() - 1.0) < 0.06
+    corr = np.corrcoef(resid.T)
+    assert np.abs(corr[~np.eye(6, dtype=bool)]).max() < 0.2
+
+
+def test_occluded_emitter_is_not_detected_and_not_in_audience():
+    pos = np.array([[40.0, 50.0, 50.0], [48.0, 50.0, 50.0], [40.0, 56.0, 50.0]])
+    env, world, _ = make_world(pos, spheres=[((44.0, 50.0, 50.0), 1.5)])
+    ev = world.bodies[0].sense(None)
+    world.tick()
+    assert ev.triggered and set(world.bodies[0].latest) == {
+        2
+    }  # u1 hidden behind the sphere, u2 in the clear
+    ids, d = world.audience(0, 100.0)
+    assert ids.tolist() == [2]
+    np.testing.assert_allclose(d, [6.0])
+
+
+def test_audience_range_matches_the_detection_floor():
+    floor = 80.45 - 3.0
+    signal = SignalModel(Scenario().signal)
+    r = signal.range_for_power(floor)
+    pos = np.array([[50.0, 50.0, 50.0], [50.0 + r - 0.05, 50, 50], [50.0 + r + 0.05, 50, 50]])
+    env, world, _ = make_world(pos)
+    ids, _ = world.audience(0, 100.0)
+    assert ids.tolist() == [1]
+    ids, _ = world.audience(0, 110.0)  # raising P0 grows the range (section 4.3)
+    assert ids.tolist() == [1, 2]
+
+
+def test_dead_uuv_stops_emitting_static_beacon_keeps_emitting():
+    pos = np.array([[50.0, 50.0, 50.0], [55.0, 50.0, 50.0], [50.0, 55.0, 50.0]])
+    env, world, _ = make_world(pos)
+    world.break_uuv(1, "dead")
+    world.break_uuv(2, "static_beacon")
+    ev = world.bodies[0].sense(None)
+    world.tick()
+    assert ev.triggered and set(world.bodies[0].latest) == {2}
+    world.bodies[2].command(np.array([1.0, 0, 0]), 1.0)
+    world.tick()
+    np.testing.assert_allclose(world.positions[2], pos[2])
+
+
+def test_analytic_occlusion_agrees_with_trimesh_ray_casts_in_the_world():
+    _, centers, radii, pos, world = random_world(7, 15, (2, 6), 60, (10, 90))
+    meshes = [
+        trimesh.creation.icosphere(subdivisions=4, radius=r).apply_translation(c)
+        for c, r in zip(centers, radii, strict=True)
+    ]
+    merged = trimesh.util.concatenate(meshes)
+    a = np.repeat(pos[:1], 59, axis=0)
+    b = pos[1:]
+    ours = world.obstacles.segment_blocked(a, b)
+    vec = b - a
+    length = np.linalg.norm(vec, axis=1)
+    locs, idx, _ = merged.ray.intersects_location(a, vec / length[:, None])
+    theirs = np.zeros(59, bool)
+    for loc, i in zip(locs, idx, strict=True):
+        if np.linalg.norm(loc - a[i]) <= length[i]:
+            theirs[i] = True
+    # exclude grazing segments (the icosphere is inscribed in the true sphere)
+    t = np.clip(np.einsum("kij,ij->ki", centers[:, None] - a[None], vec) / length**2, 0, 1)
+    closest = a[None] + t[..., None] * vec[None]
+    gap = np.abs(np.linalg.norm(closest - centers[:, None], axis=2) - radii[:, None]).min(0)
+    clear = gap > 0.02 * radii.max()
+    assert clear.sum() > 40
+    np.testing.assert_array_equal(ours[clear], theirs[clear])
+
+
+def test_cached_line_of_sight_equals_a_fresh_test_after_motion():
+    rng, _, _, _, world = random_world(11, 20, (2, 6), 30, (10, 90))
+    i, j = np.triu_indices(30, 1)
+    for step in range(12):
+        movers = rng.choice(30, size=5, replace=False)
+        for m in movers:
+            world.bodies[m].command(rng.normal(size=3), 2.0)
+        world.tick()
+        for m in movers:
+            world.bodies[m].halt()
+        cached = world.los_blocked(i, j)
+        fresh = world.obstacles.segment_blocked(world.positions[i], world.positions[j])
+        np.testing.assert_array_equal(cached, fresh, err_msg=f"step {step}")
+    assert len(world._los) <= i.size  # each pair cached at most once
+
+
+def test_reach_agrees_with_audience_for_every_pair():
+    *_, world = random_world(5, 10, (2, 5), 40, (30, 70))
+    for s in range(40):
+        ids, dists = world.audience(s, 100.0)
+        heard = dict(zip(ids.tolist(), dists.tolist(), strict=True))
+        for r in range(40):
+            d = world.reach(s, r, 100.0)
+            assert (d is not None) == (r in heard)
+            if d is not None:
+                assert d == pytest.approx(heard[r])

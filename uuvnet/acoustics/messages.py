@@ -1,0 +1,168 @@
+"""Acoustic messages exchanged by UUVs (SPEC 5).
+
+Physically every message is a broadcast; ``to`` names the addressee of a unicast (the
+channel delivers it to that UUV only, but it occupies the medium for every listener).
+Every message carries the sender's tree ``epoch`` (so messages of an abandoned tree are
+ignored) and its current emission power ``p0_db`` (so a receiver scales the encounter
+threshold P_e for that emitter, section 4.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+HEADER_BITS = 64  # kind, sender, addressee, epoch, power
+ID_BITS = 16
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    """Common header of every message."""
+
+    kind: ClassVar[str] = "message"
+    sender: int
+    epoch: int
+    p0_db: float
+    to: int | None = None
+
+    def payload_bits(self) -> int:
+        return 0
+
+    @property
+    def bits(self) -> int:
+        """Size on the wire, for the modem's bitrate delay."""
+        return HEADER_BITS + self.payload_bits()
+
+
+@dataclass(frozen=True, slots=True)
+class HopCount(Message):
+    """Algorithm 1 flood: the sender's hop count to the root and its path to the root.
+
+    ``path`` lists the sender's ancestors from its parent up to the root (empty for the
+    root). ``heard`` is the set of UUVs the sender measured above P_thres, so a receiver
+    can check the mutual-neighbour condition of section 3.3 without another round.
+    """
+
+    kind: ClassVar[str] = "hop_count"
+    hops: int = 0
+    path: tuple[int, ...] = ()
+    heard: frozenset[int] = field(default_factory=frozenset)
+    root: int = 0
+
+    def payload_bits(self) -> int:
+        return 8 + ID_BITS * (1 + len(self.path) + len(self.heard))
+
+
+@dataclass(frozen=True, slots=True)
+class ParentAck(Message):
+    """Reply to a hop count: the child registers with its parent, or declines/leaves."""
+
+    kind: ClassVar[str] = "parent_ack"
+    accept: bool = True
+
+    def payload_bits(self) -> int:
+        return 1
+
+
+@dataclass(frozen=True, slots=True)
+class SubtreeReport(Message):
+    """Convergecast towards the root: the sender's descendants (leaf to root)."""
+
+    kind: ClassVar[str] = "subtree_report"
+    descendants: frozenset[int] = field(default_factory=frozenset)
+    waypoints: frozenset[int] = field(default_factory=frozenset)  # static faulty, 4.3.2
+
+    def payload_bits(self) -> int:
+        return ID_BITS * (1 + len(self.descendants) + len(self.waypoints))
+
+
+@dataclass(frozen=True, slots=True)
+class Start(Message):
+    """Flooded down the tree by the root once the tree is complete: Algorithm 2 begins."""
+
+    kind: ClassVar[str] = "start"
+
+
+@dataclass(frozen=True, slots=True)
+class Stop(Message):
+    """Flooded by the UUV that detected a fault or a broken link: stop and rebuild.
+
+    ``epoch`` is the new tree's epoch; ``faulty`` the UUVs to discard (discard approach);
+    ``root`` the root of the new tree (a faulty root is replaced by the detecting UUV);
+    ``power_db`` the emission power every UUV uses for the rebuild.
+    """
+
+    kind: ClassVar[str] = "stop"
+    root: int = 0
+    faulty: frozenset[int] = field(default_factory=frozenset)
+    waypoints: frozenset[int] = field(default_factory=frozenset)
+    power_db: float = 100.0
+    reason: str = ""
+
+    def payload_bits(self) -> int:
+        return ID_BITS * (1 + len(self.faulty) + len(self.waypoints)) + 16
+
+
+@dataclass(frozen=True, slots=True)
+class EncounterRequest(Message):
+    """Mover to target: "I measure you above P_e"; the target checks the reverse.
+
+    ``waypoints`` are the static faulty UUVs the mover has met on its way (4.3.2), so the
+    ancestors it meets stop waiting for them.
+    """
+
+    kind: ClassVar[str] = "encounter"
+    waypoints: frozenset[int] = field(default_factory=frozenset)
+
+    def payload_bits(self) -> int:
+        return ID_BITS * len(self.waypoints)
+
+
+@dataclass(frozen=True, slots=True)
+class EncounterReply(Message):
+    """Target to mover: the encounter is confirmed (both sides above P_e) or not yet."""
+
+    kind: ClassVar[str] = "encounter_reply"
+    confirmed: bool = False
+
+    def payload_bits(self) -> int:
+        return 1
+
+
+@dataclass(frozen=True, slots=True)
+class Ping(Message):
+    """Fault detection between tree neighbours (section 4.3.1)."""
+
+    kind: ClassVar[str] = "ping"
+    seq: int = 0
+
+    def payload_bits(self) -> int:
+        return 16
+
+
+@dataclass(frozen=True, slots=True)
+class PingAck(Message):
+    """A healthy UUV acknowledges every ping addressed to it."""
+
+    kind: ClassVar[str] = "ping_ack"
+    seq: int = 0
+
+    def payload_bits(self) -> int:
+        return 16
+
+
+MESSAGE_KINDS: tuple[str, ...] = tuple(
+    cls.kind
+    for cls in (
+        HopCount,
+        ParentAck,
+        SubtreeReport,
+        Start,
+        Stop,
+        EncounterRequest,
+        EncounterReply,
+        Ping,
+        PingAck,
+    )
+)

@@ -1,0 +1,2 @@
+"""Tooling users touch: scenario files and their errors, recording, plotting, replay,
+batches, and the command line."""

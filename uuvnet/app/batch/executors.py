@@ -1,0 +1,305 @@
+"""Monte Carlo batches: many seeds of one scenario, one JSON line per run.
+
+>>> from uuvnet.app.batch import run_batch
+>>> summary = run_batch("quick", range(20), "quick.jsonl", workers=2)  # doctest: +SKIP
+>>> summary.success_rate, summary.rendezvous_time_s.median  # doctest: +SKIP
+
+Runs execute locally in a :class:`~concurrent.futures.ProcessPoolExecutor` (``workers=1``
+runs them in this process), on a dask ``LocalCluster`` (``scheduler="local-dask"``) or on a
+running dask cluster (``scheduler="tcp://host:8786"``). Every finished run is appended to
+the JSONL file at once (one :meth:`~uuvnet.sim.results.RunResult.to_dict` object per line,
+flushed), so an interrupted batch keeps every finished run, and running the same batch
+again skips the seeds already in the file for the same ``scenario_hash``. A run that
+raises becomes a line with ``success: false``, ``error`` and ``seed``; the batch goes on.
+See ``docs/batch.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from contextlib import ExitStack, contextmanager
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from uuvnet.app.batch.records import (
+    _Appender,
+    _latest,
+    _Outcome,
+    _read,
+    run_one,
+)
+from uuvnet.app.batch.summary import BatchSummary, summarise
+from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path
+from uuvnet.core.config import Scenario, config_hash
+
+#: ``scheduler`` values that start a dask LocalCluster for the batch.
+LOCAL_DASK = ("local-dask", "local")
+#: How long to try to reach a dask scheduler given by address.
+DASK_CONNECT_TIMEOUT = "20s"
+
+
+# --------------------------------------------------------------------------- executors
+
+
+def _ignore_sigint() -> None:
+    """Worker initialiser: Ctrl-C is the parent's business (it stops the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT while processes are started (they inherit the disposition)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _mp_context() -> multiprocessing.context.BaseContext:
+    """How worker processes start: ``fork`` on Linux when this process runs no other
+    thread (fast, and scripts need no ``if __name__ == "__main__"`` guard), else
+    ``forkserver`` with this module preloaded (safe with threads), else ``spawn``."""
+    methods = multiprocessing.get_all_start_methods()
+    if sys.platform.startswith("linux") and threading.active_count() == 1 and "fork" in methods:
+        return multiprocessing.get_context("fork")
+    if sys.platform != "win32" and "forkserver" in methods:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+def _iter_inprocess(scenario: Scenario, base_dir: str, seeds: list[int]) -> Iterator[_Outcome]:
+    for s in seeds:
+        yield s, run_one(scenario, s, base_dir), None
+
+
+def _start_pool(
+    scenario: Scenario, base_dir: str, seeds: list[int], workers: int, stack: ExitStack
+) -> Iterator[_Outcome]:
+    """Start the worker processes and queue every run now (before the progress thread
+    exists); ``stack`` stops them: at once on an exception (Ctrl-C), else when done."""
+    ex = ProcessPoolExecutor(
+        max_workers=workers, mp_context=_mp_context(), initializer=_ignore_sigint
+    )
+
+    def stop(exc_type: type[BaseException] | None, *_: object) -> bool:
+        if exc_type is not None:
+            for p in list((getattr(ex, "_processes", None) or {}).values()):
+                p.terminate()
+            ex.shutdown(wait=True, cancel_futures=True)
+        else:
+            ex.shutdown(wait=True)
+        return False
+
+    stack.push(stop)
+    futures = {ex.submit(run_one, scenario, s, base_dir): s for s in seeds}
+    return _iter_futures(futures)
+
+
+def _iter_futures(futures: dict[Future[dict[str, Any]], int]) -> Iterator[_Outcome]:
+    for fut in as_completed(futures):
+        seed = futures[fut]
+        try:
+            rec = fut.result()
+        except Exception as e:  # BrokenProcessPool: a worker died (killed, OOM, ...)
+            yield seed, None, f"{type(e).__name__}: {e}"
+        else:
+            yield seed, rec, None
+
+
+def _dask_client(
+    scheduler: str, workers: int, cluster_options: Mapping[str, Any] | None, stack: ExitStack
+) -> tuple[Any, int]:
+    """A dask client (closed by ``stack``) and the number of workers it has now."""
+    from distributed import Client, LocalCluster
+
+    if scheduler in LOCAL_DASK:
+        opts: dict[str, Any] = {
+            "n_workers": workers,
+            "threads_per_worker": 1,  # the simulation holds the GIL: one run per process
+            "processes": True,
+            "dashboard_address": ":0",  # any free port: never clash with another cluster
+            "silence_logs": logging.ERROR,  # not the warnings about runs cancelled by Ctrl-C
+        }
+        opts.update(cluster_options or {})
+        with _sigint_ignored():  # the worker processes inherit it: Ctrl-C is ours alone
+            cluster = LocalCluster(**opts)
+        stack.enter_context(cluster)
+        client = stack.enter_context(Client(cluster))
+        return client, workers
+    try:
+        client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT)
+    except OSError as e:
+        raise ConnectionError(f"cannot reach the dask scheduler at {scheduler}: {e}") from e
+    stack.callback(client.close)
+    return client, len(client.scheduler_info().get("workers", {}))
+
+
+def _iter_dask(
+    client: Any, scenario: Scenario, base_dir: str, seeds: list[int]
+) -> Iterator[_Outcome]:
+    from distributed import as_completed as dask_as_completed
+
+    futures = [client.submit(run_one, scenario, s, base_dir, pure=False) for s in seeds]
+    seed_of = {f.key: s for f, s in zip(futures, seeds, strict=True)}
+    try:
+        for fut in dask_as_completed(futures):
+            seed = seed_of[fut.key]
+            if fut.status == "finished":
+                rec = fut.result()
+                fut.release()
+                yield seed, rec, None
+            else:  # "error" (KilledWorker, ...) or "cancelled"
+                exc = fut.exception() if fut.status == "error" else None
+                why = f"{type(exc).__name__}: {exc}" if exc is not None else fut.status
+                fut.release()
+                yield seed, None, why
+    except BaseException:  # Ctrl-C, or the consumer stopped: drop the queued runs
+        client.cancel(futures)
+        raise
+
+
+def _check_scheduler(scheduler: str | None) -> None:
+    if scheduler is not None and scheduler not in LOCAL_DASK and ":" not in scheduler:
+        raise ValueError(
+            f"scheduler = {scheduler!r}: expected 'local-dask' or a dask scheduler address "
+            "such as tcp://host:8786"
+        )
+
+
+def _check_meshes(scenario: Scenario, base_dir: Path) -> None:
+    """Fail fast on a mesh file that does not exist (every run would fail on it)."""
+    for i, m in enumerate(scenario.obstacles.meshes):
+        p = base_dir / m.path
+        if not p.is_file():
+            raise ScenarioError(
+                f"scenario {scenario.name!r}: obstacles.meshes[{i}].path = {m.path!r}: "
+                f"no such file ({p})"
+            )
+
+
+# --------------------------------------------------------------------------- the batch
+
+
+def run_batch(
+    scenario: str | Path,
+    seeds: Sequence[int],
+    out: str | Path,
+    workers: int = 2,
+    overrides: Mapping[str, Any] | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    *,
+    resume: bool = True,
+    retry_errors: bool = False,
+    cluster_options: Mapping[str, Any] | None = None,
+    console: Console | None = None,
+) -> BatchSummary:
+    """Run ``scenario`` once per seed and append every run to the JSONL file ``out``.
+
+    ``scheduler``: ``None`` (local processes; ``workers=1`` runs in this process),
+    ``"local-dask"`` (a dask LocalCluster of ``workers`` processes; ``cluster_options``
+    are passed to it) or a dask scheduler address such as ``"tcp://host:8786"``.
+    With ``resume`` (default) seeds already in ``out`` for the same scenario hash are
+    skipped (with ``retry_errors`` runs recorded with an ``error`` are run again);
+    ``resume=False`` starts the file afresh. A bad scenario raises
+    :class:`~uuvnet.app.scenarios.ScenarioError` before anything runs. Returns the summary of
+    the requested seeds.
+    """
+    sc, path = load_scenario_with_path(scenario, dict(overrides) if overrides else None)
+    base_dir = path.parent
+    _check_meshes(sc, base_dir)
+    if workers < 1:
+        raise ValueError(f"workers = {workers}: must be >= 1")
+    _check_scheduler(scheduler)
+    wanted = list(dict.fromkeys(int(s) for s in seeds))
+    h = config_hash(sc)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not resume and out.exists():
+        out.unlink()
+    done: set[int] = set()
+    if resume:
+        for (rh, s), rec in _latest(_read(out)[0]).items():
+            if rh == h and not (retry_errors and "error" in rec):
+                done.add(s)
+    todo = [s for s in wanted if s not in done]
+    n_skipped = len(wanted) - len(todo)
+    n_workers = max(1, min(workers, len(todo)))
+
+    console = console or Console(stderr=True)
+    lost: dict[int, str] = {}
+    executed = n_ok = n_raised = 0
+    n_used = n_workers
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("ok {task.fields[ok]}  raised {task.fields[raised]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    desc = sc.name + (f" ({n_skipped} already in file)" if n_skipped else "")
+    t0 = time.perf_counter()
+    with ExitStack() as stack:
+        outcomes: Iterator[_Outcome]
+        if not todo:
+            outcomes = iter(())
+        elif scheduler is not None:
+            client, n_used = _dask_client(scheduler, workers, cluster_options, stack)
+            if n_used == 0:
+                console.print(f"dask scheduler {scheduler} has no workers yet: waiting for some")
+            outcomes = _iter_dask(client, sc, str(base_dir), todo)
+        elif n_workers == 1:
+            outcomes = _iter_inprocess(sc, str(base_dir), todo)
+        else:
+            outcomes = _start_pool(sc, str(base_dir), todo, n_workers, stack)
+        writer = _Appender(out)
+        stack.callback(writer.close)
+        stack.callback(getattr(outcomes, "close", lambda: None))  # runs first (LIFO)
+        with Progress(*columns, console=console, disable=not progress) as bar:
+            task = bar.add_task(desc, total=len(todo), ok=0, raised=0)
+            for seed, rec, why in outcomes:
+                if rec is None:
+                    lost[seed] = why or "did not complete"
+                else:
+                    writer.write(rec)
+                    executed += 1
+                    n_ok += rec.get("success") is True
+                    n_raised += "error" in rec
+                bar.update(task, advance=1, ok=n_ok, raised=n_raised)
+    wall = time.perf_counter() - t0
+
+    summary = summarise(out, scenario_hash=h, seeds=wanted)
+    summary.n_requested = len(wanted)
+    summary.n_executed = executed
+    summary.n_skipped = n_skipped
+    summary.n_lost = len(lost)
+    summary.lost = lost
+    summary.wall_time_s = wall
+    summary.workers = n_used
+    summary.scheduler = scheduler
+    return summary

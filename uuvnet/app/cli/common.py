@@ -1,0 +1,62 @@
+"""What every command shares: user errors reported in one line with exit code 2, and the
+SCENARIO argument with ``--set`` and ``--seed``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path, parse_set_options
+from uuvnet.core.config import Scenario
+from uuvnet.sim.deployment import DeploymentError
+
+#: Exceptions that are the user's input, not a bug: reported briefly, exit code 2.
+USER_ERRORS: tuple[type[Exception], ...] = (ScenarioError, DeploymentError)
+
+
+class UUVNetGroup(click.Group):
+    """A click group whose commands report :data:`USER_ERRORS` without a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except USER_ERRORS as e:
+            click.echo(format_user_error(e), err=True)
+            ctx.exit(2)
+
+
+def format_user_error(e: Exception) -> str:
+    """``uuvnet: scenario error: ...``; several problems are listed one per line."""
+    kind = "scenario error" if isinstance(e, ScenarioError) else "deployment error"
+    lines = str(e).splitlines() or [""]
+    if len(lines) == 1:
+        return f"uuvnet: {kind}: {lines[0]}"
+    return f"uuvnet: {kind}: {len(lines)} problems:\n" + "\n".join(f"  {x}" for x in lines)
+
+
+def scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """The SCENARIO argument with ``--set KEY=VALUE`` (repeatable) and ``--seed N``."""
+    f = click.option(
+        "--seed", type=click.IntRange(min=0), default=None, help="Seed (overrides run.seed)."
+    )(f)
+    f = click.option(
+        "--set",
+        "sets",
+        multiple=True,
+        metavar="KEY=VALUE",
+        help="Override a config key, e.g. --set fleet.n_uuvs=10 (value as a TOML literal).",
+    )(f)
+    return click.argument("scenario")(f)
+
+
+def load_from_cli(
+    scenario: str, sets: tuple[str, ...] = (), seed: int | None = None
+) -> tuple[Scenario, Path]:
+    """The scenario with ``--set`` overrides and ``--seed`` (as ``run.seed``) applied."""
+    overrides: dict[str, Any] = parse_set_options(sets)
+    if seed is not None:
+        overrides["run.seed"] = seed
+    return load_scenario_with_path(scenario, overrides)

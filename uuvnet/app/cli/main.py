@@ -1,0 +1,355 @@
+"""The ``uuvnet`` command line: a thin click layer over the library.
+
+Adding a command is one small function::
+
+    @main.command()
+    @scenario_options
+    def run(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
+        sc, path = load_from_cli(scenario, sets, seed)
+        ...
+
+Every command gets the same user-error handling from :class:`UUVNetGroup`: a
+:class:`~uuvnet.app.scenarios.ScenarioError` or :class:`~uuvnet.sim.deployment.DeploymentError` is
+printed as one paragraph on stderr and the exit code is 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+import networkx as nx
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy.spatial import cKDTree
+
+from uuvnet.app.cli.common import (
+    USER_ERRORS,
+    UUVNetGroup,
+    format_user_error,
+    load_from_cli,
+    scenario_options,
+)
+from uuvnet.app.scenarios import (
+    ScenarioError,
+    describe_scenarios,
+    scenario_hash,
+)
+from uuvnet.core.config import Scenario
+from uuvnet.physics.signal import SignalModel, thresholds
+from uuvnet.sim.deployment import deploy, neighbour_graph
+
+__all__ = [
+    "USER_ERRORS",
+    "UUVNetGroup",
+    "format_user_error",
+    "load_from_cli",
+    "main",
+    "scenario_options",
+    "world_stats",
+]
+
+#: Above this many UUVs `show` reports a lower bound of the diameter (2-sweep).
+EXACT_DIAMETER_MAX = 2000
+
+
+@click.group(cls=UUVNetGroup)
+@click.version_option(package_name="uuvnet")
+def main() -> None:
+    """uuvnet: distributed rendezvous of underwater robots from amplitude-only signals."""
+
+
+# --------------------------------------------------------------------------- show
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return f"{v:g}" if v.is_integer() and abs(v) < 1e15 else repr(v)
+    if v is None:
+        return "-"
+    if isinstance(v, tuple | list):
+        if v and all(isinstance(x, dict) for x in v):
+            return "\n".join(
+                "{" + ", ".join(f"{k}={_fmt(x)}" for k, x in d.items()) + "}" for d in v
+            )
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+def _config_table(scenario: Scenario) -> Table:
+    table = Table(title="Resolved configuration", show_lines=False)
+    table.add_column("section", style="bold")
+    table.add_column("key")
+    table.add_column("value", overflow="fold")
+    data = scenario.model_dump()
+    for section, values in data.items():
+        if not isinstance(values, dict):
+            continue
+        for i, (key, value) in enumerate(values.items()):
+            table.add_row(section if i == 0 else "", key, _fmt(value))
+        table.add_section()
+    return table
+
+
+def _kv_table(title: str, rows: list[tuple[str, str]]) -> Table:
+    table = Table(title=title)
+    table.add_column("quantity", style="bold")
+    table.add_column("value", justify="right")
+    for k, v in rows:
+        table.add_row(k, v)
+    return table
+
+
+def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]:
+    """Deploy the scenario's world once and measure G0 (used by ``show``).
+
+    Obstacles and positions come from the same random streams as a run with this seed
+    (:func:`uuvnet.sim.simulation.rng_streams`), so ``show`` describes the world ``run`` uses.
+    """
+    from uuvnet.physics.obstacles import build_obstacles
+    from uuvnet.sim.simulation import rng_streams
+
+    rngs = rng_streams(seed)
+    try:
+        obstacles = build_obstacles(scenario, rngs["obstacles"], base_dir)
+    except (ValueError, OSError) as e:
+        raise ScenarioError(f"scenario {scenario.name!r}: obstacles: {e}") from None
+    t0 = time.perf_counter()
+    positions = deploy(scenario, obstacles, rngs["deployment"])
+    wall = time.perf_counter() - t0
+    signal = SignalModel(scenario.signal)
+    th = thresholds(signal, scenario.fleet)
+    n = scenario.fleet.n_uuvs
+    root = scenario.fleet.root_id
+    g = neighbour_graph(
+        positions, np.full(n, scenario.signal.p0_db), obstacles, signal, th.p_thres_db
+    )
+    connected = nx.is_connected(g)
+    depth = nx.single_source_shortest_path_length(g, root)
+    if not connected:
+        diameter: str = "inf (not connected)"
+    elif n <= EXACT_DIAMETER_MAX:
+        diameter = str(nx.diameter(g))
+    else:
+        diameter = f">= {nx.approximation.diameter(g, seed=seed)}"
+    far = np.linalg.norm(positions - positions[root], axis=1)
+    centers, radii = obstacles.spheres()
+    return {
+        "seed": seed,
+        "n_uuvs": n,
+        "root": root,
+        "n_spheres": len(radii),
+        "n_meshes": len(obstacles.meshes()),
+        "n_moving": len(obstacles.moving_spheres()[1]),
+        "edges": g.number_of_edges(),
+        "mean_degree": 2.0 * g.number_of_edges() / n,
+        "connected": connected,
+        "diameter": diameter,
+        "root_eccentricity": max(depth.values()),
+        "root_farthest_m": float(far.max()),
+        "root_farthest_id": int(far.argmax()),
+        "min_spacing_m": float(cKDTree(positions).query(positions, k=2)[0][:, 1].min()),
+        "deploy_s": wall,
+    }
+
+
+@main.command()
+@scenario_options
+def show(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
+    """Print SCENARIO's resolved config, thresholds and one deployed world's stats."""
+    sc, path = load_from_cli(scenario, sets, seed)
+    signal = SignalModel(sc.signal)
+    th = thresholds(signal, sc.fleet)
+    comm_floor = th.p_thres_db - sc.channel.comm_margin_db
+    comm = signal.range_for_power(comm_floor, sc.signal.p0_db)
+    stats = world_stats(sc, path.parent, sc.run.seed)
+
+    console = Console(width=max(100, Console().width))
+    console.print(f"[bold]{sc.name}[/bold]: {sc.description}")
+    console.print(f"file {path}   hash {scenario_hash(sc)}")
+    console.print(_config_table(sc))
+    console.print(
+        _kv_table(
+            "Thresholds (SPEC 3, noise-free eq 5 at the nominal P0)",
+            [
+                ("P_thres (neighbours)", f"{th.p_thres_db:.2f} dB"),
+                ("P_e (encounter)", f"{th.p_e_db:.2f} dB"),
+                ("r_s (sensing range)", f"{th.r_s_m:.2f} m"),
+                ("epsilon (encounter distance)", f"{th.epsilon_m:.2f} m"),
+                (
+                    f"comm range (P_thres - {sc.channel.comm_margin_db:g} dB)",
+                    f"{comm:.2f} m",
+                ),
+            ],
+        )
+    )
+    console.print(
+        _kv_table(
+            f"Deployed world (seed {stats['seed']}, {sc.fleet.deployment} deployment)",
+            [
+                ("UUVs", str(stats["n_uuvs"])),
+                ("root id", str(stats["root"])),
+                (
+                    "obstacles",
+                    f"{stats['n_spheres']} spheres, {stats['n_meshes']} meshes, "
+                    f"{stats['n_moving']} moving",
+                ),
+                ("closest two UUVs", f"{stats['min_spacing_m']:.2f} m"),
+                ("G0 edges", str(stats["edges"])),
+                ("G0 mean degree", f"{stats['mean_degree']:.2f}"),
+                ("G0 connected", _fmt(stats["connected"])),
+                ("G0 diameter (hops)", stats["diameter"]),
+                ("root eccentricity (BFS tree depth)", str(stats["root_eccentricity"])),
+                (
+                    "root -> farthest UUV",
+                    f"{stats['root_farthest_m']:.1f} m (UUV {stats['root_farthest_id']})",
+                ),
+                ("deployment wall time", f"{stats['deploy_s'] * 1000:.1f} ms"),
+            ],
+        )
+    )
+
+
+@main.command("scenarios")
+def scenarios_cmd() -> None:
+    """List the available scenarios with their descriptions."""
+    table = Table(title="Scenarios")
+    table.add_column("name", style="bold")
+    table.add_column("description", overflow="fold")
+    table.add_column("file", overflow="fold")
+    for name, desc, path in describe_scenarios():
+        table.add_row(name, desc, str(path))
+    Console(width=max(120, Console().width)).print(table)
+
+
+# --------------------------------------------------------------------------- run
+
+
+def _summary_table(summary: dict[str, Any]) -> Table:
+    """The short human summary of one run."""
+    sent = sum(summary["messages_sent"].values())
+    delivered = sum(summary["messages_delivered"].values())
+    rdv = summary["rendezvous_time_s"]
+    enc = summary.get("encounter_distance_m") or {}
+    rows = [
+        ("success", "yes" if summary["success"] else "NO"),
+        ("rendezvous time", "-" if rdv is None else f"{rdv:.1f} s"),
+        ("UUVs (healthy)", f"{summary['n_uuvs']} ({summary['n_healthy']})"),
+        ("healthy connected to the root / arrived",
+         f"{summary['n_connected']} / {summary['n_arrived']}"),
+        ("root", str(summary["root"])),
+        ("tree depth", str(summary["tree_depth"])),
+        ("rebuilds / power raises", f"{summary['rebuilds']} / {summary['power_raises']}"),
+        ("BFS hops = networkx", str(summary.get("bfs_hops_match_networkx"))),
+        ("max BFS broadcasts per UUV", str(max(summary["bfs_broadcasts"].values()))),
+        ("messages sent / delivered", f"{sent} / {delivered}"),
+        ("Theorem 1 violations", str(summary["theorem1_violations"])),
+        ("obstacle contacts / penetrations",
+         f"{summary['obstacle_contacts']} / {summary['obstacle_penetrations']}"),
+        ("median encounter distance", f"{enc['median']:.2f} m" if enc else "-"),
+        ("simulated / wall time",
+         f"{summary['sim_time_s']:.1f} s / {summary['wall_time_s']:.2f} s"),
+    ]  # fmt: skip
+    return _kv_table(f"{summary['scenario']} seed {summary['seed']}", rows)
+
+
+@main.command()
+@scenario_options
+@click.option(
+    "--json", "json_out", default=None, metavar="FILE",
+    help="Write the per-run results (SPEC 10) as JSON; '-' for standard output.",
+)  # fmt: skip
+@click.option(
+    "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+    help="Folder for results.json (and run.rrd with --record).",
+)  # fmt: skip
+@click.option(
+    "--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help="Record the run to this .rrd file for the Rerun viewer.",
+)  # fmt: skip
+@click.option("--live", is_flag=True, help="Stream the run to a Rerun viewer while it runs.")
+@click.option(
+    "--realtime", type=click.FloatRange(min=0, min_open=True), default=None, metavar="FACTOR",
+    help="With --live: pace the run at FACTOR x real time.",
+)  # fmt: skip
+@click.option("--messages", is_flag=True, help="Record messages in flight as arrows.")
+@click.option(
+    "--with-trajectory", is_flag=True, help="Include trajectories in the JSON (for plots)."
+)
+@click.option("--quiet", "-q", is_flag=True, help="No summary table.")
+def run(
+    scenario: str,
+    sets: tuple[str, ...],
+    seed: int | None,
+    json_out: str | None,
+    out_dir: Path | None,
+    record: Path | None,
+    live: bool,
+    realtime: float | None,
+    messages: bool,
+    with_trajectory: bool,
+    quiet: bool,
+) -> None:
+    """Run SCENARIO once (a name in scenarios/ or a TOML path) and report the results."""
+    from uuvnet.sim.simulation import Simulation
+
+    sc, path = load_from_cli(scenario, sets, seed)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        json_out = json_out or str(out_dir / "results.json")
+        record = record or (out_dir / "run.rrd")
+    observers = []
+    if record is not None or live:
+        from uuvnet.app.recording import RerunRecorder
+
+        if record is not None:
+            record.parent.mkdir(parents=True, exist_ok=True)
+        observers.append(
+            RerunRecorder(
+                record,
+                live="spawn" if live else None,
+                show_messages=messages,
+                realtime_factor=realtime,
+                recording_name=f"{sc.name} seed {sc.run.seed}",
+            )
+        )
+    console = Console(stderr=json_out == "-")
+    with console.status(f"running {sc.name} (seed {sc.run.seed}, {sc.fleet.n_uuvs} UUVs)..."):
+        result = Simulation(sc, base_dir=path.parent, observers=observers).run()
+    if json_out == "-":
+        click.echo(result.to_json(with_trajectory=with_trajectory))
+    elif json_out is not None:
+        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
+        result.to_json(json_out, with_trajectory=with_trajectory)
+    if not quiet:
+        console.print(_summary_table(result.summary))
+        if json_out not in (None, "-"):
+            console.print(f"results: {json_out}")
+        if record is not None:
+            console.print(f"recording: {record}  (replay: uuvnet replay {record})")
+    if not result.success:
+        raise SystemExit(1)
+
+
+# --------------------------------------------------------------------------- the rest
+
+
+def _register_commands() -> None:
+    """Commands that live in their own modules (replay, figures, Monte Carlo batches)."""
+    from uuvnet.app.cli.mc import mc_command
+    from uuvnet.app.cli.plot import plot_command
+    from uuvnet.app.cli.replay import replay_command
+
+    for command in (replay_command, plot_command, mc_command):
+        main.add_command(command)
+
+
+_register_commands()

@@ -1,0 +1,151 @@
+"""``uuvnet mc``: a Monte Carlo batch from the command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+from rich.console import Console
+
+from uuvnet.app.batch.executors import LOCAL_DASK, _check_scheduler, run_batch
+from uuvnet.app.batch.summary import summarise
+from uuvnet.app.cli.common import format_user_error
+from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path, parse_set_options
+from uuvnet.core.config import Scenario, config_hash
+
+
+def _default_out(scenario: Scenario) -> Path:
+    return Path("mc") / f"{scenario.name}-{config_hash(scenario)}.jsonl"
+
+
+@click.command("mc")
+@click.argument("scenario")
+@click.option("--runs", "-n", type=click.IntRange(min=1), required=True, help="Number of runs.")
+@click.option(
+    "--seed-start",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Run i uses seed SEED_START + i.",
+)
+@click.option(
+    "--workers",
+    "-w",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Worker processes (local pool or dask LocalCluster); 1 runs in this process.",
+)
+@click.option(
+    "--dask",
+    "dask_address",
+    metavar="ADDRESS|local",
+    default=None,
+    help="Run on dask: 'local' starts a LocalCluster, tcp://HOST:PORT uses your scheduler.",
+)
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="JSONL results file [default: mc/NAME-HASH.jsonl].",
+)
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a config key, e.g. --set fleet.n_uuvs=10 (value as a TOML literal).",
+)
+@click.option(
+    "--resume/--no-resume",
+    default=True,
+    show_default=True,
+    help="Skip seeds already in the file; --no-resume starts the file afresh.",
+)
+@click.option("--retry-errors", is_flag=True, help="With --resume, run again runs that raised.")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option(
+    "--summary-json",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the summary as JSON to this file.",
+)
+@click.pass_context
+def mc_command(
+    ctx: click.Context,
+    scenario: str,
+    runs: int,
+    seed_start: int,
+    workers: int,
+    dask_address: str | None,
+    out: Path | None,
+    sets: tuple[str, ...],
+    resume: bool,
+    retry_errors: bool,
+    progress: bool,
+    summary_json: Path | None,
+) -> None:
+    """Monte Carlo batch: run SCENARIO with seeds SEED_START .. SEED_START+RUNS-1.
+
+    Every finished run is appended to a JSONL file at once; running the same command
+    again resumes (seeds already in the file are skipped).
+    """
+    console = Console()
+    sc: Scenario | None = None
+    seeds = range(seed_start, seed_start + runs)
+    try:
+        overrides = parse_set_options(sets)
+        sc, _ = load_scenario_with_path(scenario, overrides)
+        out = out or _default_out(sc)
+        scheduler = None
+        if dask_address is not None:
+            scheduler = "local-dask" if dask_address in LOCAL_DASK else dask_address
+            try:
+                _check_scheduler(scheduler)
+            except ValueError:
+                raise click.BadParameter(
+                    f"{dask_address!r}: give 'local' or a scheduler address such as "
+                    "tcp://host:8786",
+                    param_hint="'--dask'",
+                ) from None
+        summary = run_batch(
+            scenario,
+            seeds,
+            out,
+            workers=workers,
+            overrides=overrides,
+            scheduler=scheduler,
+            progress=progress,
+            resume=resume,
+            retry_errors=retry_errors,
+            console=Console(stderr=True),
+        )
+    except ScenarioError as e:
+        click.echo(format_user_error(e), err=True)
+        ctx.exit(2)
+    except ConnectionError as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(2)
+    except KeyboardInterrupt:
+        if sc is None or out is None:
+            raise
+        n = summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
+        click.echo(
+            f"\ninterrupted: {n} of {runs} runs are in {out}; run the same command again to resume",
+            err=True,
+        )
+        ctx.exit(130)
+    console.print(summary.to_rich())
+    if summary_json is not None:
+        summary_json.write_text(json.dumps(summary.to_dict(), indent=1) + "\n")
+    console.print(f"results: {out} ({summary.n_runs} runs of this batch)")
+    if summary.n_lost:
+        first = next(iter(summary.lost.values()))
+        click.echo(
+            f"uuvnet: {summary.n_lost} runs did not complete ({first}); run the same "
+            "command again to run them",
+            err=True,
+        )
+        ctx.exit(1)

@@ -1,0 +1,42 @@
+"""``uuvnet plot``: a paper-style figure of a recording or a results file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from uuvnet.app.plotting import FIGURES, figure
+
+
+@click.command("plot")
+@click.argument("source", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--figure",
+    "which",
+    type=click.Choice(FIGURES),
+    default="final",
+    show_default=True,
+    help="initial (Fig. 5), t20 (Figs. 6, 9), trajectories (Figs. 7, 10, 12), final "
+    "(Figs. 8, 11, 13).",
+)
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="PNG file to write.",
+)
+@click.option(
+    "--time",
+    "t",
+    type=float,
+    default=None,
+    help="Time of the figure in s (t20: default 20; trajectories/final: default the end).",
+)
+def plot_command(source: Path, which: str, out: Path, t: float | None) -> None:
+    """Draw a paper-style figure of RUN.rrd or a results.json (with trajectory)."""
+    try:
+        path = figure(source, which, out, t)
+    except (ValueError, FileNotFoundError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(f"wrote {path}")
