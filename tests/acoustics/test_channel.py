@@ -1,4 +1,4 @@
-"""Tests of the acoustic channel (SPEC 5) against a tiny fake medium."""
+"""Tests of the acoustic channel (model §5) against a tiny fake medium."""
 
 from __future__ import annotations
 

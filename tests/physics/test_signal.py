@@ -1,4 +1,4 @@
-"""Signal model (eqs 5-7, SPEC 2-3): the numbers quoted in SPEC.md and docs/signal-model.md."""
+"""Signal model (eqs 5-7, model §2-3): the numbers in docs/model.md and docs/signal-model.md."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def test_broadcasting_over_emitter_powers(paper: SignalModel) -> None:
 
 
 def test_natural_log_evaluation_matches_paper_pairs(paper: SignalModel) -> None:
-    """SPEC 3: the paper's (52 dB, 10 m), (20 dB, 60 m) match eq 5 with ln, not log10."""
+    """model §3: the paper's (52 dB, 10 m), (20 dB, 60 m) match eq 5 with ln, not log10."""
     assert float(paper.mean_power_ln(11.3)) == pytest.approx(52.0, abs=0.05)
     assert float(paper.mean_power_ln(64.0)) == pytest.approx(20.0, abs=0.05)
     d52 = brentq(lambda x: float(paper.mean_power_ln(x)) - 52.0, 1.0, 100.0)
@@ -76,7 +76,7 @@ def test_plus_gamma_minimum_and_turning_point(paper: SignalModel) -> None:
 
 
 def test_range_for_power(paper: SignalModel) -> None:
-    # SPEC 8: 110 dB reaches 36.9 m at P_thres = 80.45 dB
+    # model §8: 110 dB reaches 36.9 m at P_thres = 80.45 dB
     r = paper.range_for_power(80.45, 110.0)
     assert r == pytest.approx(36.9, abs=0.05)
     assert _eq5(r, 110.0) == pytest.approx(80.45, abs=1e-9)

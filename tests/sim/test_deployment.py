@@ -1,4 +1,4 @@
-"""Deployment rules of SPEC 9 and the true neighbour graph, against independent checks."""
+"""Deployment rules of model §9 and the true neighbour graph, against independent checks."""
 
 from __future__ import annotations
 
@@ -160,7 +160,7 @@ def test_ball_rules():
 
 
 def test_paper_tree_depth_ballpark():
-    """SPEC 9: the walk gives trees 'about 18 hops deep' (ball: a few hops)."""
+    """model §9: the walk gives trees 'about 18 hops deep' (ball: a few hops)."""
     depths = []
     for seed in range(10):
         sc, obstacles, pos = _world("paper", seed)

@@ -101,7 +101,7 @@ def test_broken_uuvs_are_red_in_the_status_after_their_fault():
 
 
 def test_discard_with_a_split_fleet_raises_power_until_every_healthy_uuv_arrives():
-    """paper-discard: 25 of 50 dead at t = 20 s usually split the fleet (SPEC 9); the
+    """paper-discard: 25 of 50 dead at t = 20 s usually split the fleet (model §9); the
     UUVs left out of the rebuilt tree raise their power and everyone rebuilds."""
     r = uuvnet.run("paper-discard", seed=0, record_trajectory=False)
     s = r.summary

@@ -12,7 +12,7 @@ from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.observe import Observer, UUVStatus
 from uuvnet.sim.simulation import Simulation
 
-SPEC10_KEYS = {
+RESULT_KEYS = {
     "success", "rendezvous_time_s", "n_uuvs", "n_healthy", "arrival_time_s", "path_length_m",
     "tree_depth", "rebuilds", "power_raises", "messages_sent", "messages_delivered",
     "bfs_broadcasts", "theorem1_violations", "obstacle_contacts", "min_uuv_distance_m",
@@ -68,7 +68,7 @@ def test_results_json_has_spec_keys(quick_runs, tmp_path):
     out = tmp_path / "r.json"
     r.to_json(out)
     data = json.loads(out.read_text())
-    assert set(data) >= SPEC10_KEYS
+    assert set(data) >= RESULT_KEYS
     assert data["scenario"] == "quick" and data["seed"] == 0
     assert data["messages_sent"]["hop_count"] >= 12
     assert data["messages_delivered"]["encounter"] >= 11

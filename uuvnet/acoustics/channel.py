@@ -1,4 +1,4 @@
-"""Acoustic channel (SPEC 5): who hears a message, when it arrives, and whether it survives.
+"""Acoustic channel (model §5): who hears a message, when it arrives, and whether it survives.
 
 The split follows ns-3's ``UanChannel``: a propagation-delay model
 (:class:`PropagationDelay`: a fixed sound speed, or Mackenzie (1981) from temperature,
@@ -181,7 +181,7 @@ class _Rx:
 
 
 class AcousticChannel:
-    """Schedules acoustic deliveries between modems (SPEC 5).
+    """Schedules acoustic deliveries between modems (model §5).
 
     Who hears a message is asked of the ``medium`` when the channel handles the send, at
     the send's simulated instant, with the positions the world holds then: UUVs move at

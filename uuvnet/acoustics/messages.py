@@ -1,4 +1,4 @@
-"""Acoustic messages exchanged by UUVs (SPEC 5).
+"""Acoustic messages exchanged by UUVs (model §5).
 
 Physically every message is a broadcast; ``to`` names the addressee of a unicast (the
 channel delivers it to that UUV only, but it occupies the medium for every listener).

@@ -1,4 +1,4 @@
-"""Typed, validated scenario configuration: every default of SPEC.md lives here, once.
+"""Typed, validated scenario configuration: every default of docs/model.md lives here, once.
 
 A scenario file (TOML, see :mod:`uuvnet.app.scenarios`) overrides any of these fields; a key
 that is unknown, of the wrong type or out of range is rejected by pydantic and reported
@@ -23,7 +23,7 @@ class Section(BaseModel):
 
 
 class WorkspaceConfig(Section):
-    """Axis-aligned box [0, size]^3 in the NED inertial frame (SPEC 1)."""
+    """Axis-aligned box [0, size]^3 in the NED inertial frame (model §1)."""
 
     size_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (200.0, 200.0, 200.0)
 
@@ -63,7 +63,7 @@ class ObstaclesConfig(Section):
 
 
 class SignalConfig(Section):
-    """Received signal strength model, eq 5 (SPEC 2).
+    """Received signal strength model, eq 5 (model §2).
 
     profile ``paper`` uses ``+gamma*(d-1)`` exactly as eq 5 is printed; ``physical`` uses
     ``-alpha*(d-1)`` with alpha from Thorp's formula at ``carrier_khz``.
@@ -79,7 +79,7 @@ class SignalConfig(Section):
 
 
 class FleetConfig(Section):
-    """The UUVs, their sensors, thresholds and deployment (SPEC 2, 3, 9)."""
+    """The UUVs, their sensors, thresholds and deployment (model §2, 3, 9)."""
 
     n_uuvs: int = Field(50, ge=2, le=100_000)
     root: int | None = Field(None, ge=0, description="root id; default the last UUV (u_N)")
@@ -114,7 +114,7 @@ class FleetConfig(Section):
 
 
 class MotionConfig(Section):
-    """Discrete-time motion and the gradient controller (eqs 8, 16, 17; SPEC 4)."""
+    """Discrete-time motion and the gradient controller (eqs 8, 16, 17; model §4)."""
 
     dt_s: float = Field(0.3, gt=0, le=10)
     s_max_m_s: PositiveFloat = 2.0
@@ -125,7 +125,7 @@ class MotionConfig(Section):
 
 
 class ChannelConfig(Section):
-    """Acoustic channel (SPEC 5): delay = distance/sound_speed + bits/bitrate + processing."""
+    """Acoustic channel (model §5): delay = distance/sound_speed + bits/bitrate + processing."""
 
     profile: Literal["paper", "custom"] = "paper"
     sound_speed_m_s: float | None = Field(
@@ -158,7 +158,7 @@ class FaultEvent(Section):
 
 
 class FaultsConfig(Section):
-    """Faults, detection and the dynamic-event responses (SPEC 8)."""
+    """Faults, detection and the dynamic-event responses (model §8)."""
 
     schedule: list[FaultEvent] = []
     approach: Literal["discard", "waypoint"] = "discard"
@@ -178,7 +178,7 @@ class FaultsConfig(Section):
 
 
 class RunConfig(Section):
-    """Run control and the per-run checks (SPEC 7)."""
+    """Run control and the per-run checks (model §7)."""
 
     t_max_s: PositiveFloat = 3000.0
     seed: int = Field(0, ge=0)

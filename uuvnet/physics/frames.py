@@ -1,4 +1,4 @@
-"""Reference frames and the sensor layout (paper section 3.1, eqs 1-4, Figure 3; SPEC 1-2).
+"""Reference frames and the sensor layout (paper section 3.1, eqs 1-4, Figure 3; model §1-2).
 
 The inertial frame {I} is NED (x north, y east, z down). A UUV's attitude is the Euler
 triple (psi yaw, theta pitch, phi roll) and ``R(psi, theta, phi) = Rz(psi) Ry(theta)
@@ -97,7 +97,7 @@ def sensor_offsets(dr: float) -> FloatArray:
 
 
 def random_attitudes(n: int, rng: np.random.Generator) -> FloatArray:
-    """n attitudes (n, 3) with R uniform on SO(3) (SPEC 1).
+    """n attitudes (n, 3) with R uniform on SO(3) (model §1).
 
     psi, phi ~ U[-pi, pi), theta = arcsin(U[-1, 1]): the Haar measure in ZYX Euler
     angles has density proportional to cos(theta).
@@ -146,7 +146,7 @@ def _axis_angle_matrices(axes: FloatArray, angles: FloatArray) -> FloatArray:
 def drift_attitudes(
     att: ArrayLike, rate_rad_s: float, dt: float, rng: np.random.Generator
 ) -> FloatArray:
-    """Slow attitude drift (SPEC 1): turn each UUV by ``rate*dt`` about a random axis.
+    """Slow attitude drift (model §1): turn each UUV by ``rate*dt`` about a random axis.
 
     ``att`` (N, 3) or (3,); the axis is uniform on the unit sphere, drawn per UUV and per
     call, and applied in the body frame (``R_new = R @ R_delta``). Returns new attitudes

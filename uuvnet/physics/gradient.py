@@ -8,7 +8,7 @@ from their mean ``P_S = P(c^r) - P(u_i)`` (eqs 6, 12)::
     g   = (C^T C)^-1 C^T P_S                     (least squares)
 
 Eq 15 as printed, ``(C^T C)^-1 C P_S^T``, is transposed (``C`` is 6x3, so ``C P_S^T``
-does not conform); this module uses the least-squares solution above (SPEC 4). The
+does not conform); this module uses the least-squares solution above (model §4). The
 pseudo-inverse of ``C`` is a constant of the sensor layout and is computed once per
 layout. For the Figure 3 layout it reduces to central differences,
 ``g_x = (P_1 - P_2) / (2 dr)`` etc.
@@ -61,7 +61,7 @@ def heading_body(readings: ArrayLike, offsets: ArrayLike) -> FloatArray:
 
 
 def speed(p_mean: ArrayLike, p_e_db: ArrayLike, beta: float, s_max: float) -> float | FloatArray:
-    """Speed law of eq 17, ``min(s_max, beta*(P_e - P))``, clipped at 0 above P_e (SPEC 4)."""
+    """Speed law of eq 17, ``min(s_max, beta*(P_e - P))``, clipped at 0 above P_e (model §4)."""
     s = np.clip(
         beta * (np.asarray(p_e_db, dtype=float) - np.asarray(p_mean, dtype=float)), 0.0, s_max
     )

@@ -1,4 +1,4 @@
-"""Obstacles: line-of-sight tests, containment, distances and push-out (SPEC 1, 2, 4).
+"""Obstacles: line-of-sight tests, containment, distances and push-out (model §1, 2, 4).
 
 Every obstacle is a closed solid. A segment is *blocked* when it meets the solid (it
 crosses the surface, or lies inside it); a point is *contained* when it is inside the
@@ -613,7 +613,7 @@ def load_mesh(
 def build_obstacles(
     scenario: Scenario, rng: np.random.Generator, base_dir: str | os.PathLike[str] | None
 ) -> ObstacleField:
-    """The obstacle field of ``scenario.obstacles`` (SPEC 1).
+    """The obstacle field of ``scenario.obstacles`` (model §1).
 
     Random static spheres first (centres uniform in the workspace box, drawn before
     the radii, radius uniform in [radius_min_m, radius_max_m]), then each mesh (path

@@ -1,4 +1,4 @@
-"""Received signal strength model (paper eqs 5-7; SPEC 2-3).
+"""Received signal strength model (paper eqs 5-7; model §2-3).
 
 Eq 5, at one sensor a distance ``d`` from the emitter::
 
@@ -7,7 +7,7 @@ Eq 5, at one sensor a distance ``d`` from the emitter::
 with ``a = +gamma`` in the ``paper`` profile (eq 5 as printed) and ``a = -alpha`` in the
 ``physical`` profile, alpha being Thorp's absorption at the carrier frequency. ``d`` is
 clamped below at ``d_min``. The thresholds are the noise-free model at the sensing range
-and at the encounter distance (eq 7, SPEC 3). See ``docs/signal-model.md``.
+and at the encounter distance (eq 7, model §3). See ``docs/signal-model.md``.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def thorp_db_per_km(f_khz: float) -> float:
 
 
 class SignalModel:
-    """Eq 5 with one of the two absorption profiles (SPEC 2), vectorised over distances."""
+    """Eq 5 with one of the two absorption profiles (model §2), vectorised over distances."""
 
     def __init__(self, cfg: SignalConfig) -> None:
         self.cfg = cfg
@@ -78,7 +78,7 @@ class SignalModel:
         return mean + rng.normal(0.0, self.sigma_db, size=mean.shape)
 
     def mean_power_ln(self, d: ArrayLike, p0_db: ArrayLike | None = None) -> FloatArray:
-        """Eq 5 evaluated with the natural log instead of log10 (docs/tests only, SPEC 3).
+        """Eq 5 evaluated with the natural log instead of log10 (docs/tests only, model §3).
 
         This evaluation reproduces the paper's Figure 4 pairs (52 dB near 10 m, 20 dB
         near 60 m); the simulator itself always uses :meth:`mean_power`.
@@ -126,7 +126,7 @@ class SignalModel:
 
 @dataclass(frozen=True, slots=True)
 class Thresholds:
-    """Neighbour and encounter thresholds (eq 7, SPEC 3).
+    """Neighbour and encounter thresholds (eq 7, model §3).
 
     ``r_s_m`` is the sensing range that matches ``p_thres_db`` at the nominal P0 (the
     scenario's ``r_s_m`` unless ``p_thres_db`` was given explicitly).
@@ -139,7 +139,7 @@ class Thresholds:
 
 
 def thresholds(signal: SignalModel, fleet: FleetConfig) -> Thresholds:
-    """``P_thres = Pbar(r_s)`` (or ``fleet.p_thres_db``) and ``P_e = Pbar(epsilon)`` (SPEC 3)."""
+    """``P_thres = Pbar(r_s)`` (or ``fleet.p_thres_db``) and ``P_e = Pbar(epsilon)`` (model §3)."""
     p_e = float(signal.mean_power(fleet.epsilon_m))
     if fleet.p_thres_db is None:
         p_thres = float(signal.mean_power(fleet.r_s_m))

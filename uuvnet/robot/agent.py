@@ -448,7 +448,7 @@ class UUVAgent:
     def _visit(self, target: int):
         """Follow the gradient of ``target``'s signal until a confirmed encounter (4.4).
 
-        Lost target (SPEC 4): when a target heard on this visit goes silent (behind an
+        Lost target (model §4): when a target heard on this visit goes silent (behind an
         obstacle), retrace this visit's commanded moves in reverse until it is heard again.
         When it was never heard (a hand-over point in the shadow of an obstacle) or the
         moves are used up, search locally: short out-and-back probes along body axes.

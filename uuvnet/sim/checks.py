@@ -1,4 +1,4 @@
-"""Per-run checks against references: Theorem 1 connectivity and the BFS tree (SPEC 6-7)."""
+"""Per-run checks against references: Theorem 1 connectivity and the BFS tree (model §6-7)."""
 
 from __future__ import annotations
 

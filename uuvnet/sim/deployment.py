@@ -1,6 +1,6 @@
-"""Initial placement of the fleet and the true neighbour graph (SPEC 3, 9).
+"""Initial placement of the fleet and the true neighbour graph (model §3, 9).
 
-``walk`` (the paper scenario's rule, SPEC 9): the root first, uniformly in free space at
+``walk`` (the paper scenario's rule, model §9): the root first, uniformly in free space at
 least ``obstacle_clearance_m`` from every obstacle; each next UUV at a distance uniform in
 ``[walk_step_min, walk_step_max] * r_s``, in a uniform random direction, from the UUV
 placed just before it. A candidate is rejected if it is inside an obstacle (with the
@@ -197,7 +197,7 @@ def _walk(
 def deploy(
     scenario: Scenario, obstacles: ObstacleField, rng: np.random.Generator
 ) -> NDArray[np.float64]:
-    """Initial positions (N, 3) by the scenario's rule (SPEC 9); ``positions[root_id]`` is
+    """Initial positions (N, 3) by the scenario's rule (model §9); ``positions[root_id]`` is
     the first UUV placed. G0 at P_thres is connected, else :class:`DeploymentError`."""
     fleet = scenario.fleet
     signal = SignalModel(scenario.signal)
@@ -235,7 +235,7 @@ def _message(scenario: Scenario, reason: str, root: bool = False, hint_g0: bool 
     f = scenario.fleet
     size = "x".join(f"{s:g}" for s in scenario.workspace.size_m)
     rule = (
-        f"{f.deployment} deployment (SPEC 9: root at least {f.obstacle_clearance_m:g} m from "
+        f"{f.deployment} deployment (model §9: root at least {f.obstacle_clearance_m:g} m from "
         "every obstacle"
         + (
             f", steps {f.walk_step_min:g}-{f.walk_step_max:g} r_s from the previous UUV, "

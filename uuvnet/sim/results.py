@@ -1,4 +1,4 @@
-"""Per-run results (SPEC 10): one JSON object per run, plus the arrays behind it."""
+"""Per-run results (model §10): one JSON object per run, plus the arrays behind it."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def _jsonable(value: Any) -> Any:
 class RunResult:
     """Everything one run produced.
 
-    ``summary`` holds the SPEC 10 keys (and more); the arrays are for recorders, plots and
+    ``summary`` holds the model §10 keys (and more); the arrays are for recorders, plots and
     tests (``trajectory[k]`` is every UUV's true position after tick ``k``, at time
     ``times[k]``).
     """
@@ -63,7 +63,7 @@ class RunResult:
         return self.trajectory[max(k, 0)]
 
     def to_dict(self, with_trajectory: bool = False) -> dict[str, Any]:
-        """The JSON object of SPEC 10; trajectories and set-up only when asked."""
+        """The JSON object of model §10; trajectories and set-up only when asked."""
         out = dict(self.summary)
         out["events"] = [
             {"t": e.t, "kind": e.kind, "uuv": e.uuv, **{k: v for k, v in e.data.items()}}

@@ -178,7 +178,7 @@ def show(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
     console.print(_config_table(sc))
     console.print(
         _kv_table(
-            "Thresholds (SPEC 3, noise-free eq 5 at the nominal P0)",
+            "Thresholds (model §3, noise-free eq 5 at the nominal P0)",
             [
                 ("P_thres (neighbours)", f"{th.p_thres_db:.2f} dB"),
                 ("P_e (encounter)", f"{th.p_e_db:.2f} dB"),
@@ -265,7 +265,7 @@ def _summary_table(summary: dict[str, Any]) -> Table:
 @scenario_options
 @click.option(
     "--json", "json_out", default=None, metavar="FILE",
-    help="Write the per-run results (SPEC 10) as JSON; '-' for standard output.",
+    help="Write the per-run results (model §10) as JSON; '-' for standard output.",
 )  # fmt: skip
 @click.option(
     "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
