@@ -1,4 +1,4 @@
-"""Generate the key reference of ``docs/scenarios.md`` from ``uuvnet/config.py``.
+"""Generate the key reference of ``docs/scenarios.md`` from ``uuvnet/core/config.py``.
 
     .venv/bin/python tools/gen_config_docs.py          # rewrite the generated part
     .venv/bin/python tools/gen_config_docs.py --check  # exit 1 if the docs are stale
@@ -182,7 +182,7 @@ def _describe(key: str, field: FieldInfo) -> str:
     if not text:
         raise SystemExit(
             f"config field {key} has no description: add Field(description=...) in "
-            f"uuvnet/config.py or an entry in DESCRIPTIONS of {Path(__file__).name}"
+            f"uuvnet/core/config.py or an entry in DESCRIPTIONS of {Path(__file__).name}"
         )
     return text.replace("|", "\\|")
 
@@ -222,7 +222,7 @@ def _table(model: type[BaseModel], prefix: str, header: str) -> list[str]:
 def render() -> str:
     """The generated Markdown (without the markers)."""
     lines = [
-        "Generated from `uuvnet/config.py` by `tools/gen_config_docs.py`; do not edit by hand.",
+        "Generated from `uuvnet/core/config.py` by `tools/gen_config_docs.py`; do not edit by hand.",
         "",
     ]
     lines += _table(Scenario, "", "top level")

@@ -117,7 +117,7 @@ class Theorem1Monitor:
       movers' links tested, against the components and each other.
 
     Exact: the same answer as :func:`connected_to` on :func:`link_pairs` of everyone
-    (``tests/test_checks.py`` compares them with networkx).
+    (``tests/sim/test_checks.py`` compares them with networkx).
     """
 
     def __init__(
