@@ -222,7 +222,8 @@ def _table(model: type[BaseModel], prefix: str, header: str) -> list[str]:
 def render() -> str:
     """The generated Markdown (without the markers)."""
     lines = [
-        "Generated from `uuvnet/core/config.py` by `tools/gen_config_docs.py`; do not edit by hand.",
+        "Generated from `uuvnet/core/config.py` by `tools/gen_config_docs.py`; "
+        "do not edit by hand.",
         "",
     ]
     lines += _table(Scenario, "", "top level")

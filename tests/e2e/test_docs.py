@@ -40,7 +40,7 @@ DOCS = ("docs", "README.md")
 SUFFIXES = {".py", ".md", ".toml"}
 #: The internal notes' name, built so that this file does not contain it.
 FORBIDDEN = "SP" + "EC"
-THIS = Path(__file__).resolve()
+THIS = Path(__file__).resolve().relative_to(ROOT).as_posix()  # holds planted examples
 #: Example names that stand for the user's own files, not files of this repository.
 PLACEHOLDERS = {"scenarios/x.toml", "scenarios/my.toml"}
 
@@ -63,7 +63,8 @@ def files(root: Path, places: tuple[str, ...]) -> list[Path]:
         elif p.is_dir():
             out += sorted(
                 f for f in p.rglob("*")
-                if f.suffix in SUFFIXES and "__pycache__" not in f.parts and f.resolve() != THIS
+                if f.suffix in SUFFIXES and "__pycache__" not in f.parts
+                and f.relative_to(root).as_posix() != THIS
             )  # fmt: skip
     return out
 
