@@ -42,7 +42,7 @@ SUFFIXES = {".py", ".md", ".toml"}
 FORBIDDEN = "SP" + "EC"
 THIS = Path(__file__).resolve().relative_to(ROOT).as_posix()  # holds planted examples
 #: Example names that stand for the user's own files, not files of this repository.
-PLACEHOLDERS = {"scenarios/x.toml", "scenarios/my.toml"}
+PLACEHOLDERS = {"scenarios/x.toml"}
 
 # "model §3", "model §2-3", "model §1, 2, 4", "docs/model.md §9", "`docs/model.md` §6-7"
 CITATION = re.compile(r"model(?:\.md`?)?\s*§\s*(\d+(?:\s*(?:-|–|,|and)\s*\d+)*)")
@@ -132,6 +132,27 @@ def path_problem(root: Path, path: str, node: str | None) -> str | None:
     return None
 
 
+def layout_problems(root: Path) -> list[str]:
+    """The README's Layout table lists each package's modules, exactly those in the code."""
+    text = (root / "README.md").read_text()
+    table = text[text.index("## Layout") :].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| `(uuvnet\.\w+)` \| (.+) \|$", table, flags=re.M)
+    out = []
+    packages = sorted(p.name for p in (root / "uuvnet").iterdir() if (p / "__init__.py").is_file())
+    if sorted(name.split(".")[1] for name, _ in rows) != packages:
+        out.append(f"README.md Layout: packages {[n for n, _ in rows]} != {packages}")
+    for name, cell in rows:
+        pkg = root / "uuvnet" / name.split(".")[1]
+        listed = {m for m in re.findall(r"`([a-z_]+)`", cell)}
+        actual = {p.stem for p in pkg.glob("*.py") if p.stem != "__init__"}
+        actual |= {p.name for p in pkg.iterdir() if (p / "__init__.py").is_file()}
+        if listed != actual:
+            out.append(
+                f"README.md Layout: {name} lists {sorted(listed)}, the code has {sorted(actual)}"
+            )
+    return out
+
+
 def problems(root: Path) -> list[str]:
     """Everything wrong in the tree at ``root``, one line each (empty when all is well)."""
     out: list[str] = []
@@ -159,7 +180,7 @@ def problems(root: Path) -> list[str]:
                 if why:
                     line = text.count("\n", 0, m.start()) + 1
                     out.append(f"{rel}:{line}: {m.group(1)}: {why}")
-    return out
+    return out + layout_problems(root)
 
 
 def test_model_has_the_ten_sections_in_order():
@@ -222,3 +243,13 @@ def test_negative_control_a_missing_section_is_found(tree_copy: Path):
     found = problems(tree_copy)
     assert found and all("model §10" in line for line in found)
     assert model_sections(tree_copy) != SECTIONS
+
+
+def test_negative_control_a_module_missing_from_the_readme_layout_is_found(tree_copy: Path):
+    readme = tree_copy / "README.md"
+    readme.write_text(readme.read_text().replace("`links` (the true-link rule)", "more"))
+    (tree_copy / "uuvnet/sim/extra.py").write_text('"""A module nobody listed."""\n')
+    found = problems(tree_copy)
+    assert len(found) == 2, found
+    assert any("uuvnet.physics lists" in f and "'links'" in f for f in found), found
+    assert any("uuvnet.sim lists" in f and "'extra'" in f for f in found), found
