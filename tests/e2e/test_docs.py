@@ -1,11 +1,13 @@
 """The documentation stays true to the code: every ``model §n`` citation names a section
-of docs/model.md, every module, test and file path written in the docs exists, and no
-internal-notes name leaks into what users read.
+of docs/model.md, every module, test and file path written in the docs exists, the
+README's Layout table lists exactly the code's modules, and no internal-notes name leaks
+into what users read.
 
 Scanned: ``model §n`` citations in uuvnet/, docs/, README.md, scenarios/, tools/ and
-tests/; paths and dotted module names in docs/ and README.md; module paths in uuvnet/
-docstrings and comments. The negative controls plant a citation of §11, a missing path,
-a missing module attribute and a missing test node in a copy of the tree.
+tests/; paths and dotted module names in docs/ and README.md; file paths in uuvnet/
+docstrings and comments. The negative controls plant, in a copy of the tree, a citation
+of §11, a missing path, a missing module and attribute, a missing test node, the
+forbidden name, a section heading removed, and a module dropped from the Layout table.
 """
 
 from __future__ import annotations
