@@ -34,6 +34,9 @@ class StarMedium:
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         return (self.ids, self.dist) if sender == 0 else self.empty
 
+    def power_db(self, sender: int) -> float:
+        return 100.0
+
 
 def bench(
     n_msgs: int,

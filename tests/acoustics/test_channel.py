@@ -45,6 +45,9 @@ class FakeMedium:
         d = np.linalg.norm(self.positions[ids] - self.positions[sender], axis=1)
         return ids, d
 
+    def power_db(self, sender: int) -> float:
+        return self.power[sender] if hasattr(self, "power") else 100.0
+
 
 class Log(Observer):
     """Records every delivery the channel reports."""

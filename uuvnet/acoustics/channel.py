@@ -1,20 +1,23 @@
 """Acoustic channel (model §5): who hears a message, when it arrives, and whether it survives.
 
-The split follows ns-3's ``UanChannel``: a propagation-delay model
-(:class:`PropagationDelay`: a fixed sound speed, or Mackenzie (1981) from temperature,
-salinity and depth), a loss model (:class:`BernoulliLoss`: one independent draw per
-delivery) and the channel (:class:`AcousticChannel`) that asks the :class:`Medium` (the
-world) who can hear a sender and schedules one delivery per receiver, at
+The channel is composed of models, as ns-3's ``UanChannel`` is (docs/channel.md): a
+propagation model (:mod:`uuvnet.acoustics.propagation`, ``GetDelay``), a reception model
+(:mod:`uuvnet.acoustics.reception`: none, Bernoulli, or the link budget SNR -> BER -> PER
+with an ambient-noise model of :mod:`uuvnet.acoustics.noise`), a medium-access model per
+modem (:mod:`uuvnet.acoustics.mac`) and the transducer's duplex rule
+(:mod:`uuvnet.acoustics.duplex`), chosen by name in the scenario
+(:mod:`uuvnet.acoustics.registry`, :mod:`uuvnet.acoustics.profiles`). The channel asks the
+:class:`Medium` (the world) who can hear a sender and schedules one delivery per receiver, at
 
-    t_arrival = t_sent + (distance / c + bits / bitrate + processing_s)
+    t_arrival = t_sent + (lead + delay(d) + bits / bitrate + processing_s)
 
-(``bits / bitrate`` is 0 for an infinite bitrate). With a finite bitrate a modem is on
-the air during ``[t_tx, t_tx + bits / bitrate]`` (``t_tx = t_sent`` unless it is still
-sending an earlier packet: sends are serialised back to back) and a reception occupies the
-receiver during ``[t_tx + distance / c, t_tx + distance / c + bits / bitrate]``; two
-overlapping receptions at one receiver both fail (``collisions``) and a reception that
-overlaps the receiver's own transmission fails (``half_duplex``). Intervals that only
-touch do not overlap, so with an infinite bitrate (zero durations) nothing ever collides.
+(``bits / bitrate`` is 0 for an infinite bitrate; ``lead`` is the MAC's wait and the
+modem's serialisation). With a finite bitrate a modem is on the air during
+``[t_tx, t_tx + bits / bitrate]`` (``t_tx = t_sent + lead``: sends of one modem go back to
+back) and a reception occupies the receiver during ``[t_tx + delay, t_tx + delay + bits /
+bitrate]``; two overlapping receptions at one receiver both fail (``collisions``) and a
+reception that the duplex rule deafens fails (``half_duplex``). Intervals that only touch
+do not overlap, so with an infinite bitrate (zero durations) nothing ever collides.
 
 A :class:`Modem` is the agent's only handle: it holds its ``inbox`` and a shared outgoing
 ``Mailbox``, nothing of the channel or of the world. One channel process drains the
@@ -26,6 +29,7 @@ receiver-id order (then send order), so identical seeds give identical runs.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Generator, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -35,6 +39,9 @@ import simpy
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.messages import MESSAGE_KINDS, Message
 from uuvnet.acoustics.modem import Modem
+from uuvnet.acoustics.propagation import PropagationDelay, mackenzie_sound_speed, sound_speed
+from uuvnet.acoustics.reception import BernoulliLoss, NoLoss
+from uuvnet.acoustics.registry import ChannelModels, build_all
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
 
@@ -52,7 +59,7 @@ __all__ = [
 COUNTERS: tuple[str, ...] = (
     "sent",  # one per accepted send
     "delivered",  # one per message put into an inbox (a broadcast: one per receiver)
-    "lost",  # reception dropped by the Bernoulli loss draw
+    "lost",  # reception dropped by the reception model's packet-error draw
     "collided",  # reception overlapped another reception at the same receiver
     "half_duplex",  # reception overlapped the receiver's own transmission
     "unreachable",  # unicast whose addressee was not in the audience at send time
@@ -61,85 +68,16 @@ COUNTERS: tuple[str, ...] = (
 """Keys of :meth:`AcousticChannel.stats`; each maps every message kind to a count."""
 
 
-# --------------------------------------------------------------------------- propagation
-
-
-def mackenzie_sound_speed(temperature_c: float, salinity_ppt: float, depth_m: float) -> float:
-    """Speed of sound in sea water (m/s), Mackenzie (1981) nine-term equation.
-
-    K. V. Mackenzie, "Nine-term equation for sound speed in the oceans", J. Acoust. Soc.
-    Am. 70(3), 807-812 (1981). Valid for 2-30 degC, 25-40 ppt, 0-8000 m; its check value
-    is c(25 degC, 35 ppt, 1000 m) = 1550.744 m/s.
-    """
-    t = temperature_c
-    ds = salinity_ppt - 35.0
-    d = depth_m
-    return (
-        1448.96
-        + 4.591 * t
-        - 5.304e-2 * t**2
-        + 2.374e-4 * t**3
-        + 1.340 * ds
-        + 1.630e-2 * d
-        + 1.675e-7 * d**2
-        - 1.025e-2 * t * ds
-        - 7.139e-13 * t * d**3
-    )
-
-
-def sound_speed(cfg: ChannelConfig) -> float:
-    """Sound speed of a channel config: Mackenzie when ``temperature_c`` is set, else fixed."""
-    if cfg.temperature_c is not None:
-        return mackenzie_sound_speed(cfg.temperature_c, cfg.salinity_ppt, cfg.depth_m)
-    if cfg.sound_speed_m_s is None:
-        raise ValueError("channel: set sound_speed_m_s, or temperature_c for Mackenzie (1981)")
-    return float(cfg.sound_speed_m_s)
-
-
-class PropagationDelay:
-    """Constant-speed propagation delay (ns-3 ``ConstantSpeedPropagationDelayModel``)."""
-
-    __slots__ = ("speed_m_s",)
-
-    def __init__(self, speed_m_s: float) -> None:
-        if not speed_m_s > 0:
-            raise ValueError(f"sound speed must be > 0, got {speed_m_s}")
-        self.speed_m_s = float(speed_m_s)
-
-    @classmethod
-    def from_config(cls, cfg: ChannelConfig) -> PropagationDelay:
-        """Fixed speed, or Mackenzie (1981) when ``cfg.temperature_c`` is set."""
-        return cls(sound_speed(cfg))
-
-    def delay(self, distance_m: float) -> float:
-        """Travel time (s) over ``distance_m``."""
-        return distance_m / self.speed_m_s
-
-
-class BernoulliLoss:
-    """Independent loss per delivery with probability ``p`` (draws nothing when p = 0)."""
-
-    __slots__ = ("p", "rng")
-
-    def __init__(self, p: float, rng: np.random.Generator) -> None:
-        if not 0.0 <= p <= 1.0:
-            raise ValueError(f"loss probability must be in [0, 1], got {p}")
-        self.p = float(p)
-        self.rng = rng
-
-    def draw(self, n: int) -> list[bool]:
-        """``n`` independent loss flags (True = lost)."""
-        if self.p == 0.0:
-            return [False] * n
-        return (self.rng.random(n) < self.p).tolist()
-
-
-# --------------------------------------------------------------------------- medium, modem
+# --------------------------------------------------------------------------- medium
 
 
 @runtime_checkable
 class Medium(Protocol):
-    """Who can hear a sender now; implemented by the world."""
+    """Who can hear a sender now, and how loud it is; implemented by the world.
+
+    A medium whose propagation model needs depths also has ``positions`` (N, 3), NED
+    (z down, m below the plane at ``channel.depth_m``).
+    """
 
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         """Receivers (int ids, shape (K,)) and their distances (m, shape (K,)) from ``sender``.
@@ -148,6 +86,10 @@ class Medium(Protocol):
         power at emission power ``p0_db`` is >= P_thres - comm_margin_db; the sender is
         excluded.
         """
+        ...
+
+    def power_db(self, sender: int) -> float:
+        """The emitter's current emission power P0 (dB, eq 5), its physical state."""
         ...
 
 
@@ -183,13 +125,15 @@ class _Rx:
 class AcousticChannel:
     """Schedules acoustic deliveries between modems (model §5).
 
-    Who hears a message is asked of the ``medium`` when the channel handles the send, at
-    the send's simulated instant, with the positions the world holds then: UUVs move at
-    <= 2 m/s and sound at ~1500 m/s, so motion during the flight (< 2 cm over 14 m) is
-    neglected. A message's fate is decided once, with precedence disabled > half_duplex >
-    collided > lost; each reception counts under exactly one of ``delivered``, ``lost``,
-    ``collided``, ``half_duplex``, ``disabled``; a unicast with no addressee in the
-    audience counts under ``unreachable``.
+    Who hears a message is asked of the ``medium`` when the packet goes out, with the
+    positions the world holds then: UUVs move at <= 2 m/s and sound at ~1500 m/s, so
+    motion during the flight (< 2 cm over 14 m) is neglected. A message's fate is decided
+    once, with precedence disabled > half_duplex > collided > lost; each reception counts
+    under exactly one of ``delivered``, ``lost``, ``collided``, ``half_duplex``,
+    ``disabled``; a unicast with no addressee in the audience counts under ``unreachable``.
+    The source level of a sender is ``channel.source_level_db + medium.power_db(sender) -
+    nominal_power_db`` (a UUV that raises its power by 10 dB is 10 dB louder), or
+    ``medium.power_db(sender)`` when ``source_level_db`` is unset.
     """
 
     def __init__(
@@ -199,22 +143,35 @@ class AcousticChannel:
         medium: Medium,
         rng: np.random.Generator,
         observers: Sequence[Observer] = (),
+        nominal_power_db: float = 100.0,
+        models: ChannelModels | None = None,
     ) -> None:
         self.env = env
-        self.cfg = cfg
+        self.models = models if models is not None else build_all(cfg)
+        self.cfg = cfg = self.models.cfg  # the profile resolved
         self.medium = medium
         self._reach = getattr(medium, "reach", None)  # optional fast path for unicasts
-        self.propagation = PropagationDelay.from_config(cfg)
-        self.loss = BernoulliLoss(cfg.loss_probability, rng)
+        self.propagation = self.models.propagation
+        self.reception = self.models.reception
+        self.mac = self.models.mac
+        self.duplex = self.models.duplex
+        rec = self.reception
+        self._never_lost = isinstance(rec, NoLoss) or (
+            isinstance(rec, BernoulliLoss) and rec.p == 0.0
+        )
+        self._uses_sl = bool(getattr(rec, "uses_source_level", False))
+        sl = cfg.source_level_db
+        self._sl_offset = 0.0 if sl is None else float(sl) - float(nominal_power_db)
+        self._uses_depth = bool(getattr(self.propagation, "uses_depth", False))
+        self._depth0 = float(cfg.depth_m)
         self._rng = rng
-        self._backoff = float(cfg.mac_backoff_s)
-        self._c = self.propagation.speed_m_s
-        self._bitrate = float(cfg.bitrate_bps)
+        self._bitrate = float(cfg.bitrate_bps)  # type: ignore[arg-type]
         self._processing = float(cfg.processing_s)
         self._finite = finite = math.isfinite(self._bitrate)
-        self._half_duplex = bool(cfg.half_duplex) and finite
+        self._half_duplex = (not self.duplex.hears_while_sending) and finite
         self._collisions = bool(cfg.collisions) and finite
-        self._track = self._half_duplex or self._collisions
+        self._sensing = bool(self.mac.senses_carrier) and finite
+        self._track = self._half_duplex or self._collisions or self._sensing
         self._msg_observers = [o for o in observers if o.wants_messages]
         self._outbox = Mailbox(env)
         self._modems: dict[int, Modem] = {}
@@ -226,7 +183,9 @@ class AcousticChannel:
         self._seq = 0
         self._in_flight = 0
         self._tx_free: dict[int, float] = {}  # when each transmitter is next idle
-        # Occupancy, only kept when half-duplex or collisions can happen.
+        # carrier sense: packets waiting per modem (message, t_sent, first attempt)
+        self._queue: dict[int, deque[tuple[Message, float, float]]] = {}
+        # Occupancy, only kept when half-duplex, collisions or carrier sense can happen.
         self._rx: dict[int, list[_Rx]] = {}
         self._tx: dict[int, list[tuple[float, float]]] = {}
         self._process = env.process(self._run())
@@ -235,8 +194,8 @@ class AcousticChannel:
 
     @property
     def sound_speed_m_s(self) -> float:
-        """Sound speed used for propagation delays (m/s)."""
-        return self._c
+        """Sound speed of a constant-speed propagation model (m/s); nan for the others."""
+        return float(getattr(self.propagation, "speed_m_s", math.nan))
 
     @property
     def in_flight(self) -> int:
@@ -285,27 +244,75 @@ class AcousticChannel:
                 self._transmit(sender, msg)
 
     def _transmit(self, sender: int, msg: Message) -> None:
+        """A send handed over now: ask the MAC when it goes out, then emit it."""
         now = self.env.now
-        kind = msg.kind
-        self._count("sent", kind)
-        to = msg.to
-        c = self._c
+        self._count("sent", msg.kind)
+        if not self._finite:
+            self._emit(sender, msg, now, 0.0, 0.0)
+            return
+        dur = msg.bits / self._bitrate
+        start = self.mac.first_attempt(now, self._rng)
+        if self._sensing:
+            queue = self._queue.get(sender)
+            if queue is None:
+                queue = self._queue[sender] = deque()
+            queue.append((msg, now, start))
+            if len(queue) == 1:
+                self._attempt_at(sender, max(start, self._tx_free.get(sender, start)))
+            return
         # A modem sends one packet at a time: a send made while it is still transmitting
         # starts when the previous packet is out (back-to-back, never overlapping).
-        if not self._finite:
-            dur = 0.0
-            lead = 0.0
-        else:
-            dur = msg.bits / self._bitrate
-            # ALOHA-style random access: a uniform backoff before each transmission, so
-            # that neighbours answering the same broadcast do not all collide.
-            start = now + (self._rng.uniform(0.0, self._backoff) if self._backoff > 0 else 0.0)
-            t_tx = max(start, self._tx_free.get(sender, start))
-            self._tx_free[sender] = t_tx + dur
-            lead = t_tx - now
-            if self._half_duplex:
-                self._register_tx(sender, t_tx, t_tx + dur)
+        t_tx = max(start, self._tx_free.get(sender, start))
+        self._tx_free[sender] = t_tx + dur
+        if self._half_duplex:
+            self._register_tx(sender, t_tx, t_tx + dur)
+        self._emit(sender, msg, now, t_tx - now, dur)
 
+    def _attempt_at(self, sender: int, t: float) -> None:
+        """Carrier sense: listen at time ``t`` (now or later) before the head packet."""
+        if t <= self.env.now:
+            self._attempt(sender)
+        else:
+            self.env.timeout(t - self.env.now).callbacks.append(lambda _ev: self._attempt(sender))
+
+    def _attempt(self, sender: int) -> None:
+        now = self.env.now
+        queue = self._queue[sender]
+        later = self.mac.retry(now, self._busy_until(sender, now), self._rng)
+        if later is not None:
+            if not later > now:
+                raise ValueError(f"{type(self.mac).__name__}.retry must return a time > now")
+            self._attempt_at(sender, later)
+            return
+        msg, t_sent, _ = queue.popleft()
+        dur = msg.bits / self._bitrate
+        self._tx_free[sender] = now + dur
+        if self._half_duplex:
+            self._register_tx(sender, now, now + dur)
+        self._emit(sender, msg, t_sent, 0.0, dur)
+        if queue:
+            self._attempt_at(sender, max(now + dur, queue[0][2]))
+
+    def _busy_until(self, uuv: int, t: float) -> float:
+        """End of the receptions ``uuv`` hears at ``t`` (``t`` when it hears none)."""
+        busy = t
+        for rx in self._rx.get(uuv, ()):
+            if rx.start <= t < rx.end and rx.end > busy:
+                busy = rx.end
+        return busy
+
+    def _delays(self, sender: int, ids: np.ndarray, dists: np.ndarray) -> np.ndarray:
+        """The propagation model's delays, one call for every receiver of a transmission."""
+        if self._uses_depth:
+            z = self.medium.positions[:, 2]  # type: ignore[attr-defined]
+            return self.propagation.delay(dists, self._depth0 + z[sender], self._depth0 + z[ids])
+        return self.propagation.delay(dists, None, None)
+
+    def _emit(self, sender: int, msg: Message, t_sent: float, lead: float, dur: float) -> None:
+        """The packet leaves ``lead`` s from now: occupy the listeners, schedule deliveries."""
+        now = self.env.now
+        kind = msg.kind
+        to = msg.to
         if to is not None and not self._track and self._reach is not None:
             # No occupancy to track: a unicast only needs its one link (cheaper than the
             # whole audience; same decision, see Medium.reach).
@@ -315,8 +322,12 @@ class AcousticChannel:
         else:
             ids, dists = self.medium.audience(sender, msg.p0_db)
         modems = self._modems
-        pairs = sorted(zip(ids.tolist(), dists.tolist(), strict=True))
-        for r, _ in pairs:
+        if len(ids):
+            delays = self._delays(sender, ids, dists)
+            pairs = sorted(zip(ids.tolist(), dists.tolist(), delays.tolist(), strict=True))
+        else:
+            pairs = []
+        for r, _, _ in pairs:
             if r not in modems:  # every UUV the medium names has a modem
                 self.modem(r)
         if to is None:
@@ -330,25 +341,39 @@ class AcousticChannel:
         live = [p for p in targets if p[0] not in disabled] if disabled else targets
         for _ in range(len(targets) - len(live)):
             self._count("disabled", kind)
-        lost = self.loss.draw(len(live)) if live else []
+        lost = self._draw_losses(sender, msg, live)
 
         if self._track:
             # Every listener is occupied (a unicast too); only the live targets get a delivery.
-            lost_of = {r: flag for (r, _), flag in zip(live, lost, strict=True)}
-            for r, d in pairs:
+            lost_of = {p[0]: flag for p, flag in zip(live, lost, strict=True)}
+            for r, _, dl in pairs:
                 if r in disabled:
                     continue
-                start = now + (lead + d / c)
+                start = now + (lead + dl)
                 deliver = r in lost_of
-                rx = _Rx(r, msg, now, start, start + dur, deliver, deliver and lost_of[r])
+                rx = _Rx(r, msg, t_sent, start, start + dur, deliver, deliver and lost_of[r])
                 self._register_rx(rx)
                 if deliver:
-                    self._schedule(rx, lead + d / c + dur + self._processing)
+                    self._schedule(rx, lead + dl + dur + self._processing)
         else:
             proc = self._processing
-            for (r, d), is_lost in zip(live, lost, strict=True):
-                rx = _Rx(r, msg, now, 0.0, 0.0, True, is_lost)
-                self._schedule(rx, lead + d / c + dur + proc)
+            for (r, _, dl), is_lost in zip(live, lost, strict=True):
+                rx = _Rx(r, msg, t_sent, 0.0, 0.0, True, is_lost)
+                self._schedule(rx, lead + dl + dur + proc)
+
+    def _draw_losses(
+        self, sender: int, msg: Message, live: list[tuple[int, float, float]]
+    ) -> list[bool]:
+        """One uniform draw per live reception against its packet error rate (none at PER 0)."""
+        n = len(live)
+        if not n or self._never_lost:
+            return [False] * n
+        sl = self.medium.power_db(sender) + self._sl_offset if self._uses_sl else math.nan
+        dists = np.fromiter((p[1] for p in live), dtype=float, count=n)
+        per = np.asarray(self.reception.packet_error_rate(sl, dists, msg.bits), dtype=float)
+        if not np.any(per > 0.0):
+            return [False] * n
+        return (self._rng.random(n) < per).tolist()
 
     def _schedule(self, rx: _Rx, delay: float) -> None:
         """One delivery ``delay`` from now; one Timeout per distinct arrival time."""
@@ -398,8 +423,9 @@ class AcousticChannel:
         else:
             txs[:] = [iv for iv in txs if iv[1] > now]
         txs.append((start, end))
+        deafened = self.duplex.deafened
         for rx in self._rx.get(sender, ()):
-            if rx.start < end and rx.end > start:
+            if deafened(rx.start, rx.end, start, end):
                 rx.hd = True
 
     def _register_rx(self, rx: _Rx) -> None:
@@ -407,8 +433,9 @@ class AcousticChannel:
         now = self.env.now
         r = rx.receiver
         if self._half_duplex:
+            deafened = self.duplex.deafened
             for ts, te in self._tx.get(r, ()):
-                if ts < rx.end and te > rx.start:
+                if deafened(rx.start, rx.end, ts, te):
                     rx.hd = True
         rxs = self._rx.get(r)
         if rxs is None:

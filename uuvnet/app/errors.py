@@ -220,3 +220,9 @@ def format_validation(
             seen.add(line)
             lines.append(line)
     return "\n".join(lines)
+
+
+def format_key_error(key: str, value: Any, why: str, origin: dict[str, str], default: str) -> str:
+    """One line for a problem found after validation (e.g. a channel model name)."""
+    loc = tuple(key.split("."))
+    return f"{_origin_of(loc, origin, default)}: {key} = {literal(value)}: {why}"

@@ -28,7 +28,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from uuvnet.app.errors import OVERRIDE_SOURCE, format_validation, literal
+from uuvnet.acoustics.registry import ModelError, check_channel
+from uuvnet.app.errors import OVERRIDE_SOURCE, format_key_error, format_validation, literal
 from uuvnet.core.config import Scenario, config_hash
 
 __all__ = [
@@ -308,6 +309,10 @@ def load_scenario_with_path(
         scenario = Scenario.model_validate(raw)
     except ValidationError as e:
         raise ScenarioError(format_validation(e, raw, origin, shown)) from None
+    try:  # the channel's models by name or import path, before any work starts
+        check_channel(scenario.channel)
+    except ModelError as e:
+        raise ScenarioError(format_key_error(e.key, e.value, e.why, origin, shown)) from None
     return scenario, path
 
 

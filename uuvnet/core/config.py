@@ -7,7 +7,6 @@ with the file, the dotted key and the allowed range.
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -124,23 +123,61 @@ class MotionConfig(Section):
     backtrack_memory: int = Field(2000, ge=0, description="commanded moves kept for backtracking")
 
 
-class ChannelConfig(Section):
-    """Acoustic channel (model §5): delay = distance/sound_speed + bits/bitrate + processing."""
+#: A model chosen by name: a built-in name, or an import path "package.module:Class".
+ModelName = Annotated[str, Field(min_length=1, max_length=300)]
+#: Values a user model may read from ``channel.model_options``.
+OptionValue = bool | int | float | str
 
-    profile: Literal["paper", "custom"] = "paper"
+
+class ChannelConfig(Section):
+    """Acoustic channel (model §5): composed propagation, reception, MAC and duplex models.
+
+    ``profile`` fills every key left unset (the profiles are in docs/channel.md); a key
+    given explicitly overrides the profile's value.
+    """
+
+    profile: Literal["ideal", "paper", "modem", "custom"] = "paper"
+    propagation: ModelName | None = Field(
+        None, description="`none` / `constant` / `mackenzie` / `sound_speed_profile` / import path"
+    )
     sound_speed_m_s: float | None = Field(
         1500.0, gt=0, description="None: Mackenzie from temperature_c, salinity, depth"
     )
     temperature_c: float | None = Field(None, ge=-2, le=40, description="Mackenzie, with S, z")
     salinity_ppt: float = Field(35.0, ge=25, le=40)
     depth_m: float = Field(0.0, ge=0, le=8000)
-    bitrate_bps: float = Field(math.inf, gt=0)
+    sound_speed_profile: list[tuple[Annotated[float, Field(ge=0, le=12000)], PositiveFloat]] = (
+        Field([], description="(depth m, c m/s) pairs, depths increasing; `sound_speed_profile`")
+    )
+    bitrate_bps: float | None = Field(None, gt=0)
     processing_s: NonNegFloat = 0.0
+    reception: ModelName | None = Field(
+        None, description="`none` / `bernoulli` / `link_budget` / import path"
+    )
     loss_probability: float = Field(0.0, ge=0, le=1)
-    half_duplex: bool = False
-    collisions: bool = False
-    mac_backoff_s: float = Field(
-        0.0, ge=0, le=60, description="uniform random delay before each packet (finite bitrate)"
+    source_level_db: float | None = Field(
+        None, ge=0, le=300, description="dB re 1 uPa at 1 m at the nominal signal.p0_db"
+    )
+    carrier_khz: float | None = Field(None, gt=0, le=1000, description="modem carrier, kHz")
+    bandwidth_khz: float | None = Field(None, gt=0, le=1000, description="modem band, kHz")
+    modulation: Literal["bpsk", "qpsk", "bfsk"] | None = Field(
+        None, description="`bpsk`, `qpsk` (coherent) or `bfsk` (non-coherent)"
+    )
+    spreading_k: float = Field(1.5, ge=0, le=3, description="spreading exponent k (1.5: practical)")
+    noise: ModelName = Field("wenz", description="`wenz` / import path")
+    shipping_activity: float = Field(0.5, ge=0, le=1, description="Wenz shipping factor s")
+    wind_speed_m_s: float = Field(0.0, ge=0, le=50, description="Wenz wind speed w, m/s")
+    mac: ModelName | None = Field(
+        None, description="`none` / `aloha` / `aloha_backoff` / `carrier_sense` / import path"
+    )
+    mac_backoff_s: float | None = Field(
+        None, ge=0, le=60, description="uniform random delay before a packet (finite bitrate)"
+    )
+    duplex: ModelName | None = Field(None, description="`full` / `half` / import path")
+    half_duplex: bool | None = Field(None, description="older switch: true = duplex `half`")
+    collisions: bool | None = None
+    model_options: dict[str, OptionValue] = Field(
+        {}, description="free parameters for user models (`channel.model_options.NAME`)"
     )
     comm_margin_db: NonNegFloat = 3.0
     ack_timeout_s: PositiveFloat = 1.0

@@ -82,7 +82,12 @@ class Simulation:
             rng=rngs["sensing"],
         )
         self.channel = AcousticChannel(
-            self.env, scenario.channel, self.world, rngs["channel"], self.observers
+            self.env,
+            scenario.channel,
+            self.world,
+            rngs["channel"],
+            self.observers,
+            nominal_power_db=scenario.signal.p0_db,
         )
         self.telemetry = Telemetry(self.env)
         offsets = self.world.offsets

@@ -158,6 +158,10 @@ class World:
             hit = self._audience[key] = self._compute_audience(sender, p0_db)
         return hit
 
+    def power_db(self, sender: int) -> float:
+        """Medium protocol: the emitter's current emission power P0 (dB)."""
+        return float(self.p0[sender])
+
     def reach(self, sender: int, receiver: int, p0_db: float) -> float | None:
         """Distance from sender to receiver if the receiver is in the sender's audience.
 
