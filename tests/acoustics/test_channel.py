@@ -163,6 +163,13 @@ def test_sound_speed_selection() -> None:
     assert PropagationDelay(1500.0).delay(150.0) == 0.1
     with pytest.raises(ValueError):
         PropagationDelay(0.0)
+    # the channel's delays come from its PropagationDelay, nothing computed inline
+    env, ch, _, log, m = build(LINE, sound_speed_m_s=1480.0)
+    assert isinstance(ch.propagation, PropagationDelay) and ch.propagation.speed_m_s == 1480.0
+    ch.propagation = PropagationDelay(740.0)
+    at(env, 0.0, lambda: m[0].send(hop(0)))
+    env.run(until=1)
+    assert {r: t for (_, t, _, _, r) in log.rows}[3] == PropagationDelay(740.0).delay(30.0)
 
 
 # --------------------------------------------------------------------------- audience, unicast

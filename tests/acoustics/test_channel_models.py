@@ -175,6 +175,17 @@ def test_sound_speed_profile_uses_the_depths_of_sender_and_receivers() -> None:
     assert t_arr != pytest.approx(100.0 / 1500.0, rel=1e-4)  # depths are not ignored
 
 
+def test_a_run_with_a_sound_speed_profile_reads_the_world_depths() -> None:
+    """The world is the medium: its NED z (below depth_m) feeds the profile model."""
+    over = {"channel.propagation": "sound_speed_profile", "channel.depth_m": 100.0,
+            "channel.sound_speed_profile": [[100.0, 1450.0], [160.0, 1550.0]]}  # fmt: skip
+    res = uuvnet.run("quick", seed=0, record_trajectory=False, overrides=over)
+    assert res.summary["success"]
+    bad = {**over, "channel.sound_speed_profile": []}
+    with pytest.raises(ScenarioError, match="channel.propagation"):
+        uuvnet.run("quick", seed=0, record_trajectory=False, overrides=bad)
+
+
 def test_ideal_profile_has_zero_delay_and_paper_does_not() -> None:
     env, ch, _, log, m = channel(LINE, profile="ideal")
     assert isinstance(ch.propagation, NoDelay)
