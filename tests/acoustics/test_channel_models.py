@@ -447,8 +447,10 @@ def test_direct_api_reports_the_key_too() -> None:
 # --------------------------------------------------------------------------- message sizes
 
 
-def _table_rows() -> dict[str, list[str]]:
-    text = (ROOT / "docs" / "channel.md").read_text()
+DOC = ROOT / "docs" / "channel.md"
+
+
+def _table_rows(text: str) -> dict[str, list[str]]:
     part = text.split("<!-- message sizes -->", 2)[1]
     rows = {}
     for line in part.splitlines():
@@ -472,8 +474,8 @@ EMPTY: dict[str, tuple[Message, tuple[str, ...]]] = {
 }
 
 
-def test_message_size_table_in_docs_matches_the_messages() -> None:
-    rows = _table_rows()
+def _check_size_table(text: str) -> None:
+    rows = _table_rows(text)
     assert set(rows) == set(MESSAGE_KINDS)  # a new kind needs its row
     assert set(EMPTY) == set(MESSAGE_KINDS)
     for kind, (msg, id_fields) in EMPTY.items():
@@ -485,4 +487,19 @@ def test_message_size_table_in_docs_matches_the_messages() -> None:
             bigger = type(msg)(0, 0, 100.0, **{f: (frozenset if f != "path" else tuple)((1, 2))})
             assert bigger.bits == msg.bits + 2 * ID_BITS, (kind, f)
         assert fields.startswith(f"header {HEADER_BITS}"), kind
+        # the field sizes outside parentheses add up to the message's bits
         assert sum(int(n) for n in re.findall(r"(\d+)(?![^(]*\))", fields)) == msg.bits, kind
+
+
+def test_message_size_table_in_docs_matches_the_messages() -> None:
+    text = DOC.read_text()
+    _check_size_table(text)
+    # planted faults: a wrong size, a wrong field sum, a missing kind
+    for old, new in [
+        ("| `ping` | header 64 + seq 16 | 80 |", "| `ping` | header 64 + seq 16 | 72 |"),
+        ("| `start` | header 64 | 64 |", "| `start` | header 64 + flag 1 | 64 |"),
+        ("| `stop` |", "| `halt` |"),
+    ]:
+        assert old in text
+        with pytest.raises(AssertionError):
+            _check_size_table(text.replace(old, new))
