@@ -45,6 +45,9 @@ class FakeMedium:
         d = np.linalg.norm(self.positions[ids] - self.positions[sender], axis=1)
         return ids, d
 
+    def power_db(self, sender: int) -> float:
+        return self.power[sender] if hasattr(self, "power") else 100.0
+
 
 class Log(Observer):
     """Records every delivery the channel reports."""
@@ -160,6 +163,13 @@ def test_sound_speed_selection() -> None:
     assert PropagationDelay(1500.0).delay(150.0) == 0.1
     with pytest.raises(ValueError):
         PropagationDelay(0.0)
+    # the channel's delays come from its PropagationDelay, nothing computed inline
+    env, ch, _, log, m = build(LINE, sound_speed_m_s=1480.0)
+    assert isinstance(ch.propagation, PropagationDelay) and ch.propagation.speed_m_s == 1480.0
+    ch.propagation = PropagationDelay(740.0)
+    at(env, 0.0, lambda: m[0].send(hop(0)))
+    env.run(until=1)
+    assert {r: t for (_, t, _, _, r) in log.rows}[3] == PropagationDelay(740.0).delay(30.0)
 
 
 # --------------------------------------------------------------------------- audience, unicast
