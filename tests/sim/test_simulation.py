@@ -14,7 +14,7 @@ from uuvnet.sim.simulation import Simulation
 
 RESULT_KEYS = {
     "success", "rendezvous_time_s", "n_uuvs", "n_healthy", "arrival_time_s", "path_length_m",
-    "tree_depth", "rebuilds", "power_raises", "messages_sent", "messages_delivered",
+    "tree_depth", "rebuilds", "power_raises", "messages_sent", "messages_received",
     "bfs_broadcasts", "theorem1_violations", "obstacle_contacts", "min_uuv_distance_m",
     "seed", "scenario", "scenario_hash", "version", "wall_time_s",
 }  # fmt: skip
@@ -71,7 +71,7 @@ def test_results_json_has_spec_keys(quick_runs, tmp_path):
     assert set(data) >= RESULT_KEYS
     assert data["scenario"] == "quick" and data["seed"] == 0
     assert data["messages_sent"]["hop_count"] >= 12
-    assert data["messages_delivered"]["encounter"] >= 11
+    assert data["messages_received"]["encounter"] >= 11
 
 
 def test_identical_seeds_identical_results():
@@ -127,19 +127,137 @@ def test_observers_see_every_tick_and_event():
     assert obs.finished is r
 
 
-def test_theorem1_violations_are_counted_with_causes():
-    """Loosen the margin to nothing and a noisy measured edge shows up as a violation."""
-    scenario, path = load_scenario_with_path("paper", {"run.theorem1_margin_db": 0.0})
-    results = []
-    for seed in (0, 1):
-        sim = Simulation(scenario, seed, base_dir=path.parent, record_trajectory=False)
-        results.append(sim.run().summary)
-    for s in results:
-        assert s["success"]
-        assert sum(s["theorem1_causes"].values()) <= s["theorem1_violations"]
-        assert set(s["theorem1_causes"]) <= {
-            "edge_longer_than_range", "target_occluded", "target_disconnected", "no_target",
-        }  # fmt: skip
+T1_CAUSES = {"edge_longer_than_range", "target_occluded", "target_disconnected", "no_target"}
+
+
+def _quick(overrides=None, seed=0, **kw):
+    scenario, path = load_scenario_with_path("quick", overrides or {})
+    return Simulation(scenario, seed, base_dir=path.parent, **kw)
+
+
+def test_theorem1_violation_provoked_is_recorded_with_time_and_uuv():
+    """Kill every UUV but the root and one mover far from it, while it moves: the mover
+    is cut off from the root in the true graph, and the run records exactly that."""
+    base = _quick().run()
+    assert base.summary["theorem1_violations"] == 0  # negative control: none without cuts
+    root = base.summary["root"]
+    link_db = base.summary["thresholds"]["p_thres_db"] - 1.0  # run.theorem1_margin_db
+    moving = base.status == int(UUVStatus.MOVING)
+    dist = np.linalg.norm(base.trajectory - base.trajectory[:, root : root + 1], axis=2)
+    # noise-free eq 5 by hand (P0 100 dB, Ep 2, gamma 0.05): below the link level means
+    # no link to the root, whatever the line of sight
+    hand = 100.0 - 20.0 * np.log10(dist.clip(0.1)) + 0.05 * (dist - 1.0)
+    far = moving[:-2] & moving[1:-1] & moving[2:] & (hand[1:-1] < link_db - 1.0)
+    k, mover = (int(x) for x in np.argwhere(far)[0])
+    dt = base.times[1] - base.times[0]
+    t_fault = float(base.times[k]) + dt / 2
+    victims = [u for u in range(12) if u not in (root, mover)]
+    sim = _quick(
+        {
+            "faults.schedule": [{"time_s": t_fault, "kind": "dead", "uuvs": victims}],
+            "faults.detection": False,
+        }
+    )
+    r = sim.run()
+    s = r.summary
+    cut = [e for e in r.events if e.kind == "theorem1_violation"]
+    assert cut, "no violation recorded"
+    first = cut[0]
+    assert first.uuv == mover and first.t == pytest.approx(t_fault + dt / 2)
+    assert first.data["cause"] in T1_CAUSES
+    assert s["theorem1_violations"] >= 1 and s["theorem1_violating_uuvs"] == 1
+    assert sum(s["theorem1_causes"].values()) == len(cut)
+    # truth at that tick, by hand: the mover is beyond the link level of the only other
+    # emitter (the root)
+    pos = r.position_at(first.t)
+    d = float(np.linalg.norm(pos[mover] - pos[root]))
+    assert 100.0 - 20.0 * np.log10(d) + 0.05 * (d - 1.0) < link_db
+    # the results JSON lists the violations as events, with time and UUV id
+    listed = [e for e in r.to_dict()["events"] if e["kind"] == "theorem1_violation"]
+    assert listed and listed[0]["uuv"] == mover and listed[0]["t"] == pytest.approx(first.t)
+    assert not s["success"] and s["rendezvous_time_s"] is None
+
+
+def test_speed_law_clips_act_in_a_run():
+    """Eq 17 where it acts: no commanded speed above s_max, no tick longer than
+    s_max * dt, and a UUV whose latest reading of its target is above P_e does not
+    move at the next tick (it stands for the encounter handshake)."""
+    sim = _quick(seed=1)
+    w = sim.world
+    s_max, dt = sim.scenario.motion.s_max_m_s, sim.scenario.motion.dt_s
+    p_e = sim.thresholds.p_e_db
+    speeds, above = [], []
+
+    def look(_t):  # after the tick's motion and sensing; the agents decide next
+        speeds.append([b.speed for b in w.bodies])
+        row = [False] * sim.n
+        for u, b in enumerate(w.bodies):
+            readings = None if b.target is None else b.reading(b.target)
+            row[u] = readings is not None and float(readings.mean()) > p_e  # eq 6
+        above.append(row)
+
+    w.tick_hooks.append(look)
+    r = sim.run()
+    assert r.success
+    speeds, above = np.asarray(speeds), np.asarray(above)
+    assert speeds.max() <= s_max and speeds.max() == pytest.approx(s_max)  # the cap binds
+    step = np.linalg.norm(np.diff(r.trajectory, axis=0), axis=2)  # move of tick k + 1
+    assert step.max() <= s_max * dt + 1e-9
+    assert step.max() > 0.9 * s_max * dt
+    held = above[:-1]
+    assert held.sum() >= 11  # every encounter starts from such a reading
+    assert np.all(speeds[1:][held] == 0.0)
+    assert np.all(step[held] == 0.0)
+
+
+def test_the_target_turns_requests_down():
+    """An encounter needs the target's own reading of the mover above P_e too (model
+    §3): with 1 dB noise that reading is an independent draw, so targets turn down many
+    requests; one that confirmed every request would turn down none."""
+    requests = encounters = 0
+    for seed in (0, 1, 2):
+        r = uuvnet.run("quick", seed=seed, record_trajectory=False)
+        assert r.success
+        sent = r.summary["messages_sent"]
+        assert sent["encounter_reply"] == sent["encounter"]  # lossless: each one answered
+        requests += sent["encounter"]
+        encounters += sum(1 for e in r.events if e.kind == "encounter")
+    assert encounters >= 33  # at least one per non-root UUV and run
+    assert requests - encounters >= encounters  # turned down: more than half the requests
+
+
+def test_failing_run_is_not_a_success():
+    """The root declares rendezvous, but a UUV whose modem is deaf (its beacon still on)
+    never got into the tree: no success, no rendezvous time, and that UUV named."""
+    ok = _quick(seed=2).run().summary
+    assert ok["success"] and ok["not_arrived"] == []  # negative control
+    sim = _quick(seed=2)
+    deaf = 3
+    sim.channel.disable(deaf)
+    r = sim.run()
+    s = r.summary
+    assert any(e.kind == "rendezvous" for e in r.events)  # the root thinks it is done
+    assert not s["success"] and s["rendezvous_time_s"] is None
+    assert deaf in s["not_arrived"]
+    root = s["root"]
+    never = sorted(u for u, t in s["arrival_time_s"].items() if t is None and u != root)
+    assert s["not_arrived"] == never
+    assert s["n_arrived"] == s["n_connected"] - len(never)
+    # truth: the named UUVs are not at the root, the others are
+    final = r.trajectory[-1]
+    d = np.linalg.norm(final - final[root], axis=1)
+    assert all(d[u] > 1.0 for u in never)
+    assert all(d[u] < 1.0 for u in range(12) if u not in never)
+    data = json.loads(r.to_json())
+    assert data["success"] is False and data["rendezvous_time_s"] is None
+
+
+def test_run_cut_short_by_t_max_fails():
+    s = uuvnet.run("quick", seed=0, overrides={"run.t_max_s": 20.0}).summary
+    assert not s["success"] and s["rendezvous_time_s"] is None
+    root = s["root"]
+    never = sorted(u for u, t in s["arrival_time_s"].items() if t is None and u != root)
+    assert never and s["not_arrived"] == never
 
 
 @pytest.mark.slow

@@ -318,7 +318,7 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
 
 
 def scenario_hash(scenario: Scenario) -> str:
-    """16 hex digits of the sha256 of the resolved config's JSON, without ``name`` and
-    ``description`` (same physics, same hash). The same value as
+    """16 hex digits of the sha256 of the resolved config's JSON, without ``name``,
+    ``description`` and ``run.seed`` (same physics, same hash). The same value as
     :func:`uuvnet.core.config.config_hash`, which run results carry."""
     return config_hash(scenario)

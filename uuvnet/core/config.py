@@ -202,8 +202,12 @@ class Scenario(Section):
 
 
 def config_hash(scenario: Scenario) -> str:
-    """Stable short hash of a resolved scenario (16 hex digits of sha256)."""
+    """Stable short hash of a resolved scenario (16 hex digits of sha256).
+
+    The name, description and ``run.seed`` are left out: the same simulation has one
+    hash whether it came from ``uuvnet run --seed S`` or a batch (the seed is its own
+    result field)."""
     import hashlib
 
-    text = scenario.model_dump_json(exclude={"name", "description"})
+    text = scenario.model_dump_json(exclude={"name": True, "description": True, "run": {"seed"}})
     return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -68,7 +68,6 @@ class RunResult:
         out["events"] = [
             {"t": e.t, "kind": e.kind, "uuv": e.uuv, **{k: v for k, v in e.data.items()}}
             for e in self.events
-            if e.kind != "theorem1_violation"
         ]
         out["trees"] = self.tree_edges
         if with_trajectory:

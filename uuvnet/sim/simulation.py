@@ -337,9 +337,13 @@ class Simulation:
             # the last encounter: a UUV the root stopped waiting for may arrive later
             last = [self.arrival[u] for u in self.must_arrive if u in self.arrival]
             self.rendezvous_t = max([self.rendezvous_t, *last])
+        success = self.rendezvous_t is not None and arrived_all
         summary = {
-            "success": self.rendezvous_t is not None and arrived_all,
-            "rendezvous_time_s": self.rendezvous_t,
+            "success": success,
+            # the last encounter of a successful run; a failed run has none (model §7)
+            "rendezvous_time_s": self.rendezvous_t if success else None,
+            # healthy UUVs connected to the root that did not reach it (empty on success)
+            "not_arrived": sorted(self._required() - self._arrived_now()),
             "n_uuvs": self.n,
             "n_healthy": len(healthy),
             # healthy UUVs connected to the root in truth when the last tree was built
@@ -357,8 +361,10 @@ class Simulation:
             "power_raises": len({e.data["p0_db"] for e in self.events if e.kind == "power_raised"}),
             "power_raise_requests": sum(1 for e in self.events if e.kind == "power_raised"),
             "final_p0_db": float(w.p0[w.healthy].max()) if w.healthy.any() else None,
+            # sent: one per send (a broadcast once); received: one per reception (a
+            # broadcast once per receiver that got it), so received can exceed sent
             "messages_sent": stats["sent"],
-            "messages_delivered": stats["delivered"],
+            "messages_received": stats["delivered"],
             "messages_lost": stats.get("lost", {}),
             "messages_collided": stats.get("collided", {}),
             "bfs_broadcasts": {a.id: a.bfs_broadcasts for a in self.agents},

@@ -68,7 +68,7 @@ class BatchSummary:
     rendezvous_time_s: Stats
     tree_depth: Stats
     messages_sent: Stats
-    messages_delivered: Stats
+    messages_received: Stats  # receptions: a broadcast counts once per receiver
     run_wall_time_s: Stats
     sim_time_s: Stats
     errors: dict[str, int] = field(default_factory=dict)
@@ -155,7 +155,10 @@ class BatchSummary:
         for k, v in rows:
             counts.add_row(k, v)
 
-        stats = Table(title="Per run")
+        stats = Table(
+            title="Per run",
+            caption="messages received counts receptions: a broadcast once per receiver",
+        )
         stats.add_column("quantity", style="bold")
         for col in ("n", "median", "mean", "p10", "p90", "min", "max"):
             stats.add_column(col, justify="right")
@@ -163,7 +166,7 @@ class BatchSummary:
             ("rendezvous time (s)", self.rendezvous_time_s, "{:.1f}"),
             ("tree depth", self.tree_depth, "{:.3g}"),
             ("messages sent", self.messages_sent, "{:.0f}"),
-            ("messages delivered", self.messages_delivered, "{:.0f}"),
+            ("messages received", self.messages_received, "{:.0f}"),
             ("simulated time (s)", self.sim_time_s, "{:.1f}"),
             ("run wall time (s)", self.run_wall_time_s, "{:.2f}"),
         ):
@@ -183,6 +186,12 @@ class BatchSummary:
 def _messages(rec: dict[str, Any], key: str) -> float | None:
     by_kind = rec.get(key)
     return float(sum(by_kind.values())) if isinstance(by_kind, dict) else None
+
+
+def _received(rec: dict[str, Any]) -> float | None:
+    """Receptions of one run (records written before the rename say ``messages_delivered``)."""
+    key = "messages_received" if "messages_received" in rec else "messages_delivered"
+    return _messages(rec, key)
 
 
 def _summary_of(
@@ -213,7 +222,7 @@ def _summary_of(
         rendezvous_time_s=Stats.of(r.get("rendezvous_time_s") for r in ok),
         tree_depth=Stats.of(r.get("tree_depth") for r in records),
         messages_sent=Stats.of(_messages(r, "messages_sent") for r in records),
-        messages_delivered=Stats.of(_messages(r, "messages_delivered") for r in records),
+        messages_received=Stats.of(_received(r) for r in records),
         run_wall_time_s=Stats.of(r.get("wall_time_s") for r in records if "error" not in r),
         sim_time_s=Stats.of(r.get("sim_time_s") for r in records),
         errors=errors,

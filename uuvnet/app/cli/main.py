@@ -236,7 +236,7 @@ def scenarios_cmd() -> None:
 def _summary_table(summary: dict[str, Any]) -> Table:
     """The short human summary of one run."""
     sent = sum(summary["messages_sent"].values())
-    delivered = sum(summary["messages_delivered"].values())
+    received = sum(summary["messages_received"].values())
     rdv = summary["rendezvous_time_s"]
     enc = summary.get("encounter_distance_m") or {}
     rows = [
@@ -250,7 +250,7 @@ def _summary_table(summary: dict[str, Any]) -> Table:
         ("rebuilds / power raises", f"{summary['rebuilds']} / {summary['power_raises']}"),
         ("BFS hops = networkx", str(summary.get("bfs_hops_match_networkx"))),
         ("max BFS broadcasts per UUV", str(max(summary["bfs_broadcasts"].values()))),
-        ("messages sent / delivered", f"{sent} / {delivered}"),
+        ("messages sent / received (per receiver)", f"{sent} / {received}"),
         ("Theorem 1 violations", str(summary["theorem1_violations"])),
         ("obstacle contacts / penetrations",
          f"{summary['obstacle_contacts']} / {summary['obstacle_penetrations']}"),
