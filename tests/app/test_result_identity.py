@@ -55,8 +55,9 @@ def test_received_counts_receptions_and_can_exceed_sent(tmp_path):
     assert re.search(r"messages sent / received \(per receiver\)\s.*\b"
                      rf"{sum(sent.values())} / {sum(received.values())}\b", r.stdout)  # fmt: skip
     summary = tmp_path / "s.json"
-    r = _run("mc", "quick", "-n", "1", "--seed-start", "1", "-w", "1", "-o",
-             str(tmp_path / "b.jsonl"), "--no-progress", "--summary-json", str(summary))  # fmt: skip
+    batch = str(tmp_path / "b.jsonl")
+    r = _run("mc", "quick", "-n", "1", "--seed-start", "1", "-w", "1", "-o", batch,
+             "--no-progress", "--summary-json", str(summary))  # fmt: skip
     assert r.exit_code == 0, r.output
     text = re.sub(r"\s+", " ", r.stdout)
     assert "messages received" in text
