@@ -20,8 +20,6 @@ from uuvnet.acoustics.channel import AcousticChannel
 from uuvnet.core.config import Scenario, config_hash
 from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
 from uuvnet.core.version import __version__
-from uuvnet.physics.frames import random_attitudes
-from uuvnet.physics.obstacles import build_obstacles
 from uuvnet.physics.signal import SignalModel, thresholds
 from uuvnet.robot.agent import AgentParams, UUVAgent
 from uuvnet.robot.ports import Telemetry
@@ -32,17 +30,11 @@ from uuvnet.sim.checks import (
     discovered_graph,
     link_pairs,
 )
-from uuvnet.sim.deployment import deploy
 from uuvnet.sim.results import RunResult
 from uuvnet.sim.world import World
+from uuvnet.sim.world_file import RNG_STREAMS, DeployedWorld, deploy_world, rng_streams
 
-RNG_STREAMS = ("obstacles", "deployment", "attitudes", "sensing", "channel", "faults")
-
-
-def rng_streams(seed: int) -> dict[str, np.random.Generator]:
-    """Independent, reproducible random streams per concern, all from one seed."""
-    children = np.random.SeedSequence(seed).spawn(len(RNG_STREAMS))
-    return {name: np.random.default_rng(s) for name, s in zip(RNG_STREAMS, children, strict=True)}
+__all__ = ["RNG_STREAMS", "Simulation", "rng_streams"]
 
 
 class Simulation:
@@ -55,19 +47,29 @@ class Simulation:
         observers: Sequence[Observer] = (),
         base_dir: str | Path | None = None,
         record_trajectory: bool = True,
+        world: DeployedWorld | None = None,
     ) -> None:
+        """``world``: run on this deployed world (a world file) instead of the seed's."""
         self.wall_start = time.perf_counter()
+        if world is not None and scenario.faults.detection is None:
+            # fault detection defaults to "on iff faults": the world's faults decide
+            detect = bool(world.faults)
+            if detect != bool(scenario.faults.schedule):
+                faults = scenario.faults.model_copy(update={"detection": detect})
+                scenario = scenario.model_copy(update={"faults": faults})
         self.scenario = scenario
         self.seed = scenario.run.seed if seed is None else int(seed)
         self.observers = list(observers)
         self.record_trajectory = record_trajectory
         rngs = rng_streams(self.seed)
-        self.rng_faults = rngs["faults"]
         base = Path(base_dir) if base_dir is not None else Path.cwd()
-        self.obstacles = build_obstacles(scenario, rngs["obstacles"], base)
+        self.deployed = (
+            world if world is not None else deploy_world(scenario, self.seed, base, rngs)
+        )
+        self.obstacles = self.deployed.obstacles
         self.signal = SignalModel(scenario.signal)
         self.thresholds = thresholds(self.signal, scenario.fleet)
-        positions = deploy(scenario, self.obstacles, rngs["deployment"])
+        positions = self.deployed.positions
         self.n = len(positions)
         self.env = simpy.Environment()
         th = self.thresholds
@@ -75,12 +77,13 @@ class Simulation:
             self.env,
             scenario,
             positions,
-            random_attitudes(self.n, rngs["attitudes"]),
+            self.deployed.attitudes,
             self.obstacles,
             self.signal,
             detect_floor_db=th.p_thres_db - scenario.channel.comm_margin_db,
             rng=rngs["sensing"],
         )
+        self.world.rot = np.array(self.deployed.rotations, dtype=float)  # a file's, exactly
         self.channel = AcousticChannel(
             self.env, scenario.channel, self.world, rngs["channel"], self.observers
         )
@@ -227,26 +230,18 @@ class Simulation:
         return {"edges": edges, "hops": hops, "depth": depth, "rebuilt": epoch > 0, **check}
 
     def _fault_schedule(self):
-        rng = self.rng_faults
-        for ev in sorted(self.scenario.faults.schedule, key=lambda e: e.time_s):
-            if ev.time_s > self.env.now:
-                yield self.env.timeout(ev.time_s - self.env.now)
-            if ev.uuvs is not None:
-                victims = [u for u in ev.uuvs if u not in self.faulty]
-            else:
-                pool = [
-                    u
-                    for u in range(self.n)
-                    if u not in self.faulty and (ev.include_root or u != self.root)
-                ]
-                k = min(ev.count, len(pool))
-                victims = sorted(rng.choice(pool, size=k, replace=False).tolist()) if k else []
-            for u in victims:
-                self.faulty[u] = ev.kind
-                self.world.break_uuv(u, ev.kind)
-                self.agents[u].crash()
-                self.channel.disable(u)
-                self._emit(Event(self.env.now, "fault", u, {"kind": ev.kind}))
+        """Break the UUVs of the resolved schedule (the world's) at their times."""
+        for fault in self.deployed.faults:
+            if fault.time_s > self.env.now:
+                yield self.env.timeout(fault.time_s - self.env.now)
+            u = fault.uuv
+            if u in self.faulty:
+                continue
+            self.faulty[u] = fault.kind
+            self.world.break_uuv(u, fault.kind)
+            self.agents[u].crash()
+            self.channel.disable(u)
+            self._emit(Event(self.env.now, "fault", u, {"kind": fault.kind}))
 
     def _on_tick(self, t: float) -> None:
         world = self.world
@@ -316,7 +311,7 @@ class Simulation:
         env = self.env
         env.process(self.world.run())
         env.process(self._telemetry_loop())
-        if self.scenario.faults.schedule:
+        if self.deployed.faults:
             env.process(self._fault_schedule())
         t_max = self.scenario.run.t_max_s
         env.run(until=self.done | env.timeout(t_max))

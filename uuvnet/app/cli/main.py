@@ -163,7 +163,11 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
 
 @main.command()
 @scenario_options
-def show(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
+@click.option(
+    "--world-json", "world_json", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    metavar="FILE", help="Also write the deployed world as JSON (docs/world-file.md).",
+)  # fmt: skip
+def show(scenario: str, sets: tuple[str, ...], seed: int | None, world_json: Path | None) -> None:
     """Print SCENARIO's resolved config, thresholds and one deployed world's stats."""
     sc, path = load_from_cli(scenario, sets, seed)
     signal = SignalModel(sc.signal)
@@ -216,6 +220,11 @@ def show(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
             ],
         )
     )
+    if world_json is not None:
+        from uuvnet.sim.world_file import deploy_world, write_world
+
+        write_world(world_json, deploy_world(sc, sc.run.seed, path.parent))
+        console.print(f"world: {world_json}")
 
 
 @main.command("scenarios")
@@ -284,6 +293,10 @@ def _summary_table(summary: dict[str, Any]) -> Table:
 @click.option(
     "--with-trajectory", is_flag=True, help="Include trajectories in the JSON (for plots)."
 )
+@click.option(
+    "--world", "world_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    metavar="FILE", help="Run on this world file (uuvnet show --world-json) instead of the seed's.",
+)  # fmt: skip
 @click.option("--quiet", "-q", is_flag=True, help="No summary table.")
 def run(
     scenario: str,
@@ -296,12 +309,22 @@ def run(
     realtime: float | None,
     messages: bool,
     with_trajectory: bool,
+    world_file: Path | None,
     quiet: bool,
 ) -> None:
     """Run SCENARIO once (a name in scenarios/ or a TOML path) and report the results."""
     from uuvnet.sim.simulation import Simulation
 
     sc, path = load_from_cli(scenario, sets, seed)
+    world = None
+    if world_file is not None:
+        from uuvnet.sim.world_file import WorldFileError, read_world
+
+        try:
+            world = read_world(world_file, sc)
+        except WorldFileError as e:
+            click.echo(f"uuvnet: world file error: {e}", err=True)
+            raise SystemExit(2) from None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         json_out = json_out or str(out_dir / "results.json")
@@ -323,7 +346,7 @@ def run(
         )
     console = Console(stderr=json_out == "-")
     with console.status(f"running {sc.name} (seed {sc.run.seed}, {sc.fleet.n_uuvs} UUVs)..."):
-        result = Simulation(sc, base_dir=path.parent, observers=observers).run()
+        result = Simulation(sc, base_dir=path.parent, observers=observers, world=world).run()
     if json_out == "-":
         click.echo(result.to_json(with_trajectory=with_trajectory))
     elif json_out is not None:

@@ -1,0 +1,175 @@
+"""World files: export the world a seed deploys, import it, and get the same run."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from uuvnet.app.cli.main import main
+from uuvnet.app.scenarios import load_scenario_with_path
+from uuvnet.sim.simulation import Simulation
+from uuvnet.sim.world_file import WorldFileError, deploy_world, read_world, write_world
+
+FAULTS = {"faults.schedule": [{"time_s": 6.0, "count": 3, "kind": "dead"}]}
+
+
+def _sim(name="quick", seed=4, overrides=None, world=None):
+    sc, path = load_scenario_with_path(name, overrides or {})
+    return Simulation(sc, seed, base_dir=path.parent, world=world)
+
+
+def _outcome(result):
+    s = result.summary
+    return s["success"], s["rendezvous_time_s"], s["arrival_time_s"], s["path_length_m"]
+
+
+def _export(tmp_path, name="quick", seed=4, overrides=None):
+    sc, path = load_scenario_with_path(name, overrides or {})
+    return sc, write_world(tmp_path / "w.json", deploy_world(sc, seed, path.parent))
+
+
+def test_round_trip_gives_the_same_run(tmp_path):
+    sc, file = _export(tmp_path)
+    doc = json.loads(file.read_text())
+    base = _sim()
+    # the file holds what the run uses, exactly (JSON floats round-trip)
+    np.testing.assert_array_equal(doc["positions"], base.world.positions)
+    np.testing.assert_array_equal(doc["rotations"], base.world.rot)
+    centers, radii = base.obstacles.spheres()
+    np.testing.assert_array_equal(doc["spheres"]["centers"], centers)
+    np.testing.assert_array_equal(doc["spheres"]["radii"], radii)
+    assert doc["root"] == 11 and doc["p0_db"] == 100.0 and doc["faults"] == []
+    assert doc["schema_version"] == 1 and doc["seed"] == 4
+    # the rotations are rotations, body to world (a sensor offset lands where eq 16 says)
+    r = np.asarray(doc["rotations"])
+    np.testing.assert_allclose(r @ r.transpose(0, 2, 1), np.broadcast_to(np.eye(3), r.shape),
+                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(np.linalg.det(r), 1.0)
+    want = _outcome(base.run())
+    got = _sim(world=read_world(file, sc)).run()
+    assert _outcome(got) == want
+    assert got.summary["scenario_hash"] == doc["scenario_hash"]
+    # negative control: one UUV 1.5 m away in the file, another run
+    doc["positions"][3][0] += 1.5
+    moved = tmp_path / "moved.json"
+    moved.write_text(json.dumps(doc))
+    other = _sim(world=read_world(moved, sc)).run()
+    assert other.trajectory[0][3][0] == pytest.approx(got.trajectory[0][3][0] + 1.5, abs=2.0)
+    assert _outcome(other) != want
+
+
+def test_faults_resolved_for_the_seed_travel_with_the_world(tmp_path):
+    sc, file = _export(tmp_path, overrides=FAULTS)
+    doc = json.loads(file.read_text())
+    base = _sim(overrides=FAULTS).run()
+    broken = [{"uuv": e.uuv, "time_s": e.t, "kind": e.data["kind"]}
+              for e in base.events if e.kind == "fault"]  # fmt: skip
+    assert len(broken) == 3 and doc["faults"] == broken
+    # the same scenario on the file: the same run
+    assert _outcome(_sim(overrides=FAULTS, world=read_world(file, sc)).run()) == _outcome(base)
+    # a scenario without a schedule takes the file's faults (detection on, as with faults)
+    plain, _ = load_scenario_with_path("quick")
+    r = _sim(world=read_world(file, plain)).run()
+    assert [(e.uuv, e.t) for e in r.events if e.kind == "fault"] == [
+        (f["uuv"], f["time_s"]) for f in broken
+    ]
+    assert _outcome(r) == _outcome(base)
+    # negative control: the file without its faults runs without faults
+    doc["faults"] = []
+    (tmp_path / "nofault.json").write_text(json.dumps(doc))
+    r = _sim(world=read_world(tmp_path / "nofault.json", plain)).run()
+    assert not any(e.kind == "fault" for e in r.events)
+
+
+def _cli(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_cli_show_then_run_on_a_mesh_world(tmp_path):
+    """The mesh scenario copied elsewhere: the world file names the mesh relative to
+    itself, and `run --world` reproduces `run` for the same seed."""
+    src, _ = load_scenario_with_path("mesh-wall")
+    here = tmp_path / "scn"
+    shutil.copytree(_scenario_dir() / "meshes", here / "meshes")
+    for name in ("mesh-wall.toml", "quick.toml", "paper.toml"):
+        shutil.copy(_scenario_dir() / name, here / name)
+    file = tmp_path / "out" / "world.json"
+    r = _cli("show", here / "mesh-wall.toml", "--seed", 2, "--world-json", file)
+    assert r.exit_code == 0, r.output
+    doc = json.loads(file.read_text())
+    assert doc["meshes"][0]["path"] == "../scn/meshes/wall.obj"
+    assert doc["meshes"][0]["transform"][0] == [
+        1.0,
+        0.0,
+        0.0,
+        src.obstacles.meshes[0].translate_m[0],
+    ]
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    r = _cli("run", here / "mesh-wall.toml", "--seed", 2, "--world", file, "--json", a, "-q")
+    assert r.exit_code in (0, 1), r.output
+    r = _cli("run", here / "mesh-wall.toml", "--seed", 2, "--json", b, "-q")
+    assert r.exit_code in (0, 1), r.output
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    ra.pop("wall_time_s"), rb.pop("wall_time_s")
+    assert ra == rb
+    assert ra["obstacle_penetrations"] == 0 and ra["n_uuvs"] == len(doc["positions"])
+
+
+def _scenario_dir():
+    _, path = load_scenario_with_path("quick")
+    return path.parent
+
+
+def _broken(doc, edit):
+    doc = json.loads(json.dumps(doc))
+    edit(doc)
+    return doc
+
+
+BAD = [
+    (lambda d: d["positions"][3].__setitem__(1, "x"), "positions[3][1]", "valid number"),
+    (lambda d: d.pop("root"), "root", "Field required"),
+    (lambda d: d["spheres"]["radii"].__setitem__(0, -1.0), "spheres.radii[0]", "greater than 0"),
+    (lambda d: d["faults"].append({"uuv": 2, "time_s": 1.0, "kind": "zombie"}), "faults[0].kind",
+     "'dead' or 'static_beacon'"),
+    (lambda d: d["faults"].append({"uuv": 40, "time_s": 1.0, "kind": "dead"}), "faults[0].uuv",
+     "0 to 11"),
+    (lambda d: d["rotations"][5][0].__setitem__(0, 2.0), "rotations[5]", "not a rotation"),
+    (lambda d: d["positions"][7].__setitem__(2, 61.0), "positions[7]", "outside the box"),
+    (lambda d: d["positions"].pop(), "positions", "fleet.n_uuvs = 12"),
+    (lambda d: d.__setitem__("root", 3), "root", "has root 11"),
+    (lambda d: d.__setitem__("p0_db", 90.0), "p0_db", "signal.p0_db = 100"),
+    (lambda d: d.__setitem__("schema_version", 2), "schema_version", "not supported"),
+    (lambda d: d.__setitem__("colour", "red"), "colour", "Extra inputs"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("edit", "key", "says"), BAD)
+def test_a_malformed_world_file_is_one_line_exit_2(tmp_path, edit, key, says):
+    _, file = _export(tmp_path)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(_broken(json.loads(file.read_text()), edit)))
+    out = tmp_path / "r.json"
+    r = _cli("run", "quick", "--seed", 4, "--world", bad, "--json", out)
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.output
+    assert lines[0].startswith(f"uuvnet: world file error: {bad}: {key}: "), lines[0]
+    assert says in lines[0]
+    assert not out.exists()  # checked before the run starts
+
+
+def test_unreadable_world_files(tmp_path):
+    sc, _ = load_scenario_with_path("quick")
+    text = tmp_path / "t.json"
+    text.write_text("{positions: [")
+    with pytest.raises(WorldFileError, match=r"t\.json: not valid JSON"):
+        read_world(text, sc)
+    with pytest.raises(WorldFileError, match=r"nope\.json: no such file"):
+        read_world(tmp_path / "nope.json", sc)
+    r = _cli("run", "quick", "--world", tmp_path / "nope.json")
+    assert r.exit_code == 2 and "no such file" in r.stderr and "Traceback" not in r.output
