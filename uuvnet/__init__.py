@@ -25,11 +25,14 @@ def run(
     observers: list[Observer] | tuple[Observer, ...] = (),
     overrides: dict[str, Any] | None = None,
     record_trajectory: bool = True,
+    world: str | Path | None = None,
 ) -> RunResult:
-    """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once."""
+    """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once;
+    ``world``: on this world file (docs/world-file.md) instead of the seed's world."""
     from uuvnet.app.scenarios import load_scenario_with_path
     from uuvnet.core.config import Scenario
     from uuvnet.sim.simulation import Simulation
+    from uuvnet.sim.world_file import read_world
 
     base_dir = None
     if not isinstance(scenario, Scenario):
@@ -38,7 +41,12 @@ def run(
     elif overrides:
         raise ValueError("overrides apply to scenario files; pass a modified Scenario instead")
     sim = Simulation(
-        scenario, seed, observers, base_dir=base_dir, record_trajectory=record_trajectory
+        scenario,
+        seed,
+        observers,
+        base_dir=base_dir,
+        record_trajectory=record_trajectory,
+        world=None if world is None else read_world(world, scenario),
     )
     return sim.run()
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import uuvnet
 from uuvnet.app.cli.main import main
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.sim.simulation import Simulation
@@ -49,10 +50,13 @@ def test_round_trip_gives_the_same_run(tmp_path):
     np.testing.assert_allclose(r @ r.transpose(0, 2, 1), np.broadcast_to(np.eye(3), r.shape),
                                atol=1e-12)  # fmt: skip
     np.testing.assert_allclose(np.linalg.det(r), 1.0)
-    want = _outcome(base.run())
+    ran = base.run()
+    want = _outcome(ran)
     got = _sim(world=read_world(file, sc)).run()
     assert _outcome(got) == want
     assert got.summary["scenario_hash"] == doc["scenario_hash"]
+    assert got.summary["world_hash"] == ran.summary["world_hash"]
+    assert _outcome(uuvnet.run("quick", seed=4, world=file, record_trajectory=False)) == want
     # negative control: one UUV 1.5 m away in the file, another run
     doc["positions"][3][0] += 1.5
     moved = tmp_path / "moved.json"
@@ -60,6 +64,7 @@ def test_round_trip_gives_the_same_run(tmp_path):
     other = _sim(world=read_world(moved, sc)).run()
     assert other.trajectory[0][3][0] == pytest.approx(got.trajectory[0][3][0] + 1.5, abs=2.0)
     assert _outcome(other) != want
+    assert other.summary["world_hash"] != ran.summary["world_hash"]
 
 
 def test_faults_resolved_for_the_seed_travel_with_the_world(tmp_path):

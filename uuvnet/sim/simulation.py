@@ -32,7 +32,13 @@ from uuvnet.sim.checks import (
 )
 from uuvnet.sim.results import RunResult
 from uuvnet.sim.world import World
-from uuvnet.sim.world_file import RNG_STREAMS, DeployedWorld, deploy_world, rng_streams
+from uuvnet.sim.world_file import (
+    RNG_STREAMS,
+    DeployedWorld,
+    deploy_world,
+    rng_streams,
+    world_hash,
+)
 
 __all__ = ["RNG_STREAMS", "Simulation", "rng_streams"]
 
@@ -385,6 +391,8 @@ class Simulation:
             "seed": self.seed,
             "scenario": self.scenario.name,
             "scenario_hash": config_hash(self.scenario),
+            # the deployed world (a seed's or a world file's): docs/world-file.md
+            "world_hash": world_hash(self.deployed),
             "version": __version__,
             "wall_time_s": time.perf_counter() - self.wall_start,
         }

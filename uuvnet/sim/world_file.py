@@ -11,6 +11,7 @@ world; the seed still drives the sensing noise and the channel.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Sequence
@@ -44,6 +45,7 @@ __all__ = [
     "read_world",
     "resolve_faults",
     "rng_streams",
+    "world_hash",
     "write_world",
 ]
 
@@ -101,6 +103,22 @@ class DeployedWorld:
     seed: int | None = None
     scenario: str = ""
     scenario_hash: str = ""
+
+
+def world_hash(world: DeployedWorld) -> str:
+    """16 hex digits of the sha256 of what the world holds (positions, rotations, root,
+    P0, static spheres, mesh vertices and faces, faults): equal hashes, the same world,
+    whether it was deployed from a seed or read from a file."""
+    h = hashlib.sha256()
+    centers, radii = world.obstacles.spheres()
+    for a in (world.positions, world.rotations, centers, radii):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    for vertices, faces in world.obstacles.meshes():
+        h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    faults = [(f.uuv, f.time_s, f.kind) for f in world.faults]
+    h.update(json.dumps([int(world.root), float(world.p0_db), faults]).encode())
+    return h.hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------- from a seed
