@@ -65,3 +65,14 @@ def test_received_counts_receptions_and_can_exceed_sent(tmp_path):
     s = json.loads(summary.read_text())
     assert s["messages_received"]["mean"] == sum(received.values())
     assert s["messages_sent"]["mean"] == sum(sent.values())
+
+
+def test_a_failed_run_says_who_did_not_arrive(tmp_path):
+    out = tmp_path / "r.json"
+    r = _run("run", "quick", "--seed", "0", "--set", "run.t_max_s=20", "--json", str(out))
+    assert r.exit_code == 1, r.output  # a failed run, not a user error
+    rec = json.loads(out.read_text())
+    assert rec["success"] is False and rec["rendezvous_time_s"] is None and rec["not_arrived"]
+    assert re.search(r"rendezvous time\s.*-", r.stdout)
+    named = ", ".join(map(str, rec["not_arrived"]))
+    assert re.search(rf"did not arrive\s.*{re.escape(named)}", r.stdout)

@@ -254,6 +254,7 @@ def _summary_table(summary: dict[str, Any]) -> Table:
         ("UUVs (healthy)", f"{summary['n_uuvs']} ({summary['n_healthy']})"),
         ("healthy connected to the root / arrived",
          f"{summary['n_connected']} / {summary['n_arrived']}"),
+        ("did not arrive", ", ".join(map(str, summary.get("not_arrived") or [])) or "-"),
         ("root", str(summary["root"])),
         ("tree depth", str(summary["tree_depth"])),
         ("rebuilds / power raises", f"{summary['rebuilds']} / {summary['power_raises']}"),
