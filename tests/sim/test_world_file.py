@@ -145,6 +145,8 @@ BAD = [
      "0 to 11"),
     (lambda d: d["rotations"][5][0].__setitem__(0, 2.0), "rotations[5]", "not a rotation"),
     (lambda d: d["positions"][7].__setitem__(2, 61.0), "positions[7]", "outside the box"),
+    (lambda d: d["positions"].__setitem__(2, d["spheres"]["centers"][0]), "positions[2]",
+     "inside an obstacle"),
     (lambda d: d["positions"].pop(), "positions", "fleet.n_uuvs = 12"),
     (lambda d: d.__setitem__("root", 3), "root", "has root 11"),
     (lambda d: d.__setitem__("p0_db", 90.0), "p0_db", "signal.p0_db = 100"),

@@ -448,6 +448,13 @@ def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorl
                 velocities=[s.velocity_m_s for s in ms],
             )
         )
+    obstacles = ObstacleField(parts)
+    inside = np.flatnonzero(np.asarray(obstacles.contains(positions), dtype=bool))
+    if inside.size:
+        i = int(inside[0])
+        raise WorldFileError(
+            path, f"positions[{i}]", f"{positions[i].tolist()} is inside an obstacle"
+        )
     faults = sorted(
         (Fault(f.uuv, float(f.time_s), f.kind) for f in m.faults), key=lambda f: f.time_s
     )
@@ -456,7 +463,7 @@ def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorl
         rotations=rotations,
         attitudes=attitudes_from_rotation(rotations),
         root=m.root,
-        obstacles=ObstacleField(parts),
+        obstacles=obstacles,
         meshes=meshes,
         faults=faults,
         p0_db=m.p0_db,
