@@ -57,6 +57,11 @@ def test_round_trip_gives_the_same_run(tmp_path):
     assert got.summary["scenario_hash"] == doc["scenario_hash"]
     assert got.summary["world_hash"] == ran.summary["world_hash"]
     assert _outcome(uuvnet.run("quick", seed=4, world=file, record_trajectory=False)) == want
+    # another seed on the same world: the same deployment, other noise, another run
+    reseeded = _sim(seed=5, world=read_world(file, sc)).run()
+    np.testing.assert_array_equal(reseeded.setup.initial_positions, doc["positions"])
+    assert reseeded.summary["world_hash"] == ran.summary["world_hash"]
+    assert _outcome(reseeded) != want
     # negative control: one UUV 1.5 m away in the file, another run
     doc["positions"][3][0] += 1.5
     moved = tmp_path / "moved.json"
