@@ -187,6 +187,7 @@ def _load_tree(path: Path, chain: tuple[Path, ...]) -> tuple[dict[str, Any], dic
         raise ScenarioError(f"{_show_path(path)}: extends cycle: {cycle}")
     raw = _read_toml(path)
     parent_ref = raw.pop("extends", None)
+    raw.pop("sweep", None)  # a study's [sweep] table (uuvnet.app.batch.sweep), not a scenario key
     own_name = raw.get("name")
     merged: dict[str, Any] = {}
     origin: dict[str, Path] = {}

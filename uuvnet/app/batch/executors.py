@@ -303,3 +303,72 @@ def run_batch(
     summary.workers = n_used
     summary.scheduler = scheduler
     return summary
+
+
+# --------------------------------------------------------------------------- many scenarios
+
+#: One run of a sweep: (scenario, directory its mesh paths are relative to, seed).
+Job = tuple[Scenario, str, int]
+
+
+def _submit_jobs(submit: Any, jobs: Sequence[Job]) -> dict[Future[dict[str, Any]], int]:
+    return {submit(run_one, sc, seed, base): i for i, (sc, base, seed) in enumerate(jobs)}
+
+
+def _iter_dask_jobs(client: Any, jobs: Sequence[Job]) -> Iterator[_Outcome]:
+    from distributed import as_completed as dask_as_completed
+
+    futures = [client.submit(run_one, sc, s, b, pure=False) for sc, b, s in jobs]
+    index_of = {f.key: i for i, f in enumerate(futures)}
+    try:
+        for fut in dask_as_completed(futures):
+            i = index_of[fut.key]
+            if fut.status == "finished":
+                rec = fut.result()
+                fut.release()
+                yield i, rec, None
+            else:
+                exc = fut.exception() if fut.status == "error" else None
+                why = f"{type(exc).__name__}: {exc}" if exc is not None else fut.status
+                fut.release()
+                yield i, None, why
+    except BaseException:
+        client.cancel(futures)
+        raise
+
+
+def start_jobs(
+    jobs: Sequence[Job],
+    workers: int,
+    scheduler: str | None,
+    stack: ExitStack,
+    cluster_options: Mapping[str, Any] | None = None,
+) -> tuple[Iterator[_Outcome], int]:
+    """Run jobs of several scenarios on one pool (in-process with ``workers=1``, local
+    processes, or dask as in :func:`run_batch`); ``stack`` stops the workers.
+
+    Returns the outcomes ``(job index, record or None, why not)`` in completion order and
+    the number of workers used.
+    """
+    _check_scheduler(scheduler)
+    if not jobs:
+        return iter(()), 0
+    if scheduler is not None:
+        client, n_used = _dask_client(scheduler, workers, cluster_options, stack)
+        return _iter_dask_jobs(client, jobs), n_used
+    n = max(1, min(workers, len(jobs)))
+    if n == 1:
+        return ((i, run_one(sc, s, b), None) for i, (sc, b, s) in enumerate(jobs)), 1
+    ex = ProcessPoolExecutor(max_workers=n, mp_context=_mp_context(), initializer=_ignore_sigint)
+
+    def stop(exc_type: type[BaseException] | None, *_: object) -> bool:
+        if exc_type is not None:
+            for p in list((getattr(ex, "_processes", None) or {}).values()):
+                p.terminate()
+            ex.shutdown(wait=True, cancel_futures=True)
+        else:
+            ex.shutdown(wait=True)
+        return False
+
+    stack.push(stop)
+    return _iter_futures(_submit_jobs(ex.submit, jobs)), n

@@ -347,8 +347,9 @@ def _register_commands() -> None:
     from uuvnet.app.cli.mc import mc_command
     from uuvnet.app.cli.plot import plot_command
     from uuvnet.app.cli.replay import replay_command
+    from uuvnet.app.cli.sweep import sweep_command
 
-    for command in (replay_command, plot_command, mc_command):
+    for command in (replay_command, plot_command, mc_command, sweep_command):
         main.add_command(command)
 
 

@@ -1,0 +1,133 @@
+"""``uuvnet sweep``: a scenario over a grid of parameter values, into one table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from uuvnet.app.batch.executors import LOCAL_DASK
+from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
+from uuvnet.app.cli.common import format_user_error
+from uuvnet.app.scenarios import ScenarioError
+
+
+@click.command("sweep")
+@click.argument("scenario")
+@click.option(
+    "--set", "sets", multiple=True, metavar="KEY=V1,V2,...",
+    help="A swept key and its values (TOML literals); repeat for a grid (cartesian product).",
+)  # fmt: skip
+@click.option(
+    "--runs", "-n", type=click.IntRange(min=1), default=None,
+    help="Seeds per cell [default: runs in the file's [sweep] table].",
+)  # fmt: skip
+@click.option(
+    "--seed-start", type=click.IntRange(min=0), default=None,
+    help="Run i of every cell uses seed SEED_START + i [default: the file's, else 0].",
+)  # fmt: skip
+@click.option(
+    "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
+    help="Folder for runs.jsonl, results.parquet and sweep.json.",
+)  # fmt: skip
+@click.option(
+    "--workers", "-w", type=click.IntRange(min=1), default=2, show_default=True,
+    help="Worker processes (local pool or dask LocalCluster); 1 runs in this process.",
+)  # fmt: skip
+@click.option(
+    "--dask", "dask_address", metavar="ADDRESS|local", default=None,
+    help="Run on dask: 'local' starts a LocalCluster, tcp://HOST:PORT uses your scheduler.",
+)  # fmt: skip
+@click.option("--csv", "write_csv", is_flag=True, help="Also write results.csv.")
+@click.option(
+    "--resume/--no-resume", default=True, show_default=True,
+    help="Skip (cell, seed) pairs already in runs.jsonl; --no-resume starts afresh.",
+)  # fmt: skip
+@click.option("--retry-errors", is_flag=True, help="With --resume, run again runs that raised.")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+@click.pass_context
+def sweep_command(
+    ctx: click.Context,
+    scenario: str,
+    sets: tuple[str, ...],
+    runs: int | None,
+    seed_start: int | None,
+    out: Path,
+    workers: int,
+    dask_address: str | None,
+    write_csv: bool,
+    resume: bool,
+    retry_errors: bool,
+    progress: bool,
+) -> None:
+    """Run SCENARIO for every combination of the --set value lists (and the file's
+    [sweep.grid]), the same seeds in every cell, into OUT/results.parquet."""
+    scheduler = None
+    if dask_address is not None:
+        scheduler = "local-dask" if dask_address in LOCAL_DASK else dask_address
+        if scheduler not in LOCAL_DASK and ":" not in scheduler:
+            raise click.BadParameter(
+                f"{dask_address!r}: give 'local' or a scheduler address such as tcp://host:8786",
+                param_hint="'--dask'",
+            )
+    try:
+        plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
+        result = run_sweep(
+            plan,
+            out,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            resume=resume,
+            retry_errors=retry_errors,
+            csv=write_csv,
+            console=Console(stderr=True),
+        )
+    except ScenarioError as e:
+        click.echo(format_user_error(e), err=True)
+        ctx.exit(2)
+    except ConnectionError as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(2)
+    except KeyboardInterrupt:
+        click.echo(
+            f"\ninterrupted: finished runs are in {out}; run the same command again to resume",
+            err=True,
+        )
+        ctx.exit(130)
+    console = Console()
+    _print_cells(console, result)
+    console.print(
+        f"{result.table.num_rows} rows ({len(plan.cells)} cells x {len(plan.seeds)} seeds; "
+        f"{result.n_executed} run now, {result.n_skipped} already done): {result.results_path}"
+        + (f", {result.csv_path}" if result.csv_path else "")
+    )
+    console.print(f"report: uuvnet report {out} --out {out / 'report'}")
+    if result.lost:
+        first = next(iter(result.lost.values()))
+        click.echo(
+            f"uuvnet: {len(result.lost)} runs did not complete ({first}); run the same "
+            "command again to run them",
+            err=True,
+        )
+        ctx.exit(1)
+
+
+def _print_cells(console: Console, result) -> None:  # noqa: ANN001
+    """Runs and successes per cell (the full statistics are ``uuvnet report``'s)."""
+    t = result.table
+    params = result.plan.params
+    table = Table(title=f"Sweep: {result.plan.cells[0].scenario.name}")
+    for p in params:
+        table.add_column(p)
+    for col in ("runs", "rendezvous"):
+        table.add_column(col, justify="right")
+    cells = t.column("cell").to_pylist() if t.num_rows else []
+    success = t.column("success").to_pylist() if t.num_rows else []
+    for c in result.plan.cells:
+        mine = [s for ci, s in zip(cells, success, strict=True) if ci == c.index]
+        vals = [str(c.params[p]) for p in params]
+        table.add_row(*vals, str(len(mine)), str(sum(s is True for s in mine)))
+    console.print(table)
