@@ -57,6 +57,10 @@ class BatchSummary:
     ``n_skipped`` (already in the file: resumed) and ``n_lost`` (did not complete: a worker
     died or the batch was interrupted) describe one :func:`run_batch` call, like
     ``wall_time_s`` and ``runs_per_s``; they are 0 / ``None`` for :func:`summarise`.
+    ``theorem1_violations`` (per run) and ``n_theorem1_runs`` (runs with any) count the
+    Theorem 1 monitor's findings (docs/model.md §7); ``arrived_total`` of ``healthy_total``
+    healthy UUVs (summed over runs) reached the root; ``rebuilds`` and ``power_raises``
+    are per run (docs/model.md §8).
     """
 
     path: Path
@@ -72,6 +76,14 @@ class BatchSummary:
     run_wall_time_s: Stats
     sim_time_s: Stats
     errors: dict[str, int] = field(default_factory=dict)
+    theorem1_violations: Stats = Stats(0)
+    n_theorem1_runs: int = 0
+    n_healthy: Stats = Stats(0)
+    n_arrived: Stats = Stats(0)
+    healthy_total: int = 0
+    arrived_total: int = 0
+    rebuilds: Stats = Stats(0)
+    power_raises: Stats = Stats(0)
     n_requested: int = 0
     n_executed: int = 0
     n_skipped: int = 0
@@ -86,6 +98,11 @@ class BatchSummary:
     def success_rate(self) -> float | None:
         """Fraction of recorded runs that reached rendezvous (``None`` with no runs)."""
         return self.n_success / self.n_runs if self.n_runs else None
+
+    @property
+    def arrived_fraction(self) -> float | None:
+        """Healthy UUVs that arrived, over all runs (``None`` with no healthy UUVs)."""
+        return self.arrived_total / self.healthy_total if self.healthy_total else None
 
     @property
     def n_timeouts(self) -> int:
@@ -118,6 +135,7 @@ class BatchSummary:
                 out[k] = v
         out["success_rate"] = self.success_rate
         out["n_timeouts"] = self.n_timeouts
+        out["arrived_fraction"] = self.arrived_fraction
         out["runs_per_s"] = self.runs_per_s
         return out
 
@@ -134,7 +152,16 @@ class BatchSummary:
             ("success rate", "-" if rate is None else f"{100 * rate:.1f} %"),
             ("timed out", str(self.n_timeouts)),
             ("raised", str(self.n_errors)),
+            ("runs with Theorem 1 violations", str(self.n_theorem1_runs)),
         ]
+        if self.healthy_total:
+            frac = self.arrived_fraction or 0.0
+            rows.append(
+                (
+                    "healthy UUVs arrived",
+                    f"{self.arrived_total} / {self.healthy_total} ({100 * frac:.1f} %)",
+                )
+            )
         if self.n_requested:
             rows += [
                 ("requested", str(self.n_requested)),
@@ -162,6 +189,10 @@ class BatchSummary:
         for name, s, fmt in (
             ("rendezvous time (s)", self.rendezvous_time_s, "{:.1f}"),
             ("tree depth", self.tree_depth, "{:.3g}"),
+            ("Theorem 1 violations", self.theorem1_violations, "{:.3g}"),
+            ("healthy UUVs arrived", self.n_arrived, "{:.3g}"),
+            ("tree rebuilds", self.rebuilds, "{:.3g}"),
+            ("power raises", self.power_raises, "{:.3g}"),
             ("messages sent", self.messages_sent, "{:.0f}"),
             ("messages delivered", self.messages_delivered, "{:.0f}"),
             ("simulated time (s)", self.sim_time_s, "{:.1f}"),
@@ -217,6 +248,14 @@ def _summary_of(
         run_wall_time_s=Stats.of(r.get("wall_time_s") for r in records if "error" not in r),
         sim_time_s=Stats.of(r.get("sim_time_s") for r in records),
         errors=errors,
+        theorem1_violations=Stats.of(r.get("theorem1_violations") for r in records),
+        n_theorem1_runs=sum((r.get("theorem1_violations") or 0) > 0 for r in records),
+        n_healthy=Stats.of(r.get("n_healthy") for r in records),
+        n_arrived=Stats.of(r.get("n_arrived") for r in records),
+        healthy_total=sum(int(r.get("n_healthy") or 0) for r in records if "error" not in r),
+        arrived_total=sum(int(r.get("n_arrived") or 0) for r in records if "error" not in r),
+        rebuilds=Stats.of(r.get("rebuilds") for r in records),
+        power_raises=Stats.of(r.get("power_raises") for r in records),
         n_unreadable_lines=bad,
     )
 
