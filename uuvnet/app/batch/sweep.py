@@ -138,9 +138,7 @@ class SweepResult:
     @property
     def complete(self) -> bool:
         """True when every (cell, seed) pair has a row."""
-        return not self.lost and self.table.num_rows == len(self.plan.cells) * len(
-            self.plan.seeds
-        )
+        return not self.lost and self.table.num_rows == len(self.plan.cells) * len(self.plan.seeds)
 
 
 def _canonical(params: Mapping[str, Any]) -> str:

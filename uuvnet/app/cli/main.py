@@ -347,9 +347,10 @@ def _register_commands() -> None:
     from uuvnet.app.cli.mc import mc_command
     from uuvnet.app.cli.plot import plot_command
     from uuvnet.app.cli.replay import replay_command
+    from uuvnet.app.cli.report import report_command
     from uuvnet.app.cli.sweep import sweep_command
 
-    for command in (replay_command, plot_command, mc_command, sweep_command):
+    for command in (replay_command, plot_command, mc_command, sweep_command, report_command):
         main.add_command(command)
 
 

@@ -1,0 +1,31 @@
+"""``uuvnet report``: statistics with confidence intervals, plots and report.md."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from uuvnet.app.report import CONFIDENCE, make_report
+
+
+@click.command("report")
+@click.argument("results", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
+    help="Folder for report.md, summary.csv/json and the PNG plots.",
+)  # fmt: skip
+@click.option(
+    "--confidence", type=click.FloatRange(0.5, 0.999), default=CONFIDENCE, show_default=True,
+    help="Confidence level of every interval.",
+)  # fmt: skip
+@click.pass_context
+def report_command(ctx: click.Context, results: Path, out: Path, confidence: float) -> None:
+    """Summarise RESULTS (a sweep folder, its results.parquet, or an mc JSONL file) per
+    cell with confidence intervals, and write OUT/report.md with its plots."""
+    try:
+        report = make_report(results, out, confidence)
+    except (ValueError, FileNotFoundError) as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(2)
+    click.echo(f"{len(report.cells)} cells; wrote {report.files['report.md']}")
