@@ -154,7 +154,8 @@ def _study(tmp_path: Path, sweep_table: str) -> Path:
 def test_study_file_sweep_table(tmp_path) -> None:
     p = _study(
         tmp_path,
-        '[sweep]\nruns = 2\nseed_start = 5\n\n[sweep.grid]\n"channel.sound_speed_m_s" = [1400, 1500]\n',
+        "[sweep]\nruns = 2\nseed_start = 5\n\n"
+        '[sweep.grid]\n"channel.sound_speed_m_s" = [1400, 1500]\n',
     )
     sc = load_scenario(p)  # the [sweep] table does not break loading it as a scenario
     assert sc.name == "study" and sc.fleet.n_uuvs == 6
@@ -169,7 +170,7 @@ def test_study_file_sweep_table(tmp_path) -> None:
     )
     assert res.exit_code == 0, res.output
     assert pq.read_table(tmp_path / "o" / "results.parquet").num_rows == 2
-    bad = _study(tmp_path, '[sweep]\nrunz = 2\n')
+    bad = _study(tmp_path, "[sweep]\nrunz = 2\n")
     with pytest.raises(ScenarioError, match=r"study.toml: sweep.runz"):
         plan_sweep(bad)
     bad = _study(tmp_path, '[sweep.grid]\n"fleet.n_uuvs" = [1]\n')
