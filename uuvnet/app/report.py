@@ -211,8 +211,11 @@ def _label(params: dict[str, Any], varying: Sequence[str]) -> str:
     return ", ".join(f"{_short(k)}={params[k]}" for k in varying) or "all runs"
 
 
-def make_report(source: str | Path, out_dir: str | Path, confidence: float = CONFIDENCE) -> Report:
-    """Summarise ``source`` (see :func:`load_results`) per cell and write the report."""
+def make_report(
+    source: str | Path, out_dir: str | Path, confidence: float = CONFIDENCE, plots: bool = True
+) -> Report:
+    """Summarise ``source`` (see :func:`load_results`) per cell and write the report
+    (``plots=False``: the numbers and report.md only, no PNGs)."""
     table, params = load_results(source)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -234,12 +237,13 @@ def make_report(source: str | Path, out_dir: str | Path, confidence: float = CON
     )
     files["summary.csv"] = out / "summary.csv"
     pacsv.write_csv(_summary_table(cells, params), files["summary.csv"])
-    files["ecdf"] = _plot_ecdf(groups, varying, out / "ecdf_rendezvous_time.png")
-    files["metrics"] = _plot_metrics(cells, varying, out / "metrics.png", confidence)
-    files["messages"] = _plot_messages(table, groups, varying, out / "messages_by_kind.png")
+    if plots:
+        files["ecdf"] = _plot_ecdf(groups, varying, out / "ecdf_rendezvous_time.png")
+        files["metrics"] = _plot_metrics(cells, varying, out / "metrics.png", confidence)
+        files["messages"] = _plot_messages(table, groups, varying, out / "messages_by_kind.png")
     report = Report(params, cells, files, Path(source))
     files["report.md"] = out / "report.md"
-    files["report.md"].write_text(_markdown(report, table, varying, confidence))
+    files["report.md"].write_text(_markdown(report, table, varying, confidence, plots))
     return report
 
 
@@ -410,7 +414,9 @@ def _with_ci(s: dict[str, Any], digits: int = 3) -> str:
     return f"{_fmt(s['value'], digits)}{ci}"
 
 
-def _markdown(report: Report, table: pa.Table, varying: Sequence[str], confidence: float) -> str:
+def _markdown(
+    report: Report, table: pa.Table, varying: Sequence[str], confidence: float, plots: bool
+) -> str:
     pct = round(100 * confidence)
     names = sorted(set(table.column("scenario").to_pylist()), key=str)
     lines = [
@@ -451,21 +457,20 @@ def _markdown(report: Report, table: pa.Table, varying: Sequence[str], confidenc
     n_err = sum(c["stats"]["n_errors"] for c in report.cells)
     if n_err:
         lines += ["", f"{n_err} runs raised an error (counted as failures)."]
-    lines += [
-        "",
-        "## Rendezvous time",
-        "",
-        "![ECDF of the rendezvous time](ecdf_rendezvous_time.png)",
-        "",
-        "## Metrics per cell" + (f" against `{varying[0]}`" if varying else ""),
-        "",
-        "![metrics](metrics.png)",
-        "",
-        "## Messages by kind",
-        "",
-        "![messages by kind](messages_by_kind.png)",
-        "",
-        "Numbers: `summary.csv`, `summary.json`.",
-        "",
-    ]
+    if plots:
+        lines += [
+            "",
+            "## Rendezvous time",
+            "",
+            "![ECDF of the rendezvous time](ecdf_rendezvous_time.png)",
+            "",
+            "## Metrics per cell" + (f" against `{varying[0]}`" if varying else ""),
+            "",
+            "![metrics](metrics.png)",
+            "",
+            "## Messages by kind",
+            "",
+            "![messages by kind](messages_by_kind.png)",
+        ]
+    lines += ["", "Numbers: `summary.csv`, `summary.json`.", ""]
     return "\n".join(lines)

@@ -1,0 +1,178 @@
+"""Reports (uuvnet.app.report): intervals against hand calculations, the numbers against a
+recomputation from the parquet table, batch files, plots and the command."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib.image
+import numpy as np
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+from scipy import stats
+
+from uuvnet.app.batch import run_batch, summarise
+from uuvnet.app.batch.sweep import plan_sweep, run_sweep
+from uuvnet.app.cli.main import main
+from uuvnet.app.report import make_report, mean_interval, median_interval, wilson_interval
+
+Z95 = 1.959963984540054  # the 97.5 % point of the standard normal
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    out = tmp_path_factory.mktemp("rep")
+    grid = {"fleet.n_uuvs": [6, 8], "faults.schedule": ["[]", "[{time_s = 6.0, count = 2}]"]}
+    plan = plan_sweep("quick", grid, runs=2)
+    return run_sweep(plan, out, workers=2, progress=False)
+
+
+@pytest.fixture(scope="module")
+def reported(swept, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
+    """``uuvnet report`` of the sweep's parquet table."""
+    out = tmp_path_factory.mktemp("rep_out")
+    res = CliRunner().invoke(main, ["report", str(swept.results_path), "--out", str(out)])
+    return out, res
+
+
+def _hand_wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
+
+
+def test_wilson_interval_against_a_hand_calculation() -> None:
+    for k, n in ((7, 10), (0, 5), (5, 5), (13, 40)):
+        assert wilson_interval(k, n) == pytest.approx(_hand_wilson(k, n), abs=1e-9)
+    # 7 of 10 by hand: centre 0.6528, half-width 0.2477 -> [0.3968, 0.8922]
+    assert wilson_interval(7, 10) == pytest.approx((0.3968, 0.8922), abs=1e-4)
+    # negative control: the Wald interval p +- z sqrt(p(1-p)/n) is not what we compute
+    wald = 0.7 - Z95 * math.sqrt(0.21 / 10), 0.7 + Z95 * math.sqrt(0.21 / 10)
+    assert wilson_interval(7, 10) != pytest.approx(wald, abs=1e-3)
+
+
+def test_median_and_mean_intervals_by_hand() -> None:
+    x = np.arange(1.0, 11.0)  # n = 10: the 95 % order-statistic interval is (x(2), x(9))
+    assert median_interval(x) == (2.0, 9.0)
+    assert median_interval(x[:5]) == (None, None)  # 5 values cannot give 95 %
+    lo, hi = mean_interval(x)
+    half = stats.t.ppf(0.975, 9) * x.std(ddof=1) / math.sqrt(10)
+    assert (lo, hi) == pytest.approx((5.5 - half, 5.5 + half))
+    assert mean_interval(np.array([3.0])) == (None, None)
+
+
+def _recompute(table: Any) -> dict[tuple, dict[str, Any]]:
+    """Per cell, straight from the parquet columns (pyarrow + numpy + scipy only)."""
+    out: dict[tuple, dict[str, Any]] = {}
+    keys = sorted(
+        {(a, b) for a, b in zip(table["fleet.n_uuvs"].to_pylist(),
+                                table["faults.schedule"].to_pylist(), strict=True)}
+    )  # fmt: skip
+    for n, sched in keys:
+        mask = pc.and_(
+            pc.equal(table["fleet.n_uuvs"], n), pc.equal(table["faults.schedule"], sched)
+        )
+        t = table.filter(mask)
+        ok = np.asarray(t["success"].to_pylist(), dtype=bool)
+        rdv = np.asarray(t["rendezvous_time_s"].to_pylist(), dtype=float)[ok]
+        th1 = np.asarray(t["theorem1_violations"].to_pylist(), dtype=float)
+        arrived = np.asarray(t["n_arrived"].to_pylist(), dtype=float)
+        healthy = np.asarray(t["n_healthy"].to_pylist(), dtype=float)
+        sent = np.asarray(t["messages_sent"].to_pylist(), dtype=float)
+        reb = np.asarray(t["rebuilds"].to_pylist(), dtype=float)
+        half = stats.t.ppf(0.975, len(sent) - 1) * sent.std(ddof=1) / math.sqrt(len(sent))
+        out[(n, sched)] = {
+            "n": t.num_rows,
+            "k": int(ok.sum()),
+            "wilson": _hand_wilson(int(ok.sum()), t.num_rows),
+            "median_rdv": float(np.median(rdv)),
+            "mean_rdv": float(rdv.mean()),
+            "th1": float(th1.mean()),
+            "arrived": float((arrived / healthy).mean()),
+            "arrived_total": int(arrived.sum()),
+            "sent": float(sent.mean()),
+            "sent_ci": (sent.mean() - half, sent.mean() + half),
+            "rebuilds": float(reb.mean()),
+        }
+    return out
+
+
+def _check(cells: list[dict[str, Any]], expected: dict[tuple, dict[str, Any]]) -> None:
+    assert len(cells) == len(expected)
+    for c in cells:
+        e = expected[(c["params"]["fleet.n_uuvs"], c["params"]["faults.schedule"])]
+        s = c["stats"]
+        assert s["n_runs"] == e["n"] and s["success"]["k"] == e["k"]
+        assert (s["success"]["low"], s["success"]["high"]) == pytest.approx(e["wilson"])
+        assert s["rendezvous_time_s"]["value"] == pytest.approx(e["median_rdv"])
+        assert s["mean_rendezvous_time_s"]["value"] == pytest.approx(e["mean_rdv"])
+        assert s["theorem1_violations"]["value"] == pytest.approx(e["th1"])
+        assert s["arrived_fraction"]["value"] == pytest.approx(e["arrived"])
+        assert s["arrived_total"] == e["arrived_total"]
+        assert s["messages_sent"]["value"] == pytest.approx(e["sent"])
+        lo, hi = s["messages_sent"]["low"], s["messages_sent"]["high"]
+        assert (lo, hi) == pytest.approx(e["sent_ci"])
+        assert s["rebuilds"]["value"] == pytest.approx(e["rebuilds"])
+
+
+def test_report_numbers_equal_a_recomputation_from_parquet(swept, reported, tmp_path) -> None:
+    table = pq.read_table(swept.results_path)
+    expected = _recompute(table)
+    on_disk = json.loads((reported[0] / "summary.json").read_text())["cells"]
+    _check(on_disk, expected)
+    report = make_report(swept.out_dir, tmp_path / "r", plots=False)  # the sweep folder
+    _check(report.cells, expected)
+    faulty = [c for c in report.cells if c["params"]["faults.schedule"] != "[]"]
+    assert all(c["stats"]["rebuilds"]["value"] >= 1 for c in faulty)  # the faults mattered
+    # negative control: plant a changed rendezvous time in the table; the report follows it
+    times = table["rendezvous_time_s"].to_pylist()
+    times[0] = times[0] + 1000.0
+    planted = table.set_column(
+        table.column_names.index("rendezvous_time_s"), "rendezvous_time_s", [times]
+    )
+    pq.write_table(planted, tmp_path / "planted.parquet")
+    moved = make_report(tmp_path / "planted.parquet", tmp_path / "p", plots=False)
+    with pytest.raises(AssertionError):
+        _check(moved.cells, expected)
+    _check(moved.cells, _recompute(planted))
+
+
+def test_report_of_a_batch_file_matches_its_batch_summary(tmp_path) -> None:
+    out = tmp_path / "b.jsonl"
+    run_batch("quick", [0, 1, 2], out, workers=1, progress=False)
+    report = make_report(out, tmp_path / "r", plots=False)
+    assert len(report.cells) == 1 and report.params == []
+    s = report.cells[0]["stats"]
+    b = summarise(out)
+    assert s["n_runs"] == b.n_runs and s["success"]["k"] == b.n_success
+    assert s["rendezvous_time_s"]["value"] == pytest.approx(b.rendezvous_time_s.median)
+    assert s["messages_sent"]["value"] == pytest.approx(b.messages_sent.mean)
+    assert s["arrived_total"] == b.arrived_total and s["n_theorem1_runs"] == b.n_theorem1_runs
+
+
+def _png(path: Path) -> np.ndarray:
+    img = matplotlib.image.imread(path)
+    return np.round(img[..., :3] * 255).astype(int)
+
+
+def test_report_command_writes_markdown_and_plots(reported, tmp_path) -> None:
+    out, res = reported
+    assert res.exit_code == 0, res.output
+    md = (out / "report.md").read_text()
+    for png in ("ecdf_rendezvous_time.png", "metrics.png", "messages_by_kind.png"):
+        assert f"]({png})" in md
+        img = _png(out / png)
+        assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50, png  # not blank
+    assert md.count("\n| ") == 1 + 4  # header + one row per cell
+    for col in ("success", "Theorem 1", "healthy arrived", "rebuilds", "power raises",
+                "messages sent", "rendezvous median"):  # fmt: skip
+        assert col in md
+    assert (out / "summary.csv").read_text().count("\n") == 5
+    res = CliRunner().invoke(main, ["report", str(tmp_path), "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2 and "no results.parquet or runs.jsonl" in res.output
