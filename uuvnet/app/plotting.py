@@ -9,10 +9,16 @@ UUV's manoeuvre circles in a colour of its own.
 Figures (``which``):
 
 * ``initial`` (Fig. 5): positions at t = 0 and the initial tree.
-* ``t20`` (Figs. 6, 9): manoeuvres until ``t`` (default 20 s), the initial tree, trees
-  rebuilt by then, broken UUVs.
-* ``trajectories`` (Figs. 7, 10, 12): manoeuvres until the end (or ``t``).
+* ``t20`` (Figs. 6, 9): manoeuvres until the first tick at or after ``t`` (default: the
+  first fault, else 20 s), the initial tree, broken UUVs and the tree rebuilt after the
+  fault (drawn on the fleet at that tick, labelled with the time it was built).
+* ``trajectories`` (Figs. 7, 10, 12): manoeuvres until the end (or ``t``), start and end
+  of every path marked.
 * ``final`` (Figs. 8, 11, 13): positions at the end (or ``t``), broken UUVs red.
+
+The axes frame the fleet, not the workspace: the extent of every UUV over the drawn
+interval ([0, t]; Fig. 5: until the initial tree) plus a margin (:func:`view_box`), in true
+proportions; obstacles are clipped to that view.
 """
 
 from __future__ import annotations
@@ -38,8 +44,14 @@ RED = "#e11e1e"
 BLUE = "#1e50eb"
 SPHERE = "#8c9bb4"
 MAX_PATH_POINTS = 40_000  # manoeuvre circles drawn per figure, at most
+#: The margin around the fleet's extent: this fraction of its largest side, at least
+#: MARGIN_MIN_M metres.
+MARGIN_FRACTION = 0.08
+MARGIN_MIN_M = 4.0
 
 BROKEN = (int(UUVStatus.DEAD), int(UUVStatus.BEACON))
+#: Drawing order (the 3D axes keep it: computed_zorder is off), back to front.
+Z_OBSTACLE, Z_PATH, Z_TREE, Z_REBUILT, Z_MARK, Z_FLEET = 1, 2, 3, 4, 5, 6
 
 
 @dataclass
@@ -61,6 +73,16 @@ class PlotData:
         """Index of the last frame at or before ``t``."""
         k = int(np.searchsorted(self.times, t + 1e-9, side="right")) - 1
         return max(k, 0)
+
+    def index_from(self, t: float) -> int:
+        """Index of the first frame at or after ``t`` (the last frame if none)."""
+        k = int(np.searchsorted(self.times, t - 1e-9, side="left"))
+        return min(k, len(self.times) - 1)
+
+    def fault_time(self) -> float | None:
+        """Time of the first frame with a broken UUV (``None`` when nobody broke)."""
+        broken = np.isin(self.status, BROKEN).any(axis=1)
+        return float(self.times[int(np.argmax(broken))]) if broken.any() else None
 
     def root_at(self, t: float) -> int:
         """The root of the latest tree built by ``t`` (the scenario's root before that)."""
@@ -181,31 +203,85 @@ def load_plot_data(source: Any) -> PlotData:
 
 
 # ------------------------------------------------------------------- drawing
-def _draw_spheres(ax: Any, centers: np.ndarray, radii: np.ndarray) -> None:
-    u = np.linspace(0, 2 * np.pi, 16)
-    v = np.linspace(0, np.pi, 9)
+def view_box(
+    points: np.ndarray, workspace_m: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners of a figure's view: the bounding box of ``points`` (K,3)
+    plus a margin of :data:`MARGIN_FRACTION` of its largest side (at least
+    :data:`MARGIN_MIN_M`), kept inside the workspace."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    margin = max(MARGIN_MIN_M, MARGIN_FRACTION * float((hi - lo).max()))
+    lo, hi = lo - margin, hi + margin
+    if workspace_m is not None:
+        w = np.asarray(workspace_m, dtype=float)
+        lo, hi = np.maximum(lo, 0.0), np.minimum(hi, w)
+    return lo, hi
+
+
+def _spheres_in_view(
+    centers: np.ndarray, radii: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """Which spheres intersect the view box (distance from the centre to the box < r)."""
+    if len(radii) == 0:
+        return np.zeros(0, dtype=bool)
+    nearest = np.clip(centers, lo, hi)
+    return np.linalg.norm(centers - nearest, axis=1) < radii
+
+
+def _draw_spheres(
+    ax: Any, centers: np.ndarray, radii: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> None:
+    u = np.linspace(0, 2 * np.pi, 24)
+    v = np.linspace(0, np.pi, 13)
     cu, su, cv, sv = np.cos(u), np.sin(u), np.cos(v), np.sin(v)
-    for c, r in zip(centers, radii, strict=True):
+    keep = _spheres_in_view(centers, radii, lo, hi)
+    for c, r in zip(centers[keep], radii[keep], strict=True):
         x = c[0] + r * np.outer(cu, sv)
         y = c[1] + r * np.outer(su, sv)
         z = c[2] + r * np.outer(np.ones_like(u), cv)
-        ax.plot_surface(x, y, z, color=SPHERE, alpha=0.35, linewidth=0.2, edgecolor="#5a6478")
+        ax.plot_surface(
+            x, y, z, color=SPHERE, alpha=0.22, linewidth=0.15, edgecolor="#5a6478",
+            axlim_clip=True, zorder=Z_OBSTACLE,
+        )  # fmt: skip
 
 
-def _draw_meshes(ax: Any, meshes: list[tuple[np.ndarray, np.ndarray]]) -> None:
+def _draw_meshes(
+    ax: Any, meshes: list[tuple[np.ndarray, np.ndarray]], lo: np.ndarray, hi: np.ndarray
+) -> None:
+    """Mesh obstacles clipped to the view: subdivided, then only the triangles inside."""
+    from trimesh.remesh import subdivide_to_size
+
     for vertices, faces in meshes:
         v = np.asarray(vertices, dtype=float)
         f = np.asarray(faces, dtype=int)
-        poly = Poly3DCollection(v[f], facecolor="#a08c78", edgecolor="none", alpha=0.3)
-        ax.add_collection3d(poly)
+        v, f = subdivide_to_size(v, f, max_edge=float((hi - lo).max()) / 12.0, max_iter=8)
+        tri = v[f]  # (F, 3, 3)
+        inside = ((tri >= lo - 1e-6) & (tri <= hi + 1e-6)).all(axis=(1, 2))
+        if inside.any():
+            poly = Poly3DCollection(tri[inside], facecolor="#a08c78", edgecolor="none",
+                                    alpha=0.3, zorder=Z_OBSTACLE)  # fmt: skip
+            ax.add_collection3d(poly)
 
 
-def _draw_tree(ax: Any, pos: np.ndarray, edges: list[tuple[int, int]], color: str) -> None:
+def _draw_tree(
+    ax: Any,
+    pos: np.ndarray,
+    edges: list[tuple[int, int]],
+    color: str,
+    label: str | None = None,
+    rebuilt: bool = False,
+) -> None:
     if not edges:
         return
     e = np.asarray(edges, dtype=int)
     segs = np.stack([pos[e[:, 0]], pos[e[:, 1]]], axis=1)
-    ax.add_collection3d(Line3DCollection(segs, colors=color, linewidths=1.4))
+    ax.add_collection3d(
+        Line3DCollection(
+            segs, colors=color, linewidths=2.0 if rebuilt else 1.2, label=label,
+            zorder=Z_REBUILT if rebuilt else Z_TREE,
+        )
+    )  # fmt: skip
 
 
 def _draw_paths(ax: Any, data: PlotData, k_end: int) -> None:
@@ -228,12 +304,26 @@ def _draw_paths(ax: Any, data: PlotData, k_end: int) -> None:
         pts[:, 0],
         pts[:, 1],
         pts[:, 2],
-        s=9,
+        s=7,
         facecolors="none",
         edgecolors=palette[u_idx],
-        linewidths=0.7,
+        linewidths=0.6,
         depthshade=False,
+        zorder=Z_PATH,
     )
+
+
+def _draw_marks(ax: Any, start: np.ndarray, end: np.ndarray | None, t_end: float) -> None:
+    """Start (black triangles) and, when given, end (black squares) of every path."""
+    ax.scatter(
+        *start.T, s=14, marker="^", color="#303030", alpha=0.8, depthshade=False,
+        label="start (t = 0)", zorder=Z_MARK,
+    )  # fmt: skip
+    if end is not None:
+        ax.scatter(
+            *end.T, s=30, marker="s", facecolors="none", edgecolors="k", linewidths=1.1,
+            depthshade=False, label=f"end (t = {t_end:.1f} s)", zorder=Z_MARK,
+        )  # fmt: skip
 
 
 def _draw_fleet(
@@ -244,30 +334,42 @@ def _draw_fleet(
     if healthy and ok.any():
         ax.scatter(
             *pos[ok].T, s=42, facecolors="none", edgecolors=GREEN, linewidths=1.6,
-            depthshade=False, label="UUV",
+            depthshade=False, label="UUV", zorder=Z_FLEET,
         )  # fmt: skip
     if broken.any():
         ax.scatter(
             *pos[broken].T, s=42, facecolors="none", edgecolors=RED, linewidths=1.6,
-            depthshade=False, label="broken UUV",
+            depthshade=False, label="broken UUV", zorder=Z_FLEET,
         )  # fmt: skip
     if 0 <= root < len(pos):
         ax.scatter(
             *pos[root], s=160, marker="*", color="#ffaa00", edgecolors="k", linewidths=0.6,
-            depthshade=False, label=f"root u{root}",
+            depthshade=False, label=f"root u{root}", zorder=Z_FLEET + 1,
         )  # fmt: skip
 
 
-def _setup_axes(ax: Any, data: PlotData) -> None:
-    w = data.workspace_m
-    ax.set_xlim(0, w[0])
-    ax.set_ylim(0, w[1])
-    ax.set_zlim(w[2], 0)  # NED: depth grows downwards
-    ax.set_box_aspect(tuple(w / w.max()))
+def _setup_axes(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Axes over the box [lo, hi] in true proportions (NED: depth grows downwards)."""
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(hi[2], lo[2])
+    span = hi - lo
+    ax.set_box_aspect(tuple(span / span.max()))
     ax.set_xlabel("x north [m]")
     ax.set_ylabel("y east [m]")
     ax.set_zlabel("z down [m]")
     ax.view_init(elev=22, azim=-58)
+
+
+def figure_time(data: PlotData, which: str, t: float | None = None) -> tuple[float, int]:
+    """The requested time of figure ``which`` and the frame drawn for it."""
+    if which == "initial":
+        return float(data.times[0]), 0
+    if which == "t20":
+        t_fig = float(t) if t is not None else (data.fault_time() or 20.0)
+        return t_fig, data.index_from(t_fig)
+    t_fig = float(data.times[-1]) if t is None else float(t)
+    return t_fig, data.index_at(t_fig)
 
 
 def draw(data: PlotData, which: str, t: float | None = None) -> Any:
@@ -276,52 +378,66 @@ def draw(data: PlotData, which: str, t: float | None = None) -> Any:
         raise ValueError(f"unknown figure {which!r}; choose one of {', '.join(FIGURES)}")
     if len(data.times) == 0:
         raise ValueError("no trajectory to draw (was the run recorded without trajectories?)")
-    if which == "initial":
-        t_fig = float(data.times[0])
-    elif which == "t20":
-        t_fig = 20.0 if t is None else float(t)
-    else:
-        t_fig = float(data.times[-1]) if t is None else float(t)
-    k = data.index_at(t_fig)
+    _, k = figure_time(data, which, t)
+    t_k = float(data.times[k])
     pos_t = data.trajectory[k]
     status_t = data.status[k]
-    root = data.root_at(t_fig)
+    root = data.root_at(t_k)
     first = [tr for tr in data.trees if not tr["rebuilt"]]
-    rebuilt = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] <= t_fig + 1e-9]
+    rebuilt = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] <= t_k + 1e-9]
+    later = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] > t_k + 1e-9]
+    fault_t = data.fault_time()
+
+    def tree_frame(tree: dict[str, Any]) -> int:
+        return data.index_at(tree["t"])
+
+    # the drawn interval (Fig. 5: until the initial tree) decides the view
+    k_view = k
+    if which == "initial":
+        k_view = tree_frame(first[0]) if first else 0
+    lo, hi = view_box(data.trajectory[: k_view + 1], data.workspace_m)
 
     fig = plt.figure(figsize=(8.0, 7.0), dpi=120)
-    ax = fig.add_subplot(projection="3d")
-    _setup_axes(ax, data)
-    _draw_spheres(ax, data.sphere_centers, data.sphere_radii)
-    _draw_meshes(ax, data.meshes)
+    ax = fig.add_subplot(projection="3d", computed_zorder=False)
+    _setup_axes(ax, lo, hi)
+    _draw_spheres(ax, data.sphere_centers, data.sphere_radii, lo, hi)
+    _draw_meshes(ax, data.meshes, lo, hi)
 
-    def tree_positions(tree: dict[str, Any]) -> np.ndarray:
-        return data.trajectory[data.index_at(tree["t"])]
+    def draw_first_tree() -> None:
+        if first:
+            tr = first[0]
+            _draw_tree(ax, data.trajectory[tree_frame(tr)], tr["edges"], BLUE,
+                       f"tree T (t = {tr['t']:.1f} s)")  # fmt: skip
 
     if which == "initial":
-        if first:
-            _draw_tree(ax, tree_positions(first[0]), first[0]["edges"], BLUE)
+        draw_first_tree()
         _draw_fleet(ax, data.trajectory[0], data.status[0], data.root_at(0.0))
         title = "Initial positions (green) and tree T (blue)"
     elif which in ("t20", "trajectories"):
         _draw_paths(ax, data, k)
-        if first:
-            _draw_tree(ax, tree_positions(first[0]), first[0]["edges"], BLUE)
+        draw_first_tree()
         if rebuilt:
             last = rebuilt[-1]
-            _draw_tree(ax, tree_positions(last), last["edges"], RED)
+            _draw_tree(ax, data.trajectory[tree_frame(last)], last["edges"], RED,
+                       f"rebuilt tree (t = {last['t']:.1f} s)", rebuilt=True)  # fmt: skip
+        elif which == "t20" and later and fault_t is not None and fault_t <= t_k + 1e-9:
+            # the tree rebuilt in answer to the fault, on the fleet as it is at the fault
+            nxt = later[0]
+            label = f"rebuilt tree (built t = {nxt['t']:.1f} s)"
+            _draw_tree(ax, pos_t, nxt["edges"], RED, label, rebuilt=True)
+        _draw_marks(ax, data.trajectory[0], pos_t if which == "trajectories" else None, t_k)
         # broken UUVs in red; in t20 also the healthy ones where they are now
         _draw_fleet(ax, pos_t, status_t, root, healthy=(which == "t20"))
-        title = f"Manoeuvres until t = {data.times[k]:.1f} s"
+        title = f"Manoeuvres until t = {t_k:.1f} s"
     else:
         _draw_fleet(ax, pos_t, status_t, root)
-        title = f"Positions at t = {data.times[k]:.1f} s"
+        title = f"Positions at t = {t_k:.1f} s"
     n_broken = int(np.isin(status_t, BROKEN).sum())
     if n_broken and which != "initial":
         title += f" ({n_broken} broken, red)"
     ax.set_title(f"{title}\n{data.title}", fontsize=10)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper left", fontsize=8, framealpha=0.8)
+        ax.legend(loc="upper left", fontsize=7.5, framealpha=0.85)
     fig.tight_layout()
     return fig
 
