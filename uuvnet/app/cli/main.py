@@ -343,14 +343,23 @@ def run(
 
 
 def _register_commands() -> None:
-    """Commands that live in their own modules (replay, figures, Monte Carlo batches)."""
+    """Commands that live in their own modules (replay, plot, figures, Monte Carlo
+    batches, sweeps, reports)."""
+    from uuvnet.app.cli.figures import figures_command
     from uuvnet.app.cli.mc import mc_command
     from uuvnet.app.cli.plot import plot_command
     from uuvnet.app.cli.replay import replay_command
     from uuvnet.app.cli.report import report_command
     from uuvnet.app.cli.sweep import sweep_command
 
-    for command in (replay_command, plot_command, mc_command, sweep_command, report_command):
+    for command in (
+        replay_command,
+        plot_command,
+        figures_command,
+        mc_command,
+        sweep_command,
+        report_command,
+    ):
         main.add_command(command)
 
 
