@@ -111,7 +111,8 @@ def test_t20_draws_manoeuvres_up_to_the_time_only(sources):
             pts = _path_points(fig)
         finally:
             matplotlib.pyplot.close(fig)
-        k = data.index_at(t)
+        k = data.index_from(t)  # the first tick at or after t
+        assert data.times[k] >= t - 1e-9 and data.times[k - 1] < t
         allowed = data.trajectory[: k + 1].reshape(-1, 3)
         assert _min_dist(pts, allowed).max() < 1e-6  # every circle is a position until t
         # where every UUV is at t is drawn (the last circle of its path)
@@ -208,3 +209,100 @@ def test_plot_command(sources, tmp_path):
     assert res.exit_code != 0 and "with_trajectory=True" in res.output
     res = runner.invoke(plot_command, [str(bare), "--figure", "nope", "--out", "x.png"])
     assert res.exit_code != 0 and "initial" in res.output
+
+
+# ------------------------------------------------------------------- framing the fleet
+
+
+def _limits(fig) -> np.ndarray:
+    """(3, 2) axis limits of a figure's 3D axes, each as (low, high)."""
+    ax = fig.axes[0]
+    return np.array([sorted(ax.get_xlim()), sorted(ax.get_ylim()), sorted(ax.get_zlim())])
+
+
+def _frames_the_fleet(limits: np.ndarray, points: np.ndarray) -> bool:
+    """Every point inside the axes, and no axis wider than the points' extent on it plus
+    a margin of 5 m or 10 % of the largest extent (whichever is more) on each side."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    margin = max(5.0, 0.10 * float((hi - lo).max()))
+    inside = bool(((points >= limits[:, 0] - 1e-6) & (points <= limits[:, 1] + 1e-6)).all())
+    width = limits[:, 1] - limits[:, 0]
+    return inside and bool((width <= (hi - lo) + 2 * margin + 1e-6).all())
+
+
+@pytest.mark.parametrize("which", plotting.FIGURES)
+def test_axes_frame_the_fleet_not_the_box(fault_sources, which):
+    data = load_plot_data(fault_sources["rrd"])
+    fig = draw(data, which)
+    try:
+        _, k = plotting.figure_time(data, which)
+        if which == "initial":
+            k = data.index_at(data.trees[0]["t"])  # Fig. 5 shows the tree of t = 1.7 s
+        pts = data.trajectory[: k + 1].reshape(-1, 3)
+        assert _frames_the_fleet(_limits(fig), pts)
+        ax = fig.axes[0]
+        aspect = ax.get_box_aspect()
+        width = _limits(fig)[:, 1] - _limits(fig)[:, 0]
+        np.testing.assert_allclose(aspect / aspect.max(), width / width.max(), rtol=1e-6)
+    finally:
+        matplotlib.pyplot.close(fig)
+    # negative control: the old whole-box framing fails the same check
+    old = matplotlib.pyplot.figure()
+    try:
+        ax = old.add_subplot(projection="3d")
+        plotting._setup_axes(ax, np.zeros(3), data.workspace_m)
+        assert not _frames_the_fleet(_limits(old), pts)
+    finally:
+        matplotlib.pyplot.close(old)
+
+
+def test_obstacles_outside_the_view_are_not_drawn():
+    data = _toy()  # the fleet lies along y = 20, z = 30; the sphere at y = 40 is out of view
+    fig = draw(data, "final")
+    try:
+        assert not [c for c in fig.axes[0].collections if type(c).__name__ == "Poly3DCollection"]
+    finally:
+        matplotlib.pyplot.close(fig)
+    data.sphere_centers = np.array([[20.0, 20.0, 30.0]])  # among the fleet: drawn
+    fig = draw(data, "final")
+    try:
+        assert [c for c in fig.axes[0].collections if type(c).__name__ == "Poly3DCollection"]
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+def _scatter(fig, label: str) -> np.ndarray:
+    ax = fig.axes[0]
+    (c,) = [c for c in ax.collections if c.get_label().startswith(label)]
+    return np.column_stack([np.asarray(v, dtype=float) for v in c._offsets3d])
+
+
+def test_trajectories_mark_starts_and_ends():
+    data = _toy()
+    fig = draw(data, "trajectories")
+    try:
+        np.testing.assert_allclose(_scatter(fig, "start"), data.trajectory[0])
+        np.testing.assert_allclose(_scatter(fig, "end"), data.trajectory[-1])
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+def test_t20_is_drawn_at_the_first_tick_at_or_after_the_fault(fault_sources):
+    data = load_plot_data(fault_sources["rrd"])
+    fault = data.fault_time()
+    assert fault is not None and fault >= QUICK_FAULTS["faults.schedule"][0]["time_s"]
+    t, k = plotting.figure_time(data, "t20")
+    assert data.times[k] == fault  # the first tick that shows the broken UUVs
+    assert np.isin(data.status[k], plotting.BROKEN).any()
+    # negative control: the last tick at or before the fault time shows nobody broken
+    before = data.index_at(QUICK_FAULTS["faults.schedule"][0]["time_s"])
+    assert before < k and not np.isin(data.status[before], plotting.BROKEN).any()
+    fig = draw(data, "t20")
+    try:
+        labels = [c.get_label() for c in fig.axes[0].collections]
+        assert any(lbl.startswith("broken UUV") for lbl in labels)
+        rebuilt = [c for c in fig.axes[0].collections if c.get_label().startswith("rebuilt")]
+        assert len(rebuilt) == 1  # the tree rebuilt in answer to the fault, in red
+        assert tuple(rebuilt[0].get_colors()[0]) == to_rgba(plotting.RED)
+    finally:
+        matplotlib.pyplot.close(fig)

@@ -492,3 +492,36 @@ def test_big_fleets_are_sent_in_smaller_chunks(tmp_path, monkeypatch):
     np.testing.assert_allclose(rec.positions[1:], run.positions, atol=1e-4)
     moved = (np.linalg.norm(np.diff(rec.positions, axis=0), axis=2) > 1e-9).sum()
     assert sum(len(s) for s in rec.trails[0][1]) == moved  # no segment lost between chunks
+
+
+def _eye(blueprint) -> tuple[np.ndarray, np.ndarray]:
+    """The first camera's position and look target in a blueprint made by make_blueprint."""
+    eye = blueprint.root_container.contents[0].properties["EyeControls3D"]
+    pos = np.asarray(eye.position.as_arrow_array().to_pylist(), dtype=float).reshape(3)
+    target = np.asarray(eye.look_target.as_arrow_array().to_pylist(), dtype=float).reshape(3)
+    return pos, target
+
+
+def test_first_camera_frames_the_fleet_not_the_box(tmp_path, monkeypatch):
+    fleet = np.array([[90.0, 0.0, 100.0], [130.0, 60.0, 150.0], [110.0, 30.0, 120.0]])
+    extent = float(np.linalg.norm(fleet.max(axis=0) - fleet.min(axis=0)))
+    centre = (fleet.min(axis=0) + fleet.max(axis=0)) / 2
+
+    def frames_fleet(bp) -> bool:
+        pos, target = _eye(bp)
+        return np.allclose(target, centre) and np.linalg.norm(pos - target) < 2.0 * extent
+
+    assert frames_fleet(writer.make_blueprint(10.0, (200.0, 200.0, 200.0), fleet))
+    # negative control: the workspace framing (no fleet given) fails the same check
+    assert not frames_fleet(writer.make_blueprint(10.0, (200.0, 200.0, 200.0)))
+    # the recorder hands the deployed fleet to the blueprint
+    seen = {}
+    real = writer.make_blueprint
+
+    def spy(*args, **kwargs):
+        seen["args"] = args
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(writer, "make_blueprint", spy)
+    result = uuvnet.run("quick", seed=0, observers=[RerunRecorder(tmp_path / "r.rrd")])
+    np.testing.assert_allclose(seen["args"][2], result.setup.initial_positions)

@@ -60,16 +60,33 @@ from uuvnet.app.recording.style import (
 )
 from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
 
+#: The first camera frames the fleet's bounding box grown by this fraction (at least
+#: FLEET_MARGIN_MIN_M metres).
+FLEET_MARGIN = 0.15
+FLEET_MARGIN_MIN_M = 5.0
+
+
+def fleet_view(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The centre and the size (3,) of the box the first camera frames: the fleet's
+    bounding box plus a margin."""
+    p = np.asarray(positions, dtype=float).reshape(-1, 3)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    margin = max(FLEET_MARGIN_MIN_M, FLEET_MARGIN * float((hi - lo).max()))
+    return (lo + hi) / 2.0, (hi - lo) + 2.0 * margin
+
 
 def make_blueprint(
-    trail_s: float = 10.0, workspace_m: tuple[float, float, float] | None = None
+    trail_s: float = 10.0,
+    workspace_m: tuple[float, float, float] | None = None,
+    fleet_positions: np.ndarray | None = None,
 ) -> rrb.Blueprint:
     """The default layout: 3D view, event log and a plot of UUVs still travelling.
 
     Trails are per-tick segments; each trail tier is shown over its own window of the
-    last ``trail_s`` seconds (a visible-time-range override), newest tier darkest. With
-    ``workspace_m`` the camera starts above the box's south-west corner, looking at its
-    centre.
+    last ``trail_s`` seconds (a visible-time-range override), newest tier darkest. The
+    camera starts above the south-west corner of the fleet's extent
+    (``fleet_positions``, with a margin: :func:`fleet_view`) looking at its centre, so the
+    UUVs fill the view; without positions it frames the workspace ``workspace_m``.
     """
     overrides: dict[str, Any] = {}
     if trail_s > 0:
@@ -81,11 +98,17 @@ def make_blueprint(
                 end=rrb.TimeRangeBoundary.cursor_relative(seconds=-j * step),
             )
     eye = None
-    if workspace_m is not None:
+    box: tuple[np.ndarray, np.ndarray] | None = None
+    if fleet_positions is not None and len(fleet_positions):
+        box = fleet_view(fleet_positions)
+    elif workspace_m is not None:
         w = np.asarray(workspace_m, dtype=float)
-        center = w / 2.0
+        box = (w / 2.0, w)
+    if box is not None:
+        center, size = box
+        size = np.full(3, float(size.max()))  # a cube of the largest side: any orientation fits
         eye = rrb.EyeControls3D(
-            position=center + w * np.array([-1.2, -1.0, -1.0]),  # -z is up (NED)
+            position=center + size * np.array([-1.2, -1.0, -1.0]),  # -z is up (NED)
             look_target=center,
             eye_up=[0.0, 0.0, -1.0],
         )
@@ -257,7 +280,7 @@ class RerunRecorder(Observer):
         self._palette = uuv_palette(setup.n_uuvs)
         # big fleets send smaller chunks: at most about MAX_BUFFERED_POINTS positions buffered
         self._chunk = max(1, min(self.chunk_ticks, MAX_BUFFERED_POINTS // max(1, setup.n_uuvs)))
-        self._open_sinks(make_blueprint(self.trail_s, setup.workspace_m))
+        self._open_sinks(make_blueprint(self.trail_s, setup.workspace_m, setup.initial_positions))
         rec = self.rec
         name = self.recording_name or f"{setup.scenario} seed {setup.seed}"
         rec.send_recording_name(name)
