@@ -25,8 +25,14 @@ LAYERS: list[tuple[str, ...]] = [
     ("uuvnet.robot",),
     ("uuvnet.sim",),
     ("uuvnet.app.errors", "uuvnet.app.scenarios"),
-    ("uuvnet.app.replay", "uuvnet.app.recording", "uuvnet.app.plotting", "uuvnet.app.batch",
-     "uuvnet.app.report", "uuvnet.app.figures"),  # fmt: skip
+    (
+        "uuvnet.app.replay",
+        "uuvnet.app.recording",
+        "uuvnet.app.plotting",
+        "uuvnet.app.batch",
+        "uuvnet.app.report",
+        "uuvnet.app.figures",
+    ),
     ("uuvnet.app.cli",),
     ("uuvnet",),  # the package's run() API (lazy imports) and __init__ files
 ]
