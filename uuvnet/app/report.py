@@ -344,7 +344,10 @@ def _plot_metrics(
         ax.grid(alpha=0.3)
         if x_key:
             ax.set_xlabel(x_key, fontsize=8)
-        if not numeric:
+        if numeric and len(set(xs_all)) <= 12:
+            ticks = sorted({float(v) for v in xs_all})
+            ax.set_xticks(ticks, [f"{v:g}" for v in ticks], fontsize=8)
+        elif not numeric:
             ax.set_xticks(range(len(categories)), categories, fontsize=7)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)

@@ -9,8 +9,9 @@ from rich.console import Console
 from rich.table import Table
 
 from uuvnet.app.batch.executors import LOCAL_DASK
-from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
+from uuvnet.app.batch.sweep import SweepResult, parse_grid_options, plan_sweep, run_sweep
 from uuvnet.app.cli.common import format_user_error
+from uuvnet.app.errors import literal
 from uuvnet.app.scenarios import ScenarioError
 
 
@@ -115,7 +116,7 @@ def sweep_command(
         ctx.exit(1)
 
 
-def _print_cells(console: Console, result) -> None:  # noqa: ANN001
+def _print_cells(console: Console, result: SweepResult) -> None:
     """Runs and successes per cell (the full statistics are ``uuvnet report``'s)."""
     t = result.table
     params = result.plan.params
@@ -128,6 +129,6 @@ def _print_cells(console: Console, result) -> None:  # noqa: ANN001
     success = t.column("success").to_pylist() if t.num_rows else []
     for c in result.plan.cells:
         mine = [s for ci, s in zip(cells, success, strict=True) if ci == c.index]
-        vals = [str(c.params[p]) for p in params]
+        vals = [literal(c.params[p]) for p in params]
         table.add_row(*vals, str(len(mine)), str(sum(s is True for s in mine)))
     console.print(table)
