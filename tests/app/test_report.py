@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,7 @@ from scipy import stats
 
 from uuvnet.app.batch import run_batch, summarise
 from uuvnet.app.batch.sweep import plan_sweep, run_sweep
+from uuvnet.app.batch.table import rows_to_table
 from uuvnet.app.cli.main import main
 from uuvnet.app.report import make_report, mean_interval, median_interval, wilson_interval
 
@@ -176,3 +178,23 @@ def test_report_command_writes_markdown_and_plots(reported, tmp_path) -> None:
     assert (out / "summary.csv").read_text().count("\n") == 5
     res = CliRunner().invoke(main, ["report", str(tmp_path), "--out", str(tmp_path / "x")])
     assert res.exit_code == 2 and "no results.parquet or runs.jsonl" in res.output
+
+
+def test_infinite_swept_values_stay_cells_of_their_own(tmp_path) -> None:
+    """A swept ``inf`` (e.g. channel.bitrate_bps) is a value, not a missing one."""
+    rows = [
+        {"channel.bitrate_bps": b, "success": ok, "rendezvous_time_s": t, "seed": s,
+         "scenario": "toy", "scenario_hash": str(b), "n_healthy": 4, "n_arrived": 4}
+        for b, ok, t, s in ((math.inf, True, 10.0, 0), (math.inf, True, 12.0, 1),
+                            (9600.0, True, 20.0, 0), (9600.0, False, None, 1))
+    ]  # fmt: skip
+    table = rows_to_table(rows, ["channel.bitrate_bps"])
+    assert table["channel.bitrate_bps"].to_pylist() == [math.inf, math.inf, 9600.0, 9600.0]
+    pq.write_table(table, tmp_path / "t.parquet")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no NaN arithmetic on the inf axis
+        report = make_report(tmp_path / "t.parquet", tmp_path / "r")
+    by = {c["params"]["channel.bitrate_bps"]: c["stats"] for c in report.cells}
+    assert by[math.inf]["success"]["k"] == 2 and by[9600.0]["success"]["k"] == 1
+    assert by[math.inf]["rendezvous_time_s"]["value"] == 11.0
+    assert (tmp_path / "r" / "metrics.png").is_file()

@@ -296,7 +296,10 @@ def _plot_ecdf(groups: list[tuple[dict, list[dict]]], varying: Sequence[str], pa
 
 
 def _numeric(values: list[Any]) -> bool:
-    return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+    """Finite numbers only (a value such as inf makes the axis categorical)."""
+    return all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values
+    )
 
 
 def _plot_metrics(

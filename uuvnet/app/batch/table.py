@@ -68,9 +68,9 @@ def _column(values: list[Any]) -> pa.Array:
         arr = pa.array(values)
     except (pa.ArrowInvalid, pa.ArrowTypeError):
         return pa.array([None if v is None else str(v) for v in values], type=pa.string())
-    if pa.types.is_floating(arr.type):  # NaN/inf as null, the JSON convention
+    if pa.types.is_floating(arr.type):  # NaN as null; inf stays (a swept bitrate_bps = inf)
         arr = pa.array(
-            [None if v is None or not math.isfinite(v) else float(v) for v in values],
+            [None if v is None or math.isnan(v) else float(v) for v in values],
             type=pa.float64(),
         )
     return arr
