@@ -210,3 +210,12 @@ def test_batch_summary_counts_theorem1_arrivals_rebuilds(tmp_path) -> None:
     assert d["arrived_fraction"] == pytest.approx(s.arrived_total / s.healthy_total)
     text = str(s.to_rich().renderables[0].columns[0]._cells)
     assert "Theorem 1" in text and "healthy UUVs arrived" in text
+
+
+def test_the_shipped_study_plans() -> None:
+    study = BUILTIN_DIR / "studies" / "sound-speed.toml"
+    plan = plan_sweep(study)
+    assert plan.params == ["channel.sound_speed_m_s"] and plan.seeds == list(range(30))
+    assert [c.scenario.channel.sound_speed_m_s for c in plan.cells] == [1400.0, 1500.0, 1550.0]
+    assert all(c.scenario.fleet.n_uuvs == 50 for c in plan.cells)  # the paper's fleet
+    assert len({c.scenario_hash for c in plan.cells}) == 3
