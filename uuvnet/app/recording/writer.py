@@ -64,6 +64,8 @@ from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
 #: FLEET_MARGIN_MIN_M metres).
 FLEET_MARGIN = 0.15
 FLEET_MARGIN_MIN_M = 5.0
+#: The first camera's distance from the framed box's centre, in bounding-sphere radii.
+EYE_DISTANCE_RADII = 2.0
 
 
 def fleet_view(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,9 +108,12 @@ def make_blueprint(
         box = (w / 2.0, w)
     if box is not None:
         center, size = box
-        size = np.full(3, float(size.max()))  # a cube of the largest side: any orientation fits
+        # from above the south-west corner (-z is up in NED), two bounding-sphere radii
+        # away: the whole box stays in view whichever way it is turned
+        direction = np.array([-1.2, -1.0, -1.0]) / np.linalg.norm([-1.2, -1.0, -1.0])
+        distance = EYE_DISTANCE_RADII * float(np.linalg.norm(size)) / 2.0
         eye = rrb.EyeControls3D(
-            position=center + size * np.array([-1.2, -1.0, -1.0]),  # -z is up (NED)
+            position=center + distance * direction,
             look_target=center,
             eye_up=[0.0, 0.0, -1.0],
         )
