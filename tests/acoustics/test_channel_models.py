@@ -128,7 +128,7 @@ def test_world_run_asks_the_model_once_per_reception(user_models: str) -> None:
     )  # fmt: skip
     calls = sys.modules[user_models].CountingDelay.calls
     s = res.summary
-    fates = sum(sum(s[f"messages_{k}"].values()) for k in ("delivered", "lost", "collided"))
+    fates = sum(sum(s[f"messages_{k}"].values()) for k in ("received", "lost", "collided"))
     assert fates > 0 and sum(calls) == fates  # no tracking: one receiver per unicast
     assert 0 < len(calls) <= sum(s["messages_sent"].values())
 
