@@ -31,6 +31,9 @@ class StarMedium:
         self.dist = 9.0 + self.ids.astype(float)
         self.empty = (np.empty(0, dtype=int), np.empty(0))
 
+    def power_db(self, sender: int) -> float:
+        return 100.0
+
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         return (self.ids, self.dist) if sender == 0 else self.empty
 

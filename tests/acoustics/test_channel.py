@@ -22,8 +22,10 @@ from uuvnet.acoustics.channel import (
 )
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
+from uuvnet.acoustics.modem import Outbox
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
+from uuvnet.sim.scheduler import Scheduler
 
 
 class FakeMedium:
@@ -36,6 +38,10 @@ class FakeMedium:
         np.fill_diagonal(self.hears, False)
         self.calls: list[tuple[int, float]] = []
         self.reverse = False  # return the audience in descending id order
+        self.power = np.full(n, 100.0)  # each beacon's physical P0 (dB)
+
+    def power_db(self, sender: int) -> float:
+        return float(self.power[sender])
 
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         self.calls.append((sender, p0_db))
@@ -169,12 +175,13 @@ def test_only_the_audience_receives() -> None:
     hears = np.ones((4, 4), bool)
     hears[0, 2] = False  # u2 cannot hear u0 (blocked line of sight, out of range...)
     env, ch, medium, log, m = build(LINE, hears)
-    at(env, 0.0, lambda: m[0].send(hop(0, p0=110.0)))
+    medium.power[0] = 110.0
+    at(env, 0.0, lambda: m[0].send(hop(0, p0=95.0)))  # the field is information only
     env.run(until=1)
     assert [type(x) for x in inbox(m[1])] == [HopCount]
     assert inbox(m[2]) == [] and inbox(m[0]) == []
     assert len(inbox(m[3])) == 1
-    assert medium.calls == [(0, 110.0)]  # the sender's power is passed to the medium
+    assert medium.calls == [(0, 110.0)]  # the sender's physical power, not msg.p0_db
     assert ch.stats()["delivered"]["hop_count"] == 2
     assert ch.stats()["sent"]["hop_count"] == 1
 
@@ -421,18 +428,82 @@ def test_in_flight_counts_scheduled_deliveries() -> None:
     assert ch.in_flight == 0
 
 
-def test_modem_holds_no_channel_or_world() -> None:
-    env, ch, medium, _, m = build(LINE)
-    modem = m[0]
-    values = [getattr(modem, name) for name in Modem.__slots__]
-    assert not hasattr(modem, "__dict__")
-    for v in values:
-        assert v is not ch and v is not medium
-        assert isinstance(v, int | bool | Mailbox)
-    for box in (modem.inbox, modem._outbox):
-        held = [getattr(box, name) for name in Mailbox.__slots__]
-        assert ch not in held and medium not in held
+def sealed_build(
+    positions: Sequence[Sequence[float]],
+) -> tuple[Scheduler, AcousticChannel, FakeMedium, list[Modem]]:
+    """The simulation's wiring: every modem in its own environment with its own outbox,
+    drained right after its environment's step; deliveries wake the receiver's."""
+    sched = Scheduler()
+    medium = FakeMedium(positions)
+    ch = AcousticChannel(sched.truth, ChannelConfig(), medium, np.random.default_rng(0))
+    ch.wake = lambda r: sched.wake(r + 1)
+    modems = []
+    for i in range(len(positions)):
+        box = Outbox()
+        env = sched.environment(lambda box=box: (ch.drain(box), sched.wake(0)))
+        modems.append(Modem(i, Mailbox(env), box))
+        ch.attach(modems[-1])
+    return sched, ch, medium, modems
+
+
+def test_sealed_modems_deliver_at_distance_over_c() -> None:
+    sched, ch, _, m = sealed_build(LINE)
+    env0 = m[0].inbox._env
+    env0.timeout(0.25).callbacks.append(lambda _ev: m[0].send(hop(0)))
+    sched.run(until=1.0)
+    assert sched.clock.now == 1.0
+    for r in (1, 2, 3):
+        (msg,) = inbox(m[r])
+        assert msg.sender == 0
+    assert ch.stats()["delivered"]["hop_count"] == 3
+    # the arrival times, measured by a reader in u3's own environment
+    sched, ch, _, m = sealed_build(LINE)
+    got: list[float] = []
+    env3 = m[3].inbox._env
+
+    def reader():
+        yield m[3].inbox.get()
+        got.append(env3.now)
+
+    env3.process(reader())
+    m[0].inbox._env.timeout(0.25).callbacks.append(lambda _ev: m[0].send(hop(0)))
+    sched.run(until=1.0)
+    assert got == [pytest.approx(0.25 + 30.0 / 1500.0 + ChannelConfig().processing_s)]
+
+
+def test_a_sealed_modem_reaches_no_channel_medium_or_other_modem(walk) -> None:
+    sched, ch, medium, m = sealed_build(LINE)
+    seen: list[list[object]] = []
+    env1 = m[1].inbox._env
+    m1 = m[1]
+    env1.timeout(0.0).callbacks.append(lambda _ev: m1.send(hop(1)))  # holds u1's modem only
+
+    def walk_mid_flight(_ev: simpy.Event) -> None:  # truth's side, not reachable from u1
+        assert ch.in_flight > 0
+        seen.append(walk(m[1]))
+
+    sched.truth.timeout(1e-3).callbacks.append(walk_mid_flight)
+    sched.run(until=1.0)
+    (objs,) = seen
+    assert any(o is m[1].inbox for o in objs)  # the walk did go through its handles
+    for obj in objs:
+        assert not isinstance(obj, AcousticChannel | FakeMedium | Scheduler)
+        assert not (isinstance(obj, Modem) and obj is not m[1])
+        assert not (isinstance(obj, Mailbox | Outbox) and obj not in (m[1].inbox, m[1]._outbox))
+        assert not (isinstance(obj, simpy.Environment) and obj is not env1)
     assert isinstance(medium, Medium)
+
+
+def test_the_walk_finds_the_channel_behind_a_shared_outbox(walk) -> None:
+    """Negative control: a standalone channel's modems share one outgoing Mailbox, whose
+    waiting reader is the channel's process; one level down it looks clean, the walk
+    finds the channel (why a simulation gives every modem its own Outbox)."""
+    env, ch, medium, _, m = build(LINE)
+    env.run(until=0.1)
+    shallow = [getattr(m[0], name) for name in Modem.__slots__]
+    assert ch not in shallow and medium not in shallow
+    objs = walk(m[0])
+    assert any(o is ch for o in objs) and any(o is medium for o in objs)
 
 
 def test_observers_without_wants_messages_are_not_called() -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import ast
-import gc
 import inspect
 from pathlib import Path
 
@@ -14,8 +13,13 @@ import simpy
 
 import uuvnet.robot.agent
 from uuvnet.acoustics.channel import AcousticChannel
+from uuvnet.acoustics.mailbox import Mailbox
+from uuvnet.acoustics.modem import Modem, Outbox
 from uuvnet.app.scenarios import load_scenario_with_path
-from uuvnet.physics.obstacles import Obstacle
+from uuvnet.physics.obstacles import Obstacle, ObstacleField
+from uuvnet.robot.agent import UUVAgent
+from uuvnet.robot.ports import Body, Telemetry, TelemetryFeed
+from uuvnet.sim.scheduler import Scheduler
 from uuvnet.sim.simulation import Simulation
 from uuvnet.sim.world import World
 
@@ -132,48 +136,115 @@ def test_agent_module_imports_no_truth():
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
 
-def foreign_process(obj: object, agent: object) -> bool:
-    """A SimPy process that is not the agent's own (it waits on a shared event)."""
-    if not isinstance(obj, simpy.Process):
-        return False
-    frame = obj._generator.gi_frame
-    return frame is None or frame.f_locals.get("self") is not agent
+def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
+    """What of truth or of other UUVs the objects reachable from ``agent`` contain."""
+    w = sim.world
+    truth = {"positions": w.positions, "attitudes": w.attitudes, "rot": w.rot, "p0": w.p0}
+    truth["offsets"] = w.offsets
+    found = []
+    for obj in objs:
+        if isinstance(obj, TRUTH_TYPES):
+            found.append(type(obj).__name__)
+        elif isinstance(obj, Body | Modem | Telemetry) and obj.uuv_id != agent.id:
+            found.append(f"{type(obj).__name__} of u{obj.uuv_id}")
+        elif isinstance(obj, UUVAgent) and obj is not agent:
+            found.append(f"agent u{obj.id}")
+        elif isinstance(obj, Outbox) and obj is not agent.modem._outbox:
+            found.append("another outbox")
+        elif isinstance(obj, Mailbox) and obj is not agent.modem.inbox:
+            found.append("another mailbox")
+        elif isinstance(obj, simpy.Environment) and obj is not agent.env:
+            found.append("another environment" + (" (truth's)" if obj is sim.env else ""))
+        elif isinstance(obj, simpy.Event) and obj.env is not agent.env:
+            found.append("an event of another environment")
+        elif isinstance(obj, np.ndarray):
+            found += [f"world {k} array" for k, a in truth.items() if np.shares_memory(obj, a)]
+    return found
 
 
-def reachable(root: object) -> list[object]:
-    """Every object reachable from ``root``, crossing neither the shared SimPy clock nor
-    the processes of others that happen to wait on an event the agent shares (the
-    channel's outbox, the telemetry wake-up): SimPy's scheduling, not agent state."""
-    seen: dict[int, object] = {}
-    stack = [root]
-    while stack:
-        obj = stack.pop()
-        if id(obj) in seen or isinstance(obj, simpy.Environment):
-            continue
-        if inspect.ismodule(obj) or isinstance(obj, type) or foreign_process(obj, root):
-            continue
-        seen[id(obj)] = obj
-        stack.extend(gc.get_referents(obj))
-    return list(seen.values())
+TRUTH_TYPES = (World, AcousticChannel, ObstacleField, Obstacle, Simulation, Scheduler)
+TRUTH_TYPES += (TelemetryFeed,)
 
 
-def test_agent_holds_no_reference_to_world_state():
-    sim = build_tree("quick", 0)
-    world_arrays = {id(sim.world.positions), id(sim.world.attitudes), id(sim.world.rot)}
-    for agent in sim.agents[:4]:
-        objs = reachable(agent)
-        kinds = {type(o).__name__ for o in objs}
-        assert {"Body", "Modem", "Telemetry", "Mailbox", "AgentParams"} <= kinds
-        for obj in objs:
-            assert not isinstance(obj, (World, AcousticChannel, Simulation, Obstacle))
-            assert id(obj) not in world_arrays
-            if isinstance(obj, np.ndarray):
-                assert obj.shape != sim.world.positions.shape or sim.n == 6
+def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[int, list[str]]]:
+    """Run quick seed 0 and, at the first tick after ``at_s`` (the fleet moving, events
+    queued everywhere), walk from every agent; ``plant(sim)`` runs just before."""
+    scenario, path = load_scenario_with_path("quick", {"run.t_max_s": at_s + 1.0})
+    sim = Simulation(scenario, 0, base_dir=path.parent, record_trajectory=False)
+    found: dict[int, list[str]] = {}
+    queued: list[int] = []
+
+    def inspect_now(t: float) -> None:
+        if found or t < at_s:
+            return
+        if plant is not None:
+            plant(sim)
+        # the walk is not blind: truth's own queue does lead to the world
+        assert any(isinstance(o, World) for o in walk(sim.env))
+        for agent in sim.agents:
+            objs = walk(agent)
+            ids = {id(o) for o in objs}
+            # it went through the agent's environment, its queue and the callbacks there
+            assert id(agent.env) in ids
+            queued.extend(agent.id for _ in agent.env._queue[:1])
+            for _, _, _, event in agent.env._queue:
+                assert id(event) in ids
+                assert all(id(cb) in ids for cb in event.callbacks or ())
+            assert id(agent.pilot._generator) in ids
+            found[agent.id] = leaks(agent, sim, objs)
+
+    sim.world.tick_hooks.append(inspect_now)
+    sim.run()
+    assert len(found) == sim.n
+    assert len(queued) >= sim.n // 2  # most agents had events scheduled when walked
+    return sim, found
 
 
-def test_reference_walk_would_catch_a_cheating_agent():
-    """Negative control: an agent given the world is caught by the same walk."""
-    sim = build_tree("quick", 0)
-    agent = sim.agents[0]
-    agent.map_of_everything = {"truth": sim.world}
-    assert any(isinstance(o, World) for o in reachable(agent))
+def test_no_agent_reaches_truth_or_another_uuv(walk):
+    sim, found = walk_mid_run(walk)
+    assert sim.agents[0].pilot.is_alive and any(b.speed > 0 for b in sim.world.bodies)
+    assert found == {a.id: [] for a in sim.agents}
+    for agent in sim.agents:
+        offsets = agent.params.sensor_offsets
+        assert not offsets.flags.writeable and not np.shares_memory(offsets, sim.world.offsets)
+        np.testing.assert_array_equal(offsets, sim.world.offsets)
+        with pytest.raises(ValueError):
+            offsets[0, 0] = 1.0
+
+
+def _plant_in_port(sim: Simulation) -> None:
+    sim.agents[2].telemetry._queue.append((0.0, "x", 2, {"truth": sim.world}))
+
+
+def _plant_in_callback(sim: Simulation) -> None:
+    world = sim.world
+    sim.agents[3].env.timeout(100.0).callbacks.append(lambda _ev: world.tick())
+
+
+def _plant_shared_environment(sim: Simulation) -> None:
+    sim.agents[4].body._env = sim.env  # the environment of truth, as before the split
+
+
+def _plant_other_modem(sim: Simulation) -> None:
+    sim.agents[5].spare = sim.agents[6].modem
+
+
+def _plant_array_view(sim: Simulation) -> None:
+    sim.agents[7].body.direction = sim.world.positions[7]  # a view, not a copy
+
+
+@pytest.mark.parametrize(
+    ("plant", "uuv", "expect"),
+    [
+        (_plant_in_port, 2, "World"),
+        (_plant_in_callback, 3, "World"),
+        (_plant_shared_environment, 4, "World"),
+        (_plant_other_modem, 5, "Modem of u6"),
+        (_plant_array_view, 7, "world positions array"),
+    ],
+)
+def test_walk_finds_a_planted_leak(walk, plant, uuv, expect):
+    """Negative controls: each planted leak is found, and only at the agent it was put in."""
+    _, found = walk_mid_run(walk, plant=plant)
+    assert expect in found[uuv]
+    assert all(not v for k, v in found.items() if k != uuv)

@@ -159,11 +159,13 @@ def run_with_rebuild(seed: int, at_s: float, new_root: int | None):
     sim = Simulation(scenario, seed, base_dir=path.parent)
     initiator = new_root if new_root is not None else 0
 
-    def trigger():
-        yield sim.env.timeout(at_s)
-        sim.agents[initiator].initiate_stop("test", root=new_root)
+    agent = sim.agents[initiator]
 
-    sim.env.process(trigger())
+    def trigger():  # on board the initiator: in its own environment
+        yield agent.env.timeout(at_s)
+        agent.initiate_stop("test", root=new_root)
+
+    agent.env.process(trigger())
     return sim, sim.run()
 
 

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.stats
 import simpy
 import trimesh
 
-from uuvnet.core.config import Scenario
+from uuvnet.acoustics.channel import AcousticChannel
+from uuvnet.acoustics.messages import HopCount
+from uuvnet.core.config import ChannelConfig, Scenario
 from uuvnet.physics.frames import rotation, sensor_offsets
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel, thresholds
@@ -198,3 +201,100 @@ def test_reach_agrees_with_audience_for_every_pair():
             assert (d is not None) == (r in heard)
             if d is not None:
                 assert d == pytest.approx(heard[r])
+
+
+# ------------------------------------------------------------ detection per sample (eq 6)
+
+
+def detection_rate(world, emitter: int, samples: int) -> float:
+    hits = 0
+    for _ in range(samples):
+        world.bodies[0].sense((emitter,))
+        world.tick()
+        hits += emitter in world.bodies[0].latest
+    return hits / samples
+
+
+def test_an_emitter_at_the_floor_is_detected_in_the_share_of_samples_eq6_predicts():
+    """Detection is decided per sample on the noisy six-sensor mean (eq 6) against the
+    floor; the predicted share is the normal tail of that mean (sigma / sqrt 6)."""
+    scenario = Scenario()
+    signal = SignalModel(scenario.signal)
+    floor = thresholds(signal, scenario.fleet).p_thres_db - 3.0
+    for shift_db, samples in ((0.0, 600), (0.3, 600), (-0.5, 600)):
+        r = signal.range_for_power(floor + shift_db)
+        pos = np.array([[50.0, 50.0, 50.0], [50.0 + r, 50.0, 50.0]])
+        env, world, _ = make_world(pos, sigma=1.0, seed=int(10 * shift_db) + 7)
+        sensors = pos[0] + sensor_offsets(1.0)  # attitudes are zero: body = world frame
+        mean = signal.mean_power(np.linalg.norm(sensors - pos[1], axis=1)).mean()
+        p = float(scipy.stats.norm.sf(floor, loc=mean, scale=1.0 / np.sqrt(6)))
+        rate = detection_rate(world, 1, samples)
+        assert 0.05 < p < 0.95  # partly heard: neither always nor never
+        assert abs(rate - p) < 4 * np.sqrt(p * (1 - p) / samples), (shift_db, rate, p)
+
+
+def test_noise_free_detection_is_the_floor_exactly():
+    """Negative control of the noise: with sigma = 0 the same rule is a hard range."""
+    scenario = Scenario()
+    signal = SignalModel(scenario.signal)
+    floor = thresholds(signal, scenario.fleet).p_thres_db - 3.0
+    r = signal.range_for_power(floor)
+    pos = np.array([[50.0, 50.0, 50.0], [50.0 + r - 0.05, 50, 50], [50.0 + r + 0.05, 50, 50]])
+    env, world, _ = make_world(pos, sigma=0.0)
+    assert detection_rate(world, 1, 20) == 1.0
+    assert detection_rate(world, 2, 20) == 0.0
+
+
+def test_a_loud_occluded_emitter_is_never_detected():
+    """Line of sight stays a hard cut (model §2), however loud the emitter."""
+    pos = np.array([[40.0, 50.0, 50.0], [48.0, 50.0, 50.0]])
+    env, world, _ = make_world(pos, spheres=[((44.0, 50.0, 50.0), 1.5)], sigma=3.0)
+    world.bodies[1].set_power(140.0)
+    assert detection_rate(world, 1, 200) == 0.0
+    env, world, _ = make_world(pos, sigma=3.0)  # the same pair in the clear
+    assert detection_rate(world, 1, 20) == 1.0
+
+
+def test_requests_before_one_tick_merge_and_fire_one_event_per_uuv():
+    pos = np.array([[50.0, 50.0, 50.0], [55.0, 50.0, 50.0], [50.0, 56.0, 50.0]])
+    env, world, _ = make_world(pos, sigma=0.0)
+    first = world.bodies[0].sense((1,))
+    second = world.bodies[0].sense((2,))
+    other = world.bodies[1].sense((0,))
+    assert first is second and other is not first  # u1's request is its own event
+    world.tick()
+    assert first.triggered and other.triggered
+    assert set(world.bodies[0].latest) == {1, 2} and set(world.bodies[1].latest) == {0}
+    assert world.bodies[2].take_request() is None  # u2 asked for nothing
+
+
+# ------------------------------------------------------------ transmit power (Medium)
+
+
+def test_the_audience_follows_the_beacon_power_not_the_message_field():
+    """A message that lies about its P0 reaches the same audience; raising the power
+    through the body (the beacon's physical state) grows it (section 4.3)."""
+    signal = SignalModel(Scenario().signal)
+    floor = 80.45 - 3.0
+    r = signal.range_for_power(floor)
+    pos = np.array([[50.0, 50.0, 50.0], [50.0 + r - 1.0, 50, 50], [50.0 + r + 5.0, 50, 50]])
+    env, world, _ = make_world(pos)
+    channel = AcousticChannel(env, ChannelConfig(), world, np.random.default_rng(0))
+    modems = [channel.modem(i) for i in range(3)]
+
+    def heard_by(p0_field: float) -> list[int]:
+        for m in modems:
+            m.inbox.items.clear()
+        t = env.now
+        env.timeout(0.0).callbacks.append(
+            lambda _ev: modems[0].send(HopCount(sender=0, epoch=0, p0_db=p0_field, hops=0))
+        )
+        env.run(until=t + 1.0)
+        return [i for i, m in enumerate(modems) if m.inbox.items]
+
+    assert world.power_db(0) == 100.0
+    assert heard_by(100.0) == [1]
+    assert heard_by(200.0) == [1]  # the lie changes nothing
+    world.bodies[0].set_power(110.0)
+    assert world.power_db(0) == 110.0
+    assert heard_by(100.0) == [1, 2]  # the physical power decides, even when under-stated

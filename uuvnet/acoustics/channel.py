@@ -16,17 +16,22 @@ overlapping receptions at one receiver both fail (``collisions``) and a receptio
 overlaps the receiver's own transmission fails (``half_duplex``). Intervals that only
 touch do not overlap, so with an infinite bitrate (zero durations) nothing ever collides.
 
-A :class:`Modem` is the agent's only handle: it holds its ``inbox`` and a shared outgoing
-``Mailbox``, nothing of the channel or of the world. One channel process drains the
-outbox; each delivery is a ``Timeout`` with a callback (no process per delivery), one
-timeout per distinct arrival time, and deliveries due at the same instant are made in
-receiver-id order (then send order), so identical seeds give identical runs.
+A :class:`Modem` is the agent's only handle: it holds its ``inbox`` and an outgoing sink,
+nothing of the channel or of the world. In a simulation every modem has its own
+:class:`~uuvnet.acoustics.modem.Outbox`, which the simulation hands to :meth:`drain` at the
+instant of the send (:meth:`attach` registers such a modem); a channel used on its own
+makes modems that share one outgoing ``Mailbox``, drained by one channel process. A
+sender's transmit power is its physical state, asked of the medium
+(:meth:`Medium.power_db`), never read from the message. Each delivery is a ``Timeout``
+with a callback (no process per delivery), one timeout per distinct arrival time, and
+deliveries due at the same instant are made in receiver-id order (then send order), so
+identical seeds give identical runs.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Generator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -34,7 +39,7 @@ import simpy
 
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.messages import MESSAGE_KINDS, Message
-from uuvnet.acoustics.modem import Modem
+from uuvnet.acoustics.modem import Modem, Outbox
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
 
@@ -139,7 +144,12 @@ class BernoulliLoss:
 
 @runtime_checkable
 class Medium(Protocol):
-    """Who can hear a sender now; implemented by the world."""
+    """Who can hear a sender now, and how loud it emits; implemented by the world."""
+
+    def power_db(self, sender: int) -> float:
+        """The emission power P0 (dB) of ``sender``'s beacon now: its physical state, set
+        through its body (a message's ``p0_db`` field is information, never the power)."""
+        ...
 
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         """Receivers (int ids, shape (K,)) and their distances (m, shape (K,)) from ``sender``.
@@ -229,6 +239,9 @@ class AcousticChannel:
         # Occupancy, only kept when half-duplex or collisions can happen.
         self._rx: dict[int, list[_Rx]] = {}
         self._tx: dict[int, list[tuple[float, float]]] = {}
+        #: called with a receiver's id after each delivery into its inbox (the
+        #: simulation's scheduler uses it to wake that UUV's environment)
+        self.wake: Callable[[int], None] | None = None
         self._process = env.process(self._run())
 
     # ----------------------------------------------------------------- public API
@@ -251,6 +264,21 @@ class AcousticChannel:
             m.enabled = uuv_id not in self._disabled
             self._modems[uuv_id] = m
         return m
+
+    def attach(self, modem: Modem) -> None:
+        """Register a modem made elsewhere (its own inbox and :class:`Outbox`); its sends
+        reach the channel through :meth:`drain`."""
+        if modem.uuv_id in self._modems:
+            raise ValueError(f"u{modem.uuv_id} already has a modem")
+        modem.enabled = modem.uuv_id not in self._disabled
+        self._modems[modem.uuv_id] = modem
+
+    def drain(self, outbox: Outbox) -> None:
+        """Transmit every message queued in ``outbox`` now, in send order."""
+        items = outbox.items
+        while items:
+            sender, msg = items.popleft()
+            self._transmit(sender, msg)
 
     def disable(self, uuv_id: int) -> None:
         """A dead UUV: its modem neither sends nor receives from now on."""
@@ -306,14 +334,15 @@ class AcousticChannel:
             if self._half_duplex:
                 self._register_tx(sender, t_tx, t_tx + dur)
 
+        p0 = self.medium.power_db(sender)  # the beacon's physical power, not msg.p0_db
         if to is not None and not self._track and self._reach is not None:
             # No occupancy to track: a unicast only needs its one link (cheaper than the
             # whole audience; same decision, see Medium.reach).
-            d = self._reach(sender, to, msg.p0_db)
+            d = self._reach(sender, to, p0)
             ids = np.array([to] if d is not None else [], dtype=np.int64)
             dists = np.array([d] if d is not None else [], dtype=float)
         else:
-            ids, dists = self.medium.audience(sender, msg.p0_db)
+            ids, dists = self.medium.audience(sender, p0)
         modems = self._modems
         pairs = sorted(zip(ids.tolist(), dists.tolist(), strict=True))
         for r, _ in pairs:
@@ -383,6 +412,8 @@ class AcousticChannel:
             self._count("lost", kind)
         else:
             self._modems[r].inbox.put(msg)
+            if self.wake is not None:
+                self.wake(r)
             self._count("delivered", kind)
             if self._msg_observers:
                 t = self.env.now

@@ -1,21 +1,50 @@
-"""The acoustic modem an agent holds: the one Modem type of uuvnet."""
+"""The acoustic modem an agent holds: the one Modem type of uuvnet, and its outbox."""
 
 from __future__ import annotations
+
+from collections import deque
+from typing import Protocol
 
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.messages import Message
 
 
+class Sink(Protocol):
+    """Where a modem puts ``(sender, message)`` pairs: an :class:`Outbox` or a Mailbox."""
+
+    def put(self, item: tuple[int, Message]) -> None: ...
+
+
+class Outbox:
+    """One modem's own outgoing queue: the modem appends, whoever runs the channel drains.
+
+    A plain FIFO with no callback: holding it reaches nothing but this modem's own
+    unsent messages (the simulation drains it right after the agent's step, at the
+    instant of the send).
+    """
+
+    __slots__ = ("items",)
+
+    def __init__(self) -> None:
+        self.items: deque[tuple[int, Message]] = deque()
+
+    def put(self, item: tuple[int, Message]) -> None:
+        self.items.append(item)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+
 class Modem:
     """A UUV's acoustic modem: ``send`` returns at once, deliveries land in ``inbox``.
 
-    It holds only its id, its inbox, the shared outgoing store and an ``enabled`` flag;
-    no reference to the channel or to the world.
+    It holds only its id, its inbox, its outgoing sink and an ``enabled`` flag; no
+    reference to the channel or to the world.
     """
 
     __slots__ = ("uuv_id", "inbox", "_outbox", "enabled")
 
-    def __init__(self, uuv_id: int, inbox: Mailbox, outbox: Mailbox) -> None:
+    def __init__(self, uuv_id: int, inbox: Mailbox, outbox: Sink) -> None:
         self.uuv_id = uuv_id
         self.inbox = inbox
         self._outbox = outbox

@@ -82,6 +82,8 @@ class AgentParams:
         sensor_offsets: np.ndarray,
     ) -> AgentParams:
         m, c, f = scenario.motion, scenario.channel, scenario.faults
+        offsets = np.array(sensor_offsets, dtype=float)  # this agent's own copy, read-only
+        offsets.flags.writeable = False
         return cls(
             uuv_id=uuv_id,
             fleet=range(scenario.fleet.n_uuvs),
@@ -89,7 +91,7 @@ class AgentParams:
             p0_db=scenario.signal.p0_db,
             p_thres_db=p_thres_db,
             p_e_db=p_e_db,
-            sensor_offsets=sensor_offsets,
+            sensor_offsets=offsets,
             s_max_m_s=m.s_max_m_s,
             beta=m.beta,
             neighbour_samples=scenario.fleet.neighbour_samples,
@@ -559,7 +561,10 @@ class UUVAgent:
             yield self.body.sense(None)
             if self.epoch != epoch:
                 return
-            heard = self.body.latest.keys()
+            # heard above P_thres: a detection near the floor may be noise (model §2),
+            # not a UUV the modem can reach
+            p_thres = self.params.p_thres_db
+            heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
             pending = self.wait_list - self.encountered
             waiting = sorted((pending & self.children) | (pending & heard))
             for c in waiting:

@@ -1,4 +1,8 @@
-"""Wires one run together: world, acoustic channel and one agent per UUV, in one SimPy env.
+"""Wires one run together: world, acoustic channel and one agent per UUV on one clock.
+
+Truth (world, channel, this simulation) runs in one SimPy environment and every agent in
+its own (:mod:`uuvnet.sim.scheduler`), so nothing an agent holds leads to truth or to
+another UUV (docs/architecture.md, "Sealed ports").
 
 The simulation is the only place that sees both truth and the agents: it injects the
 fault schedule, turns agent telemetry into :class:`~uuvnet.core.observe.Event` objects for the
@@ -11,12 +15,14 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
-import simpy
 
 from uuvnet.acoustics.channel import AcousticChannel
+from uuvnet.acoustics.mailbox import Mailbox
+from uuvnet.acoustics.modem import Modem, Outbox
 from uuvnet.core.config import Scenario, config_hash
 from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
 from uuvnet.core.version import __version__
@@ -24,7 +30,7 @@ from uuvnet.physics.frames import random_attitudes
 from uuvnet.physics.obstacles import build_obstacles
 from uuvnet.physics.signal import SignalModel, thresholds
 from uuvnet.robot.agent import AgentParams, UUVAgent
-from uuvnet.robot.ports import Telemetry
+from uuvnet.robot.ports import TelemetryFeed
 from uuvnet.sim.checks import (
     Theorem1Monitor,
     bfs_check,
@@ -34,6 +40,7 @@ from uuvnet.sim.checks import (
 )
 from uuvnet.sim.deployment import deploy
 from uuvnet.sim.results import RunResult
+from uuvnet.sim.scheduler import Scheduler
 from uuvnet.sim.world import World
 
 RNG_STREAMS = ("obstacles", "deployment", "attitudes", "sensing", "channel", "faults")
@@ -69,7 +76,10 @@ class Simulation:
         self.thresholds = thresholds(self.signal, scenario.fleet)
         positions = deploy(scenario, self.obstacles, rngs["deployment"])
         self.n = len(positions)
-        self.env = simpy.Environment()
+        self.scheduler = sched = Scheduler()
+        self.env = sched.truth
+        agent_envs = [sched.environment(partial(self._after_agent_step, i)) for i in range(self.n)]
+        wake = self._wake_agent
         th = self.thresholds
         self.world = World(
             self.env,
@@ -80,22 +90,25 @@ class Simulation:
             self.signal,
             detect_floor_db=th.p_thres_db - scenario.channel.comm_margin_db,
             rng=rngs["sensing"],
+            agent_envs=agent_envs,
+            wake=wake,
         )
         self.channel = AcousticChannel(
             self.env, scenario.channel, self.world, rngs["channel"], self.observers
         )
-        self.telemetry = Telemetry(self.env)
-        offsets = self.world.offsets
-        self.agents = [
-            UUVAgent(
-                self.env,
-                AgentParams.from_scenario(scenario, i, th.p_thres_db, th.p_e_db, offsets),
-                self.world.bodies[i],
-                self.channel.modem(i),
-                self.telemetry,
+        self.channel.wake = wake
+        self.outboxes = [Outbox() for _ in range(self.n)]
+        self.telemetry = TelemetryFeed()
+        self.agents = []
+        for i, env in enumerate(agent_envs):
+            modem = Modem(i, Mailbox(env), self.outboxes[i])
+            self.channel.attach(modem)
+            params = AgentParams.from_scenario(
+                scenario, i, th.p_thres_db, th.p_e_db, self.world.offsets
             )
-            for i in range(self.n)
-        ]
+            self.agents.append(
+                UUVAgent(env, params, self.world.bodies[i], modem, self.telemetry.handle(env, i))
+            )
         self.root = scenario.fleet.root_id
         # fault detection, rebuilds and power raising: the agents' protocol switch
         self.fault_handling = self.agents[0].params.detect_faults
@@ -149,11 +162,21 @@ class Simulation:
         )
 
     # ------------------------------------------------------------ processes
-    def _telemetry_loop(self):
-        while True:
-            yield self.telemetry.wait()
-            for t, kind, uuv, data in self.telemetry.drain():
-                self._handle(t, kind, uuv, data)
+    def _wake_agent(self, uuv: int) -> None:
+        """Truth scheduled an event for UUV ``uuv`` (a sense tick, a delivery, a crash)."""
+        self.scheduler.wake(uuv + 1)
+
+    def _after_agent_step(self, uuv: int) -> None:
+        """Right after UUV ``uuv``'s step: transmit what it sent, read what it reported."""
+        outbox = self.outboxes[uuv]
+        records = self.telemetry.drain(uuv)
+        if not outbox.items and not records:
+            return
+        if outbox.items:
+            self.channel.drain(outbox)
+        for t, kind, u, data in records:
+            self._handle(t, kind, u, data)
+        self.scheduler.wake(0)  # truth may have new events (deliveries, the wind-down)
 
     def _handle(self, t: float, kind: str, uuv: int | None, data: dict) -> None:
         pos = self.world.positions
@@ -245,6 +268,7 @@ class Simulation:
                 self.faulty[u] = ev.kind
                 self.world.break_uuv(u, ev.kind)
                 self.agents[u].crash()
+                self._wake_agent(u)
                 self.channel.disable(u)
                 self._emit(Event(self.env.now, "fault", u, {"kind": ev.kind}))
 
@@ -315,11 +339,10 @@ class Simulation:
         self._emit(Event(0.0, "deployed", None, {"n": self.n, "root": self.root}))
         env = self.env
         env.process(self.world.run())
-        env.process(self._telemetry_loop())
         if self.scenario.faults.schedule:
             env.process(self._fault_schedule())
         t_max = self.scenario.run.t_max_s
-        env.run(until=self.done | env.timeout(t_max))
+        self.scheduler.run(until=t_max, stop=self.done)
         if self.rendezvous_t is None:
             self._emit(Event(env.now, "timeout", None, {"t_max_s": t_max}))
         result = self._result(setup)

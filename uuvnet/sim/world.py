@@ -3,13 +3,15 @@
 Every ``dt`` the world moves each UUV along its commanded body-frame direction rotated by
 its true attitude (eqs 8, 16), keeps it out of obstacles with a reactive push-out (section
 4.4) and answers every pending sense request in one vectorised pass (eq 5 per sensor,
-line-of-sight occlusion). It also implements the channel's :class:`Medium` (who can hear
-whom). Agents reach it only through their :class:`~uuvnet.robot.ports.Body` ports.
+line-of-sight occlusion; an emitter is detected in a sample when the mean of its six
+noisy readings, eq 6, reaches the detection floor). It also implements the channel's
+:class:`Medium` (who can hear whom, and each beacon's power). Agents reach it only
+through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import simpy
@@ -18,15 +20,20 @@ from scipy.spatial import cKDTree
 from uuvnet.core.config import Scenario
 from uuvnet.core.observe import UUVStatus
 from uuvnet.physics.frames import drift_attitudes, rotation, sensor_offsets
-from uuvnet.physics.links import heard
+from uuvnet.physics.links import heard, heard_range
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel
-from uuvnet.robot.ports import Body, SenseClock
+from uuvnet.robot.ports import Body
 
 TickHook = Callable[[float], None]
 
 #: below this clearance bound (m) a moved UUV's distance to the obstacles is recomputed
 CLEARANCE_REFRESH_M = 3.0
+
+#: sensing candidates: noise-free power within this many standard deviations of the
+#: six-sensor mean (sigma / sqrt 6) below the detection floor; farther emitters are
+#: detected with probability < 3e-7 per sample and are not sampled at all
+DETECT_CULL_SIGMAS = 5.0
 
 
 class World:
@@ -42,7 +49,11 @@ class World:
         signal: SignalModel,
         detect_floor_db: float,
         rng: np.random.Generator,
+        agent_envs: Sequence[simpy.Environment] | None = None,
+        wake: Callable[[int], None] | None = None,
     ) -> None:
+        """``agent_envs[i]`` is UUV i's own environment (its body's events live there;
+        default: ``env``); ``wake(i)`` is called after the world fires UUV i's sense event."""
         self.env = env
         self.scenario = scenario
         self.n = len(positions)
@@ -62,11 +73,11 @@ class World:
         self.health = np.full(self.n, int(UUVStatus.IDLE))  # IDLE = healthy
         self.moving = np.zeros(self.n, dtype=bool)
         self.p0 = np.full(self.n, scenario.signal.p0_db)
-        self.requests: list = []
-        self.clock = SenseClock(env)
-        self.bodies = [
-            Body(self.clock, i, self.requests, scenario.signal.p0_db) for i in range(self.n)
-        ]
+        envs = [env] * self.n if agent_envs is None else list(agent_envs)
+        self.bodies = [Body(envs[i], i, scenario.signal.p0_db) for i in range(self.n)]
+        self._wake = wake
+        sample_sigma = float(signal.sigma_db) / np.sqrt(len(self.offsets))
+        self.cull_floor_db = self.detect_floor_db - DETECT_CULL_SIGMAS * sample_sigma
         self.path_length = np.zeros(self.n)
         self.contacts = np.zeros(self.n, dtype=int)
         self.penetrations = 0
@@ -145,6 +156,13 @@ class World:
         """Largest distance at which an emitter of power p0 is above ``floor_db``, capped
         at the box diagonal (SignalModel.range_for_power caches the solve)."""
         return min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
+
+    def power_db(self, sender: int) -> float:
+        """Medium protocol: ``sender``'s beacon power now, from its body (set_power)."""
+        p = self.bodies[sender].p0_db
+        if p != self.p0[sender]:
+            self.p0[sender] = p
+        return float(self.p0[sender])
 
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         """Medium protocol: who hears ``sender`` now (LOS clear, above the detection floor).
@@ -287,39 +305,59 @@ class World:
         self._audience.clear()
 
     def _serve_requests(self) -> None:
-        """One vectorised measurement pass for every request queued since the last tick,
-        then one event wakes every UUV that asked."""
-        if not self.requests:
-            return
-        requests = list(self.requests)
-        self.requests.clear()
+        """One vectorised measurement pass for every body that asked since the last tick,
+        then each asking UUV's own event fires.
+
+        Candidates are culled cheaply (emitting, decreasing-branch range at the cull floor,
+        line of sight clear: occluded means not detected at all, model §2); each candidate
+        is then sampled at the six rotated sensors (eq 5) and detected in this sample when
+        the mean of its six readings (eq 6) reaches the detection floor.
+        """
+        asked: list[tuple[int, simpy.Event]] = []
         recv: list[int] = []
         emit: list[int] = []
-        bodies = self.bodies
-        for uuv, wanted in requests:
-            bodies[uuv].latest = {}
+        for uuv, body in enumerate(self.bodies):
+            request = body.take_request()
+            if request is None:
+                continue
+            event, wanted = request
+            asked.append((uuv, event))
+            body.latest = {}
             if wanted is None:
-                r = self.hearing_range(self.detect_floor_db, float(self.p0.max()))
+                r = self.hearing_range(self.cull_floor_db, float(self.p0.max()))
                 wanted = self.kdtree().query_ball_point(self.positions[uuv], r)
             for e in wanted:
                 recv.append(uuv)
                 emit.append(e)
+        if not asked:
+            return
         if recv:
-            recv_a, emit_a = np.array(recv), np.array(emit)
-            ok = (recv_a != emit_a) & self.emitting[emit_a]
-            d = np.linalg.norm(self.positions[emit_a] - self.positions[recv_a], axis=1)
-            ok &= self.signal.mean_power(d, self.p0[emit_a]) >= self.detect_floor_db
-            recv_a, emit_a = recv_a[ok], emit_a[ok]
-            if recv_a.size:
-                clear = ~self.los_blocked(recv_a, emit_a)
-                recv_a, emit_a = recv_a[clear], emit_a[clear]
-            if recv_a.size:
-                sensors = self.positions[recv_a][:, None, :] + np.einsum(
-                    "nij,sj->nsi", self.rot[recv_a], self.offsets
-                )
-                ds = np.linalg.norm(sensors - self.positions[emit_a][:, None, :], axis=2)
-                readings = self.signal.sample(ds, self.p0[emit_a][:, None], self.rng)
-                for row, (u, e) in enumerate(zip(recv_a.tolist(), emit_a.tolist(), strict=True)):
-                    bodies[u].latest[e] = readings[row]
-        event, self.clock.event = self.clock.event, self.env.event()
-        event.succeed()
+            self._sample(recv, emit)
+        wake = self._wake
+        for uuv, event in asked:
+            event.succeed()
+            if wake is not None:
+                wake(uuv)
+
+    def _sample(self, recv: list[int], emit: list[int]) -> None:
+        bodies = self.bodies
+        recv_a, emit_a = np.array(recv), np.array(emit)
+        ok = (recv_a != emit_a) & self.emitting[emit_a]
+        d = np.linalg.norm(self.positions[emit_a] - self.positions[recv_a], axis=1)
+        p0 = self.p0[emit_a]
+        ok &= d <= heard_range(self.signal, self.cull_floor_db, p0)
+        ok &= self.signal.mean_power(d, p0) >= self.cull_floor_db
+        recv_a, emit_a = recv_a[ok], emit_a[ok]
+        if recv_a.size:
+            clear = ~self.los_blocked(recv_a, emit_a)
+            recv_a, emit_a = recv_a[clear], emit_a[clear]
+        if not recv_a.size:
+            return
+        sensors = self.positions[recv_a][:, None, :] + np.einsum(
+            "nij,sj->nsi", self.rot[recv_a], self.offsets
+        )
+        ds = np.linalg.norm(sensors - self.positions[emit_a][:, None, :], axis=2)
+        readings = self.signal.sample(ds, self.p0[emit_a][:, None], self.rng)
+        detected = readings.mean(axis=1) >= self.detect_floor_db  # eq 6, per sample
+        for row in np.flatnonzero(detected).tolist():
+            bodies[int(recv_a[row])].latest[int(emit_a[row])] = readings[row]
