@@ -1,7 +1,8 @@
 """Example script: a slow, lossy, half-duplex modem against the ideal one of the paper.
 
-Algorithm 1 retries unanswered hop counts, so the tree still spans the fleet; the run
-shows the cost in messages and time.
+Algorithm 1 retries unanswered hop counts; the run shows the cost in messages and time.
+The tree does not always span the fleet: a UUV whose every answer is lost gives up on
+its neighbours (quick, seeds 0-99: rendezvous in about 60% of the lossy runs).
 
 Run:  .venv/bin/python scenarios/examples/lossy_modem.py [--scenario quick] [--seeds 3]
 """
