@@ -124,6 +124,9 @@ class UUVAgent:
         modem: Modem,
         telemetry: Telemetry,
     ) -> None:
+        """``env`` is this UUV's own SimPy environment (in a simulation its queue holds
+        only this agent's events); ``body``, ``modem`` and ``telemetry`` are its own
+        handles (docs/architecture.md, "Sealed ports")."""
         self.env = env
         self.params = params
         self.id = params.uuv_id

@@ -30,10 +30,14 @@ TickHook = Callable[[float], None]
 #: below this clearance bound (m) a moved UUV's distance to the obstacles is recomputed
 CLEARANCE_REFRESH_M = 3.0
 
-#: sensing candidates: noise-free power within this many standard deviations of the
-#: six-sensor mean (sigma / sqrt 6) below the detection floor; farther emitters are
-#: detected with probability < 3e-7 per sample and are not sampled at all
+#: sensing candidates: noise-free power at the UUV's centre within this many standard
+#: deviations of the six-sensor mean (sigma / sqrt 6), plus DETECT_CULL_SPREAD_DB, below
+#: the detection floor; farther emitters are detected with probability < 3e-7 per
+#: sample and are not sampled at all
 DETECT_CULL_SIGMAS = 5.0
+#: room for the six sensors' noise-free mean to differ from the centre's (dr = 1 m:
+#: a few hundredths of a dB at the paper's ranges)
+DETECT_CULL_SPREAD_DB = 1.0
 
 
 class World:
@@ -77,7 +81,8 @@ class World:
         self.bodies = [Body(envs[i], i, scenario.signal.p0_db) for i in range(self.n)]
         self._wake = wake
         sample_sigma = float(signal.sigma_db) / np.sqrt(len(self.offsets))
-        self.cull_floor_db = self.detect_floor_db - DETECT_CULL_SIGMAS * sample_sigma
+        cull = DETECT_CULL_SIGMAS * sample_sigma + DETECT_CULL_SPREAD_DB
+        self.cull_floor_db = self.detect_floor_db - cull
         self.path_length = np.zeros(self.n)
         self.contacts = np.zeros(self.n, dtype=int)
         self.penetrations = 0
