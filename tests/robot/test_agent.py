@@ -136,6 +136,18 @@ def test_agent_module_imports_no_truth():
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
 
+#: what no agent may reach: truth, and the simulation's side of the ports
+TRUTH_TYPES = (
+    World,
+    AcousticChannel,
+    ObstacleField,
+    Obstacle,
+    Simulation,
+    Scheduler,
+    TelemetryFeed,
+)
+
+
 def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
     """What of truth or of other UUVs the objects reachable from ``agent`` contain."""
     w = sim.world
@@ -160,10 +172,6 @@ def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
         elif isinstance(obj, np.ndarray):
             found += [f"world {k} array" for k, a in truth.items() if np.shares_memory(obj, a)]
     return found
-
-
-TRUTH_TYPES = (World, AcousticChannel, ObstacleField, Obstacle, Simulation, Scheduler)
-TRUTH_TYPES += (TelemetryFeed,)
 
 
 def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[int, list[str]]]:
