@@ -175,15 +175,15 @@ def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
 
 
 def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[int, list[str]]]:
-    """Run quick seed 0 and, at the first tick after ``at_s`` (the fleet moving, events
-    queued everywhere), walk from every agent; ``plant(sim)`` runs just before."""
-    scenario, path = load_scenario_with_path("quick", {"run.t_max_s": at_s + 1.0})
+    """Run quick seed 0 and, at the first tick after ``at_s`` when most agents have events
+    queued (the fleet moving), walk from every agent; ``plant(sim)`` runs just before."""
+    scenario, path = load_scenario_with_path("quick", {"run.t_max_s": at_s + 10.0})
     sim = Simulation(scenario, 0, base_dir=path.parent, record_trajectory=False)
     found: dict[int, list[str]] = {}
     queued: list[int] = []
 
     def inspect_now(t: float) -> None:
-        if found or t < at_s:
+        if found or t < at_s or sum(bool(a.env._queue) for a in sim.agents) < sim.n // 2:
             return
         if plant is not None:
             plant(sim)
