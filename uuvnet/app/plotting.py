@@ -385,7 +385,8 @@ def draw(data: PlotData, which: str, t: float | None = None) -> Any:
     root = data.root_at(t_k)
     first = [tr for tr in data.trees if not tr["rebuilt"]]
     rebuilt = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] <= t_k + 1e-9]
-    later = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] > t_k + 1e-9]
+    # the next rebuilt tree with an edge (a rebuild that left the root alone draws nothing)
+    later = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] > t_k + 1e-9 and tr["edges"]]
     fault_t = data.fault_time()
 
     def tree_frame(tree: dict[str, Any]) -> int:
