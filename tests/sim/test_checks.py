@@ -14,18 +14,17 @@ from uuvnet.sim.checks import Theorem1Monitor, bfs_check, connected_to, link_pai
 
 
 def reference_cut(positions, p0, emitting, moving, root, obstacles, signal, p_link):
-    """networkx on a graph built pair by pair (no k-d tree, no caching)."""
-    g = nx.Graph()
+    """networkx on a graph built from every pair (no k-d tree, no caching)."""
     ids = np.flatnonzero(emitting)
+    a, b = np.triu_indices(ids.size, k=1)
+    a, b = ids[a], ids[b]
+    d = np.linalg.norm(positions[a] - positions[b], axis=1)
+    loud = np.minimum(signal.mean_power(d, p0[a]), signal.mean_power(d, p0[b])) >= p_link
+    a, b = a[loud], b[loud]
+    clear = ~obstacles.segment_blocked(positions[a], positions[b])
+    g = nx.Graph()
     g.add_nodes_from(ids.tolist())
-    for a in ids:
-        for b in ids:
-            if a < b:
-                d = np.linalg.norm(positions[a] - positions[b])
-                if min(signal.mean_power(d, p0[a]), signal.mean_power(d, p0[b])) < p_link:
-                    continue
-                if not obstacles.segment_blocked(positions[a][None], positions[b][None])[0]:
-                    g.add_edge(int(a), int(b))
+    g.add_edges_from(zip(a[clear].tolist(), b[clear].tolist(), strict=True))
     comp = nx.node_connected_component(g, root) if root in g else {root}
     return sorted(int(u) for u in np.flatnonzero(moving & emitting) if u not in comp)
 
@@ -73,3 +72,92 @@ def test_bfs_check_flags_a_wrong_parent_and_hop():
     assert good["bfs_hops_match_networkx"] and good["bfs_invalid_parents"] == 0
     bad = bfs_check(g, 0, {0: 0, 1: 1, 2: 2, 3: 4}, {0: None, 1: 0, 2: 0, 3: 2})
     assert bad["bfs_hop_mismatches"] == 1 and bad["bfs_invalid_parents"] == 2
+
+
+def churn(seed, steps=40):
+    """A run-like sequence: a few standing UUVs start moving, a few movers stop, a power
+    changes now and then, a UUV falls silent; returns the monitor and, per step, its
+    answer and the networkx reference."""
+    rng = np.random.default_rng(seed)
+    n = 70
+    signal = SignalModel(SignalConfig())
+    obstacles = ObstacleField([SphereSet(rng.uniform(0, 60, (10, 3)), rng.uniform(1, 5, 10))])
+    monitor = Theorem1Monitor(obstacles, signal, 79.45)
+    out = []
+    positions = rng.uniform(0, 60, (n, 3))
+    positions[1:12] = positions[0] + rng.normal(0, 0.5, (11, 3))  # arrivals at the root
+    p0 = np.full(n, 100.0)
+    emitting = np.ones(n, dtype=bool)
+    moving = rng.random(n) < 0.2
+    moving[0] = False
+    for _ in range(steps):
+        standing = np.flatnonzero(~moving)
+        standing = standing[standing >= 12]  # the root's cluster stays put
+        start = rng.choice(standing, size=min(2, standing.size), replace=False)
+        stop = np.flatnonzero(moving)
+        stop = rng.choice(stop, size=min(2, stop.size), replace=False) if stop.size else stop
+        moving[start] = True
+        moving[stop] = False
+        if rng.random() < 0.2:  # a standing UUV raises its power
+            p0[rng.choice(np.flatnonzero(~moving[12:])) + 12] = 110.0
+        if rng.random() < 0.1:  # one stops emitting (a fault)
+            emitting[rng.choice(np.arange(12, n))] = False
+        positions[moving] += rng.normal(0, 3, (int(moving.sum()), 3))
+        tree = cKDTree(positions)
+        got = monitor.disconnected(positions, p0, emitting, moving, 0, tree)
+        want = reference_cut(positions, p0, emitting, moving, 0, obstacles, signal, 79.45)
+        out.append((sorted(got.tolist()), want))
+    return monitor, out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_incremental_monitor_matches_networkx_under_churn(seed):
+    monitor, steps = churn(seed)
+    assert all(got == want for got, want in steps)
+    assert any(want for _, want in steps)  # some mover was cut off: the test has teeth
+    # the standing graph was updated in place, not rebuilt each step
+    assert monitor.updates >= 30 and monitor.recomputes <= 6
+    assert monitor.splits > 0  # deletions that split a component were exercised
+
+
+def test_churn_negative_control_a_monitor_that_never_splits_is_caught(monkeypatch):
+    """Planted fault: deleting a bridge never splits its component; the comparison with
+    networkx must notice on some seed."""
+    from uuvnet.sim import components
+
+    monkeypatch.setattr(components.DynamicComponents, "_split", lambda self, lab, seeds: None)
+    wrong = sum(got != want for seed in range(4) for got, want in churn(seed)[1])
+    assert wrong > 0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_dynamic_components_match_networkx(seed):
+    """Random node insertions and deletions on a sparse random graph (many bridges)."""
+    from uuvnet.sim.components import DynamicComponents
+
+    rng = np.random.default_rng(seed)
+    n = 120
+    full = nx.gnm_random_graph(n, 130, seed=seed)
+    present = set(rng.choice(n, 60, replace=False).tolist())
+    sub = full.subgraph(present)
+    nodes = np.array(sorted(present))
+    edges = np.array(list(sub.edges()), dtype=np.int64).reshape(-1, 2)
+    g = DynamicComponents.from_edges(n, nodes, edges[:, 0], edges[:, 1])
+    for _ in range(60):
+        gone = rng.choice(sorted(present), size=3, replace=False).tolist()
+        g.remove_nodes(gone)
+        present -= set(gone)
+        for u in rng.choice(sorted(set(range(n)) - present), size=3, replace=False).tolist():
+            g.add_node(u)
+            present.add(u)
+            for v in full.neighbors(u):
+                if v in present:
+                    g.add_edge(u, v)
+        ref = nx.connected_components(full.subgraph(present))
+        want = sorted(sorted(c) for c in ref)
+        labels = {}
+        for u in present:
+            labels.setdefault(int(g.label[u]), []).append(u)
+        assert sorted(sorted(c) for c in labels.values()) == want
+        assert all(g.label[u] == -1 for u in set(range(n)) - present)
+    assert g.splits > 0

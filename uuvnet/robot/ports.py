@@ -26,6 +26,19 @@ class SenseClock:
         self.event = env.event()
 
 
+class Actuators:
+    """The fleet's commands in arrays, one row per UUV: what the body handles write and
+    the world reads each tick in one vectorised pass (no per-UUV loop)."""
+
+    __slots__ = ("speed", "direction", "p0_db", "target")
+
+    def __init__(self, n: int, p0_db: float) -> None:
+        self.speed = np.zeros(n)
+        self.direction = np.zeros((n, 3))
+        self.p0_db = np.full(n, float(p0_db))
+        self.target = np.full(n, -1, dtype=np.int64)  # telemetry: pilot's target, -1 none
+
+
 class Body:
     """Sensor and actuator port of one UUV.
 
@@ -36,17 +49,45 @@ class Body:
     tick share that tick's sample.
     """
 
-    __slots__ = ("uuv_id", "_clock", "_requests", "direction", "speed", "p0_db", "target", "latest")
+    __slots__ = ("uuv_id", "_clock", "_requests", "_act", "latest")
 
-    def __init__(self, clock: SenseClock, uuv_id: int, requests: list, p0_db: float) -> None:
+    def __init__(
+        self,
+        clock: SenseClock,
+        uuv_id: int,
+        requests: list,
+        p0_db: float,
+        actuators: Actuators | None = None,
+    ) -> None:
         self.uuv_id = uuv_id
         self._clock = clock
         self._requests = requests  # shared queue of (uuv_id, emitters)
-        self.direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
-        self.speed = 0.0
-        self.p0_db = p0_db
-        self.target: int | None = None  # telemetry only: what the pilot is tracking
+        # this UUV's row of the fleet's command arrays (its own one-row set if alone)
+        self._act = Actuators(uuv_id + 1, p0_db) if actuators is None else actuators
+        self._act.p0_db[uuv_id] = p0_db
         self.latest: Readings = {}
+
+    @property
+    def speed(self) -> float:
+        return float(self._act.speed[self.uuv_id])
+
+    @property
+    def direction(self) -> np.ndarray:
+        return self._act.direction[self.uuv_id]
+
+    @property
+    def p0_db(self) -> float:
+        return float(self._act.p0_db[self.uuv_id])
+
+    @property
+    def target(self) -> int | None:
+        """Telemetry only: the path node the pilot is tracking (None: none)."""
+        t = int(self._act.target[self.uuv_id])
+        return None if t < 0 else t
+
+    @target.setter
+    def target(self, value: int | None) -> None:
+        self._act.target[self.uuv_id] = -1 if value is None else int(value)
 
     def sense(self, emitters: Iterable[int] | None = None) -> simpy.Event:
         """Ask for one sample of the six sensors for ``emitters`` at the next tick."""
@@ -59,16 +100,16 @@ class Body:
 
     def command(self, direction_body, speed: float) -> None:
         """Move along a body-frame direction at ``speed`` m/s from the next tick on (eq 8)."""
-        self.direction = direction_body  # any 3-sequence; the world reads it each tick
-        self.speed = float(speed)
+        self._act.direction[self.uuv_id] = direction_body  # the world reads it each tick
+        self._act.speed[self.uuv_id] = float(speed)
 
     def halt(self) -> None:
         """Stand still."""
-        self.speed = 0.0
+        self._act.speed[self.uuv_id] = 0.0
 
     def set_power(self, p0_db: float) -> None:
         """Change the emission power P0 of this UUV's beacon (section 4.3)."""
-        self.p0_db = float(p0_db)
+        self._act.p0_db[self.uuv_id] = float(p0_db)
 
 
 class Telemetry:

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 from uuvnet.physics.links import BlockedTest, linked, segment_test
 from uuvnet.physics.obstacles import ObstacleField
 from uuvnet.physics.signal import SignalModel
+from uuvnet.sim.components import DynamicComponents
 
 
 def link_pairs(
@@ -107,18 +108,24 @@ def bfs_check(
 class Theorem1Monitor:
     """Theorem 1 per tick, incrementally: which moving UUVs are cut off from the root?
 
-    * Links among standing UUVs do not change while they stand, so their connected
-      components are computed once per change of the standing set (or of any power).
-      The UUVs gathered at the root are contracted first: every standing UUV inside the
-      root's obstacle-free ball and within link range is linked to the root, so the
-      dense cluster of arrivals costs no pair tests.
+    * The true links among standing UUVs are kept in a :class:`DynamicComponents` graph
+      and updated only for the UUVs that changed since the last check (started or
+      stopped moving, changed power or place, stopped emitting): their links are tested,
+      the rest stands. A change of root, moving obstacles, or a change of a large part
+      of the standing set rebuilds the graph from scratch instead.
+    * The UUVs gathered at the root are contracted into it: a standing UUV inside the
+      root's obstacle-free ball that hears and is heard by the root is linked to it for
+      sure, so the dense cluster of arrivals costs no pair tests.
     * Each tick, a mover linked to a standing target in the root's component is connected
       (the argument of Theorem 1's proof); only when some mover is not are all the
       movers' links tested, against the components and each other.
 
     Exact: the same answer as :func:`connected_to` on :func:`link_pairs` of everyone
-    (``tests/test_checks.py`` compares them with networkx).
+    (``tests/sim/test_checks.py`` compares them with networkx).
     """
+
+    #: rebuild from scratch when more than this share of the standing set changed
+    REBUILD_SHARE = 0.25
 
     def __init__(
         self, obstacles: ObstacleField, signal: SignalModel, p_link_db: float, blocked=None
@@ -127,57 +134,165 @@ class Theorem1Monitor:
         self.signal = signal
         self.p_link_db = p_link_db
         self.blocked = blocked
-        self._key: tuple | None = None
-        self._labels = np.zeros(0, dtype=np.int64)
-        self.recomputes = 0
+        self.graph: DynamicComponents | None = None
+        self._pos = np.zeros((0, 3))
+        self._p0 = np.zeros(0)
+        self._standing = np.zeros(0, dtype=bool)
+        self._core = np.zeros(0, dtype=bool)  # contracted into the root
+        self._root = -1
+        self._rho = 0.0  # the root's clearance: its obstacle-free ball
+        self.recomputes = 0  # rebuilds from scratch
+        self.updates = 0  # incremental updates
+        self.link_tests = 0  # pairs handed to the true-link rule (the cost that matters)
+        self._old_splits = 0
+
+    @property
+    def splits(self) -> int:
+        """Updates in which a standing component fell apart (since the first check)."""
+        return self._old_splits + (self.graph.splits if self.graph is not None else 0)
 
     def _range(self, p0_db: float) -> float:
         return float(self.signal.range_for_power(self.p_link_db, p0_db))
 
     def _linked(self, positions, p0, i, j) -> np.ndarray:
         """The true link rule for index arrays i, j (:func:`uuvnet.physics.links.linked`)."""
+        self.link_tests += len(i)
         blocked = self.blocked or segment_test(self.obstacles, positions)
         return linked(self.signal, positions, p0, i, j, self.p_link_db, blocked)
 
-    def _standing_components(self, positions, p0, standing, root) -> np.ndarray:
-        key = (standing.tobytes(), p0.tobytes(), root)
-        if key == self._key:
-            return self._labels
+    def _core_of(self, positions, p0, ids, root) -> np.ndarray:
+        """Mask of ``ids`` contracted into the standing root: inside its free ball (the
+        segment is clear) and heard both ways."""
+        d = np.linalg.norm(positions[ids] - positions[root], axis=1)
+        out = (d <= self._rho) & (ids != root)
+        if out.any():
+            idx = np.flatnonzero(out)
+            out[idx] = linked(
+                self.signal,
+                positions,
+                p0,
+                ids[idx],
+                np.full(idx.size, root),
+                self.p_link_db,
+                lambda i, j: np.zeros(len(i), dtype=bool),
+            )
+        return out
+
+    def _standing_components(self, positions, p0, standing, root, tree=None) -> np.ndarray:
+        """Component label per standing UUV (-1 for the others), kept up to date."""
+        g = self.graph
         n = len(positions)
-        labels = np.arange(n)
+        if (
+            g is None
+            or len(self._standing) != n
+            or root != self._root
+            or bool(standing[root]) != bool(self._standing[root])
+            or self.obstacles.moving
+        ):
+            return self._rebuild(positions, p0, standing, root)
+        was = self._standing
+        same = (p0 == self._p0) & (positions == self._pos).all(axis=1)
+        removed = was & ~(standing & same)
+        added = standing & ~(was & same)
+        n_rem, n_add = int(removed.sum()), int(added.sum())
+        if n_rem == 0 and n_add == 0:
+            return g.label
+        if (
+            removed[root]
+            or self._core[removed].any()
+            or n_rem + n_add > self.REBUILD_SHARE * max(int(standing.sum()), 1)
+        ):
+            return self._rebuild(positions, p0, standing, root)
+        self.updates += 1
+        if n_rem:
+            self._core[removed] = False
+            g.remove_nodes(np.flatnonzero(removed).tolist())
+        self._standing = standing.copy()
+        self._pos[added] = positions[added]
+        self._p0[added] = p0[added]
+        if n_add:
+            self._insert(positions, p0, np.flatnonzero(added), root, tree)
+        return g.label
+
+    def _rebuild(self, positions, p0, standing, root) -> np.ndarray:
+        n = len(positions)
+        self.recomputes += 1
+        self._old_splits = self.splits
+        self._pos, self._p0 = positions.copy(), p0.copy()
+        self._standing, self._root = standing.copy(), root
+        self._core = np.zeros(n, dtype=bool)
         ids = np.flatnonzero(standing)
-        if standing[root] and ids.size > 1:
-            # the root's cluster: inside its free ball and within range, linked for sure
+        if standing[root]:
             clearance = float(self.obstacles.signed_distance(positions[root][None])[0])
-            rho = min(max(clearance, 0.0), self._range(float(p0[ids].min())))
-            d_root = np.linalg.norm(positions[ids] - positions[root], axis=1)
-            core = ids[d_root <= rho]
-            rest = ids[d_root > rho]
-        else:
-            core, rest = ids[:0], ids
+            self._rho = max(clearance, 0.0)
+            self._core[ids[self._core_of(positions, p0, ids, root)]] = True
+        rest = ids[~self._core[ids]]  # the root among them when it stands
+        core = np.flatnonzero(self._core)
         r = self._range(float(p0.max()))
-        pairs = [np.zeros((0, 2), dtype=np.int64)]
+        a = [np.zeros(0, dtype=np.int64)]
+        b = [np.zeros(0, dtype=np.int64)]
         if rest.size > 1:
             local = cKDTree(positions[rest]).query_pairs(r, output_type="ndarray")
             if local.size:
                 cand = rest[local]
-                pairs.append(cand[self._linked(positions, p0, cand[:, 0], cand[:, 1])])
+                ok = self._linked(positions, p0, cand[:, 0], cand[:, 1])
+                a.append(cand[ok, 0])
+                b.append(cand[ok, 1])
         if core.size and rest.size:  # links from the rest to the root's cluster
             lists = cKDTree(positions[core]).query_ball_point(positions[rest], r)
-            a = np.repeat(rest, [len(x) for x in lists])
-            b = core[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=len(a))]
-            if a.size:
-                ok = self._nearest_first(positions, p0, a, b, a)
-                pairs.append(np.stack([a[ok], np.full(int(ok.sum()), root)], axis=1))
-        edges = np.concatenate(pairs)
-        if core.size:
-            edges = np.concatenate([edges, np.stack([core, np.full(core.size, root)], axis=1)])
-        if edges.size:
-            adj = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-            _, labels = connected_components(adj, directed=False)
-        self._labels, self._key = labels, key
-        self.recomputes += 1
-        return labels
+            u = np.repeat(rest, [len(x) for x in lists])
+            w = core[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=len(u))]
+            if u.size:
+                ok = self._nearest_first(positions, p0, u, w, u)
+                linked_u = np.unique(u[ok])
+                linked_u = linked_u[linked_u != root]
+                a.append(linked_u)
+                b.append(np.full(linked_u.size, root))
+        self.graph = DynamicComponents.from_edges(n, rest, np.concatenate(a), np.concatenate(b))
+        for v in core.tolist():
+            self.graph.add_node(v, anchor=root)
+        return self.graph.label
+
+    def _insert(self, positions, p0, new, root, tree) -> None:
+        """Add standing UUVs ``new`` and test their links to every standing UUV."""
+        g = self.graph
+        standing = self._standing
+        if standing[root]:
+            core_new = new[self._core_of(positions, p0, new, root)]
+            self._core[core_new] = True
+            for v in core_new.tolist():
+                g.add_node(v, anchor=root)
+        for v in new[~self._core[new]].tolist():
+            g.add_node(v)
+        tree = cKDTree(positions) if tree is None else tree
+        r = self._range(float(p0.max()))
+        lists = tree.query_ball_point(positions[new], r, return_sorted=False)
+        a = np.repeat(new, [len(x) for x in lists])
+        b = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=len(a))
+        is_new = np.zeros(len(positions), dtype=bool)
+        is_new[new] = True
+        keep = (a != b) & standing[b] & (~is_new[b] | (a < b))  # each new pair once
+        a, b = a[keep], b[keep]
+        core = self._core.copy()
+        if standing[root]:
+            core[root] = True  # the root stands for its cluster
+        ca, cb = core[a], core[b]
+        plain = ~ca & ~cb
+        if plain.any():
+            x, y = a[plain], b[plain]
+            ok = self._linked(positions, p0, x, y)
+            for i, j in zip(x[ok].tolist(), y[ok].tolist(), strict=True):
+                g.add_edge(i, j)
+        mixed = ca != cb
+        if mixed.any():  # one end in the root's cluster: one link to it is enough
+            u = np.where(ca, b, a)[mixed]
+            w = np.where(ca, a, b)[mixed]
+            fresh = np.array([root not in g.adj[x] for x in u.tolist()], dtype=bool)
+            u, w = u[fresh], w[fresh]
+            if u.size:
+                ok = self._nearest_first(positions, p0, u, w, u)
+                for x in np.unique(u[ok]).tolist():
+                    g.add_edge(x, root)
 
     def _nearest_first(self, positions, p0, a, b, group) -> np.ndarray:
         """Links a-b tested nearest first within each group, the others of a group only
@@ -210,15 +325,16 @@ class Theorem1Monitor:
 
         ``targets`` (each mover's current path node, -1 for none) enables the fast path
         of Theorem 1's proof: a mover linked to a standing target in the root's component
-        is connected.
+        is connected. ``tree`` is a k-d tree of ``positions``.
         """
         movers = np.flatnonzero(moving & emitting)
         if movers.size == 0:
             return movers
         standing = emitting & ~moving
-        labels = self._standing_components(positions, p0, standing, root)
+        labels = self._standing_components(positions, p0, standing, root, tree)
         n = len(positions)
-        root_node = int(labels[root]) if standing[root] else n + root
+        # graph nodes: a standing UUV is its component's label (>= 0), a mover -(1 + id)
+        root_node = int(labels[root]) if standing[root] else -(1 + root)
         via_target = np.zeros(n, dtype=bool)  # movers connected through their target
         if targets is not None:
             tgt = targets[movers]
@@ -238,12 +354,12 @@ class Theorem1Monitor:
         other = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=len(m_idx))
         keep = (other != m_idx) & emitting[other]
         m_idx, other = m_idx[keep], other[keep]
-        # nodes: a standing UUV is its component, a mover is n + its id
-        a_node = n + m_idx
-        b_node = np.where(moving[other], n + other, labels[other])
-        ok = self._nearest_first(positions, p0, m_idx, other, a_node * (2 * n) + b_node)
+        a_node = -(1 + m_idx)
+        b_node = np.where(moving[other], -(1 + other), labels[other])
+        span = int(labels.max(initial=0)) + n + 2
+        ok = self._nearest_first(positions, p0, m_idx, other, m_idx * span + (b_node + n + 1))
         known = np.flatnonzero(via_target)
-        pairs_a = np.concatenate([a_node[ok], n + known])
+        pairs_a = np.concatenate([a_node[ok], -(1 + known)])
         pairs_b = np.concatenate([b_node[ok], np.full(known.size, root_node)])
         seen = reachable(root_node, pairs_a.tolist(), pairs_b.tolist())
-        return np.array([u for u in todo.tolist() if n + u not in seen], dtype=np.int64)
+        return np.array([u for u in todo.tolist() if -(1 + u) not in seen], dtype=np.int64)

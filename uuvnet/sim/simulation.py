@@ -276,9 +276,7 @@ class Simulation:
         w = self.world
         # "while a UUV moves": from its first step towards p_1 until it meets the root,
         # pauses for encounter handshakes included (the pilot publishes its target)
-        targets = np.fromiter(
-            (-1 if b.target is None else b.target for b in w.bodies), np.int64, self.n
-        )
+        targets = w.actuators.target.copy()
         cut = self.t1_monitor.disconnected(
             w.positions, w.p0, w.emitting, (targets >= 0) & w.healthy, self.root, tree, targets
         )

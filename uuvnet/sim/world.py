@@ -10,6 +10,7 @@ whom). Agents reach it only through their :class:`~uuvnet.robot.ports.Body` port
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import chain
 
 import numpy as np
 import simpy
@@ -21,7 +22,7 @@ from uuvnet.physics.frames import drift_attitudes, rotation, sensor_offsets
 from uuvnet.physics.links import heard
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel
-from uuvnet.robot.ports import Body, SenseClock
+from uuvnet.robot.ports import Actuators, Body, SenseClock
 
 TickHook = Callable[[float], None]
 
@@ -64,8 +65,11 @@ class World:
         self.p0 = np.full(self.n, scenario.signal.p0_db)
         self.requests: list = []
         self.clock = SenseClock(env)
+        # the bodies write their commands into these arrays; the world reads them per tick
+        self.actuators = Actuators(self.n, scenario.signal.p0_db)
         self.bodies = [
-            Body(self.clock, i, self.requests, scenario.signal.p0_db) for i in range(self.n)
+            Body(self.clock, i, self.requests, scenario.signal.p0_db, self.actuators)
+            for i in range(self.n)
         ]
         self.path_length = np.zeros(self.n)
         self.contacts = np.zeros(self.n, dtype=int)
@@ -225,9 +229,9 @@ class World:
             hook(t)
 
     def _sync_power(self) -> None:
-        for i, body in enumerate(self.bodies):
-            if body.p0_db != self.p0[i]:
-                self.p0[i] = body.p0_db
+        """Adopt the powers the bodies set since the last tick (``p0`` holds still between
+        ticks, so a tick's sensing and checks see one power per UUV)."""
+        np.copyto(self.p0, self.actuators.p0_db)
 
     def _move(self) -> None:
         """Eq 8 with eq 16's rotation; reactive avoidance; box clip.
@@ -237,7 +241,7 @@ class World:
         bound exceeds its step plus the margin needs no avoidance or tunnelling test, and
         the bound is recomputed exactly only when it gets small (``CLEARANCE_REFRESH_M``).
         """
-        speeds = np.fromiter((b.speed for b in self.bodies), float, self.n)
+        speeds = self.actuators.speed
         movers = np.flatnonzero((speeds > 0) & self.healthy)
         self.moving[:] = False
         if movers.size == 0 and not self._moving_obstacles:
@@ -245,7 +249,7 @@ class World:
         bounded = self._use_clearance and not self._moving_obstacles
         if movers.size:
             self.moving[movers] = True
-            dirs = np.array([self.bodies[i].direction for i in movers], dtype=float)
+            dirs = self.actuators.direction[movers]
             norms = np.linalg.norm(dirs, axis=1, keepdims=True)
             dirs = np.divide(dirs, norms, out=np.zeros_like(dirs), where=norms > 0)
             world_dirs = np.einsum("nij,nj->ni", self.rot[movers], dirs)
@@ -291,21 +295,27 @@ class World:
         then one event wakes every UUV that asked."""
         if not self.requests:
             return
-        requests = list(self.requests)
+        requests = self.requests[:]
         self.requests.clear()
-        recv: list[int] = []
-        emit: list[int] = []
         bodies = self.bodies
-        for uuv, wanted in requests:
+        askers, wanted = zip(*requests, strict=True)
+        for uuv in askers:
             bodies[uuv].latest = {}
-            if wanted is None:
-                r = self.hearing_range(self.detect_floor_db, float(self.p0.max()))
-                wanted = self.kdtree().query_ball_point(self.positions[uuv], r)
-            for e in wanted:
-                recv.append(uuv)
-                emit.append(e)
-        if recv:
-            recv_a, emit_a = np.array(recv), np.array(emit)
+        # neighbour discovery (None: every emitter in hearing range), one k-d tree query
+        lists = list(wanted)
+        wide = [k for k, w in enumerate(lists) if w is None]
+        if wide:
+            r = self.hearing_range(self.detect_floor_db, float(self.p0.max()))
+            found = self.kdtree().query_ball_point(
+                self.positions[[askers[k] for k in wide]], r, return_sorted=False
+            )
+            for k, ids in zip(wide, found, strict=True):
+                lists[k] = ids
+        counts = [len(x) for x in lists]
+        recv = np.repeat(np.asarray(askers, dtype=np.int64), counts)
+        emit = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=len(recv))
+        if recv.size:
+            recv_a, emit_a = recv, emit
             ok = (recv_a != emit_a) & self.emitting[emit_a]
             d = np.linalg.norm(self.positions[emit_a] - self.positions[recv_a], axis=1)
             ok &= self.signal.mean_power(d, self.p0[emit_a]) >= self.detect_floor_db
@@ -319,7 +329,7 @@ class World:
                 )
                 ds = np.linalg.norm(sensors - self.positions[emit_a][:, None, :], axis=2)
                 readings = self.signal.sample(ds, self.p0[emit_a][:, None], self.rng)
-                for row, (u, e) in enumerate(zip(recv_a.tolist(), emit_a.tolist(), strict=True)):
-                    bodies[u].latest[e] = readings[row]
+                for u, e, row in zip(recv_a.tolist(), emit_a.tolist(), readings, strict=True):
+                    bodies[u].latest[e] = row
         event, self.clock.event = self.clock.event, self.env.event()
         event.succeed()
