@@ -160,6 +160,9 @@ def reachable(root: object) -> list[object]:
 def test_agent_holds_no_reference_to_world_state():
     sim = build_tree("quick", 0)
     world_arrays = {id(sim.world.positions), id(sim.world.attitudes), id(sim.world.rot)}
+    # the fleet's command arrays (Actuators) are what body handles write into by index
+    act = sim.world.actuators
+    commands = {id(a) for a in (act.speed, act.direction, act.p0_db, act.target)}
     for agent in sim.agents[:4]:
         objs = reachable(agent)
         kinds = {type(o).__name__ for o in objs}
@@ -167,7 +170,7 @@ def test_agent_holds_no_reference_to_world_state():
         for obj in objs:
             assert not isinstance(obj, (World, AcousticChannel, Simulation, Obstacle))
             assert id(obj) not in world_arrays
-            if isinstance(obj, np.ndarray):
+            if isinstance(obj, np.ndarray) and id(obj) not in commands:
                 assert obj.shape != sim.world.positions.shape or sim.n == 6
 
 
