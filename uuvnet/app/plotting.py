@@ -22,15 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
-
-from uuvnet.core.observe import UUVStatus  # noqa: E402
+from uuvnet.core.observe import UUVStatus
 
 FIGURES = ("initial", "t20", "trajectories", "final")
 GREEN = "#1ebe32"
@@ -181,6 +175,17 @@ def load_plot_data(source: Any) -> PlotData:
 
 
 # ------------------------------------------------------------------- drawing
+def _pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend, imported on first use (it costs start-up
+    time that only a figure needs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _draw_spheres(ax: Any, centers: np.ndarray, radii: np.ndarray) -> None:
     u = np.linspace(0, 2 * np.pi, 16)
     v = np.linspace(0, np.pi, 9)
@@ -193,6 +198,8 @@ def _draw_spheres(ax: Any, centers: np.ndarray, radii: np.ndarray) -> None:
 
 
 def _draw_meshes(ax: Any, meshes: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
     for vertices, faces in meshes:
         v = np.asarray(vertices, dtype=float)
         f = np.asarray(faces, dtype=int)
@@ -205,6 +212,8 @@ def _draw_tree(ax: Any, pos: np.ndarray, edges: list[tuple[int, int]], color: st
         return
     e = np.asarray(edges, dtype=int)
     segs = np.stack([pos[e[:, 0]], pos[e[:, 1]]], axis=1)
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
     ax.add_collection3d(Line3DCollection(segs, colors=color, linewidths=1.4))
 
 
@@ -289,7 +298,7 @@ def draw(data: PlotData, which: str, t: float | None = None) -> Any:
     first = [tr for tr in data.trees if not tr["rebuilt"]]
     rebuilt = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] <= t_fig + 1e-9]
 
-    fig = plt.figure(figsize=(8.0, 7.0), dpi=120)
+    fig = _pyplot().figure(figsize=(8.0, 7.0), dpi=120)
     ax = fig.add_subplot(projection="3d")
     _setup_axes(ax, data)
     _draw_spheres(ax, data.sphere_centers, data.sphere_radii)
@@ -335,5 +344,5 @@ def figure(source: Any, which: str, out: str | Path, t: float | None = None) -> 
     try:
         fig.savefig(out, format="png")
     finally:
-        plt.close(fig)
+        _pyplot().close(fig)
     return out

@@ -22,11 +22,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 if TYPE_CHECKING:
+    import trimesh
+
     from uuvnet.core.config import Scenario
 
 __all__ = [
@@ -241,6 +242,7 @@ class SphereSet(Obstacle):
         return sd, idx
 
     def signed_distance(self, p: ArrayLike) -> FloatArray:
+
         return self._nearest(_points(p))[0]
 
     def contains(self, p: ArrayLike, margin: float = 0.0) -> BoolArray:
@@ -268,6 +270,7 @@ class SphereSet(Obstacle):
         then any point still inside is moved along the ray from that sphere's centre to
         the first spot outside every (grown) sphere, so every point ends outside.
         """
+
         q = _points(p).copy()
         sd, idx = self._nearest(q)
         touched = sd < margin
@@ -332,6 +335,8 @@ class MeshObstacle(Obstacle):
     push_iterations: int = 4
 
     def __init__(self, mesh: trimesh.Trimesh) -> None:
+        import trimesh  # imported on use: only mesh scenarios need it
+
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise ValueError("MeshObstacle needs a non-empty trimesh.Trimesh")
         self.mesh = mesh
@@ -382,6 +387,8 @@ class MeshObstacle(Obstacle):
 
     def _near_index(self) -> tuple[FloatArray, FloatArray, cKDTree, float]:
         """(triangles (F, 3, 3), normals (F, 3), centroid tree, max centroid radius)."""
+        import trimesh  # imported on use: only mesh scenarios need it
+
         if self._near is None:
             v, f = np.asarray(self.mesh.vertices), np.asarray(self.mesh.faces)
             edges = np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2)
@@ -406,6 +413,8 @@ class MeshObstacle(Obstacle):
         Returns ``(closest (M, 3), dist (M,), normal (M, 3), found (M,))``; where
         ``found`` is False the surface is farther than ``reach`` and the rest is unset.
         """
+        import trimesh  # imported on use: only mesh scenarios need it
+
         m = len(p)
         closest = np.zeros((m, 3))
         dist = np.full(m, np.inf)
@@ -433,6 +442,8 @@ class MeshObstacle(Obstacle):
         return closest, dist, normal, dist <= reach
 
     def signed_distance(self, p: ArrayLike) -> FloatArray:
+        import trimesh  # imported on use: only mesh scenarios need it
+
         q = _points(p)
         if not len(q):
             return np.zeros(0)
@@ -458,6 +469,8 @@ class MeshObstacle(Obstacle):
         normal there; the face normal when it sits on the surface), repeated a few times
         for points that land near another part of the mesh.
         """
+        import trimesh  # imported on use: only mesh scenarios need it
+
         q = _points(p).copy()
         touched = np.zeros(len(q), dtype=bool)
         target = margin + self._eps + _PUSH_REL * margin
@@ -523,6 +536,7 @@ class ObstacleField(Obstacle):
         return out
 
     def signed_distance(self, p: ArrayLike) -> FloatArray:
+
         q = _points(p)
         out = np.full(len(q), np.inf)
         for part in self.parts:
@@ -531,6 +545,7 @@ class ObstacleField(Obstacle):
 
     def push_out(self, p: ArrayLike, margin: float) -> tuple[FloatArray, BoolArray]:
         """Push out of each part in turn, a few rounds until no part moves a point."""
+
         q = _points(p).copy()
         touched = np.zeros(len(q), dtype=bool)
         for _ in range(self.push_rounds):
@@ -596,6 +611,8 @@ def load_mesh(
 
     Raises ValueError naming the path when the file is missing, unreadable or empty.
     """
+    import trimesh  # imported on use: only mesh scenarios need it
+
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"mesh file not found: {path}")

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from itertools import chain
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -14,6 +14,9 @@ from uuvnet.physics.links import BlockedTest, linked, segment_test
 from uuvnet.physics.obstacles import ObstacleField
 from uuvnet.physics.signal import SignalModel
 from uuvnet.sim.components import DynamicComponents
+
+if TYPE_CHECKING:
+    import networkx as nx
 
 
 def link_pairs(
@@ -76,6 +79,8 @@ def connected_to(root: int, n: int, pairs: np.ndarray) -> np.ndarray:
 
 def discovered_graph(heard: dict[int, set[int] | dict], members: set[int]) -> nx.Graph:
     """The neighbour graph the UUVs measured: i~j iff each heard the other (section 3.3)."""
+    import networkx as nx  # imported on the first tree, not at start-up
+
     g = nx.Graph()
     g.add_nodes_from(members)
     for i in members:
@@ -89,6 +94,8 @@ def bfs_check(
     graph: nx.Graph, root: int, hops: dict[int, float], parents: dict[int, int | None]
 ) -> dict[str, int | bool]:
     """Compare the distributed tree with networkx shortest paths on the same graph."""
+    import networkx as nx
+
     ref = nx.single_source_shortest_path_length(graph, root)
     mismatches = sum(1 for u, h in ref.items() if hops.get(u) != h)
     invalid = 0

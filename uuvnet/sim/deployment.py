@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
@@ -36,6 +35,8 @@ from uuvnet.physics.links import linked, segment_test
 from uuvnet.physics.signal import SignalModel, thresholds
 
 if TYPE_CHECKING:
+    import networkx as nx
+
     from uuvnet.core.config import Scenario
     from uuvnet.physics.obstacles import ObstacleField
 
@@ -325,6 +326,8 @@ def neighbour_graph(
 ) -> nx.Graph:
     """The true neighbour graph: nodes ``0..N-1``, an edge (with ``distance_m``) per
     :func:`neighbour_pairs` pair."""
+    import networkx as nx  # imported here: the run itself does not need it
+
     pos = np.asarray(positions, dtype=float)
     pairs = neighbour_pairs(pos, p0_db, obstacles, signal, p_link_db)
     g = nx.Graph()

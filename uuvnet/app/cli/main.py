@@ -21,11 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import click
-import networkx as nx
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from scipy.spatial import cKDTree
 
 from uuvnet.app.cli.common import (
     USER_ERRORS,
@@ -114,6 +112,9 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
     Obstacles and positions come from the same random streams as a run with this seed
     (:func:`uuvnet.sim.simulation.rng_streams`), so ``show`` describes the world ``run`` uses.
     """
+    import networkx as nx  # heavy imports where they are used (start-up time)
+    from scipy.spatial import cKDTree
+
     from uuvnet.physics.obstacles import build_obstacles
     from uuvnet.sim.simulation import rng_streams
 

@@ -8,8 +8,6 @@ from pathlib import Path
 import click
 from rich.console import Console
 
-from uuvnet.app.batch.executors import LOCAL_DASK, _check_scheduler, run_batch
-from uuvnet.app.batch.summary import summarise
 from uuvnet.app.cli.common import format_user_error
 from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path, parse_set_options
 from uuvnet.core.config import Scenario, config_hash
@@ -92,6 +90,10 @@ def mc_command(
     Every finished run is appended to a JSONL file at once; running the same command
     again resumes (seeds already in the file are skipped).
     """
+    # the batch machinery (process pools, progress bars) is imported by this command only
+    from uuvnet.app.batch.executors import LOCAL_DASK, _check_scheduler, run_batch
+    from uuvnet.app.batch.summary import summarise
+
     console = Console()
     sc: Scenario | None = None
     seeds = range(seed_start, seed_start + runs)
