@@ -25,8 +25,13 @@ def run(
     observers: list[Observer] | tuple[Observer, ...] = (),
     overrides: dict[str, Any] | None = None,
     record_trajectory: bool = True,
+    stream_trajectory: bool | None = None,
 ) -> RunResult:
-    """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once."""
+    """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once.
+
+    ``stream_trajectory``: keep the trajectory on disk as it grows (True), in memory
+    (False), or by its projected size (None).
+    """
     from uuvnet.app.scenarios import load_scenario_with_path
     from uuvnet.core.config import Scenario
     from uuvnet.sim.simulation import Simulation
@@ -38,7 +43,12 @@ def run(
     elif overrides:
         raise ValueError("overrides apply to scenario files; pass a modified Scenario instead")
     sim = Simulation(
-        scenario, seed, observers, base_dir=base_dir, record_trajectory=record_trajectory
+        scenario,
+        seed,
+        observers,
+        base_dir=base_dir,
+        record_trajectory=record_trajectory,
+        stream_trajectory=stream_trajectory,
     )
     return sim.run()
 

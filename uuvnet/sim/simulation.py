@@ -34,6 +34,7 @@ from uuvnet.sim.checks import (
 )
 from uuvnet.sim.deployment import deploy
 from uuvnet.sim.results import RunResult
+from uuvnet.sim.trajectory import STREAM_ABOVE_BYTES, TrajectoryStore, projected_bytes
 from uuvnet.sim.world import World
 
 RNG_STREAMS = ("obstacles", "deployment", "attitudes", "sensing", "channel", "faults")
@@ -55,7 +56,12 @@ class Simulation:
         observers: Sequence[Observer] = (),
         base_dir: str | Path | None = None,
         record_trajectory: bool = True,
+        stream_trajectory: bool | None = None,
+        trajectory_dir: str | Path | None = None,
     ) -> None:
+        """``stream_trajectory``: write the trajectory to disk as it grows (True), keep
+        it in memory (False), or decide by its projected size (None, see
+        :mod:`uuvnet.sim.trajectory`); ``trajectory_dir`` holds the streamed files."""
         self.wall_start = time.perf_counter()
         self.scenario = scenario
         self.seed = scenario.run.seed if seed is None else int(seed)
@@ -111,9 +117,11 @@ class Simulation:
         self._winding_down = False
         self.tree_epoch = 0
         self.done = self.env.event()
-        self.times: list[float] = []
-        self.traj: list[np.ndarray] = []
-        self.stat: list[np.ndarray] = []
+        if stream_trajectory is None:
+            ticks = scenario.run.t_max_s / scenario.motion.dt_s
+            stream_trajectory = projected_bytes(self.n, ticks) > STREAM_ABOVE_BYTES
+        on_disk = bool(stream_trajectory) and record_trajectory
+        self.trajectory = TrajectoryStore(self.n, on_disk, trajectory_dir)
         self.t1_samples = 0
         self.t1_uuvs: set[int] = set()
         self.t1_causes: Counter[str] = Counter()
@@ -256,9 +264,7 @@ class Simulation:
             ok = status[arrived] == int(UUVStatus.IDLE)
             status[arrived[ok]] = int(UUVStatus.ARRIVED)
         if self.record_trajectory:
-            self.times.append(t)
-            self.traj.append(world.positions.copy())
-            self.stat.append(status)
+            self.trajectory.append(t, world.positions, status)
         if world.moving.any():
             tree = world.kdtree()
             d, _ = tree.query(world.positions[world.moving], k=2)
@@ -385,13 +391,13 @@ class Simulation:
             "version": __version__,
             "wall_time_s": time.perf_counter() - self.wall_start,
         }
-        n = self.n
+        times, trajectory, status = self.trajectory.finish()
         return RunResult(
             summary=summary,
             setup=setup,
-            times=np.asarray(self.times),
-            trajectory=np.asarray(self.traj) if self.traj else np.zeros((0, n, 3)),
-            status=np.asarray(self.stat) if self.stat else np.zeros((0, n), dtype=int),
+            times=times,
+            trajectory=trajectory,
+            status=status,
             events=self.events,
             tree_edges=self.trees,
         )
