@@ -38,6 +38,7 @@ def test_streamed_trajectory_equals_the_in_memory_one(tmp_path):
 def test_streaming_keeps_the_trajectory_out_of_memory(tmp_path):
     """The in-memory run's peak holds the whole trajectory (the negative control); the
     streamed run's does not, and leaves no file behind."""
+    run_traced(True, tmp_path)  # warm-up: imports and caches are not what we measure
     mem, peak_mem = run_traced(False)
     disk, peak_disk = run_traced(True, tmp_path)
     size = mem.trajectory.nbytes
