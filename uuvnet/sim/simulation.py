@@ -33,6 +33,7 @@ from uuvnet.sim.checks import (
     link_pairs,
 )
 from uuvnet.sim.deployment import deploy
+from uuvnet.sim.gcpolicy import tuned_gc
 from uuvnet.sim.results import RunResult
 from uuvnet.sim.trajectory import STREAM_ABOVE_BYTES, TrajectoryStore, projected_bytes
 from uuvnet.sim.world import World
@@ -58,10 +59,13 @@ class Simulation:
         record_trajectory: bool = True,
         stream_trajectory: bool | None = None,
         trajectory_dir: str | Path | None = None,
+        tune_gc: bool = True,
     ) -> None:
         """``stream_trajectory``: write the trajectory to disk as it grows (True), keep
         it in memory (False), or decide by its projected size (None, see
-        :mod:`uuvnet.sim.trajectory`); ``trajectory_dir`` holds the streamed files."""
+        :mod:`uuvnet.sim.trajectory`); ``trajectory_dir`` holds the streamed files;
+        ``tune_gc``: run under :func:`uuvnet.sim.gcpolicy.tuned_gc`."""
+        self.tune_gc = tune_gc
         self.wall_start = time.perf_counter()
         self.scenario = scenario
         self.seed = scenario.run.seed if seed is None else int(seed)
@@ -323,7 +327,8 @@ class Simulation:
         if self.scenario.faults.schedule:
             env.process(self._fault_schedule())
         t_max = self.scenario.run.t_max_s
-        env.run(until=self.done | env.timeout(t_max))
+        with tuned_gc(self.tune_gc):
+            env.run(until=self.done | env.timeout(t_max))
         if self.rendezvous_t is None:
             self._emit(Event(env.now, "timeout", None, {"t_max_s": t_max}))
         result = self._result(setup)
