@@ -22,6 +22,20 @@ and reports what it measured up to then):
   cost against N.
 * ``record`` — paper runs (seeds 0-2, best of 2 each) with and without
   ``uuvnet.app.recording.RerunRecorder(path)`` as observer.
+* ``scaling`` — the scaling study: one run per size of ``--sizes`` in the ``scale``
+  geometry, each within the ``--timeout`` wall budget (a case that runs out reports the
+  simulated time it reached, and a case killed while building its world reports the
+  last progress line it printed). Per-tick cost by component (world motion, sensing,
+  Theorem 1 monitor, other checks, agents + channel + SimPy between ticks), peak RSS,
+  and the algorithm's behaviour (rendezvous time, tree depth, messages per UUV,
+  encounter handshake messages); log-log figures in ``docs/figures/scaling-*.png``
+  (``--figures DIR``).
+* ``startup`` — import cost of the command line against the simulation's own imports
+  (``python -X importtime``, best of 5 fresh interpreters).
+* ``gc`` — garbage-collection time share at one size (``--gc-size``, default 1000) with
+  the collector as tuned for runs and with CPython's defaults.
+
+    .venv/bin/python tools/bench.py --only scaling --sizes 50,200,1000,3000,10000,100000
 
 The last lines printed are a markdown table for the README.
 """
@@ -43,8 +57,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_scaling  # noqa: E402  (tools/ is not a package)
+
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("paper", "batch", "scale", "record")
+CASES = ("paper", "batch", "scale", "record", "scaling", "startup", "gc")
+#: cases run when ``--only`` is not given (the study and the diagnostics are asked for)
+DEFAULT_CASES = ("paper", "batch", "scale", "record")
 #: The paper's obstacle density: 200^3 m^3 per 100 spheres.
 M3_PER_SPHERE = 200.0**3 / 100
 #: Extra seconds the parent waits beyond a case's own budget before killing it.
@@ -309,6 +328,9 @@ CHILDREN: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "scale": child_scale,
     "batch": child_batch,
     "record": child_record,
+    "scaling": lambda spec: bench_scaling.child_scaling(spec, maxrss_mb),
+    "startup": lambda spec: bench_scaling.child_startup(spec, ROOT),
+    "gc": lambda spec: bench_scaling.child_gc(spec, maxrss_mb),
 }
 
 
@@ -337,8 +359,11 @@ def in_child(spec: dict[str, Any], timeout_s: float | None) -> dict[str, Any]:
         proc = subprocess.run(
             cmd, capture_output=True, text=True, timeout=hard, cwd=ROOT, env=env, check=False
         )
-    except subprocess.TimeoutExpired:
-        return {"error": f"killed after {hard:.0f} s (no result)"}
+    except subprocess.TimeoutExpired as e:
+        return {
+            "error": f"killed after {hard:.0f} s (no result)",
+            "progress": bench_scaling.last_progress(e.stdout),
+        }
     if spec.get("profile") and proc.stderr:
         print(proc.stderr, file=sys.stderr)
     for line in reversed(proc.stdout.splitlines()):
@@ -347,7 +372,10 @@ def in_child(spec: dict[str, Any], timeout_s: float | None) -> dict[str, Any]:
             res["child_wall_s"] = time.perf_counter() - t0
             return res
     tail = "\n".join(proc.stderr.strip().splitlines()[-8:])
-    return {"error": f"exit code {proc.returncode}: {tail}"}
+    return {
+        "error": f"exit code {proc.returncode}: {tail}",
+        "progress": bench_scaling.last_progress(proc.stdout),
+    }
 
 
 def fit_exponent(ns: list[float], costs: list[float]) -> float | None:
@@ -390,7 +418,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="20-run batch instead of 100")
     ap.add_argument("--sizes", default="200,1000,5000", help="fleet sizes of the scale case")
-    ap.add_argument("--only", default=",".join(CASES), help=f"cases to run ({','.join(CASES)})")
+    ap.add_argument(
+        "--only", default=",".join(DEFAULT_CASES), help=f"cases to run ({','.join(CASES)})"
+    )
+    ap.add_argument(
+        "--figures", type=Path, default=ROOT / "docs" / "figures", help="scaling figures here"
+    )
+    ap.add_argument("--gc-size", type=int, default=1000, help="UUVs of the gc case")
     ap.add_argument("--timeout", type=float, default=900.0, help="wall budget per case, s")
     ap.add_argument("--t-max", type=float, default=None, help="run.t_max_s of the scale runs")
     ap.add_argument(
@@ -537,11 +571,67 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
 
+    if "scaling" in only:
+        results["scaling"] = scaling_study(sizes, args, info)
+    if "startup" in only:
+        print("startup: -X importtime, best of 5 ...", flush=True)
+        res = in_child({"case": "startup", "reps": 5}, args.timeout)
+        results["startup"] = res
+        print("  " + ", ".join(f"{k} {bench_scaling.fmt(v)}" for k, v in res.items()), flush=True)
+    if "gc" in only:
+        results["gc"] = []
+        for tune in (True, False):
+            print(f"gc: {args.gc_size} UUVs, 60 simulated s, tuned={tune} ...", flush=True)
+            spec = {"case": "gc", "n": args.gc_size, "t_max": 60.0, "tune": tune}
+            res = in_child(spec, args.timeout)
+            results["gc"].append(res)
+            print(
+                "  " + ", ".join(f"{k} {bench_scaling.fmt(v)}" for k, v in res.items()), flush=True
+            )
+
     if args.json:
         args.json.write_text(json.dumps(results, indent=1) + "\n")
-    print()
-    print(markdown(results, n_batch, args))
+    if any(c in only for c in DEFAULT_CASES):
+        print()
+        print(markdown(results, n_batch, args))
     return 0
+
+
+def scaling_study(sizes: list[int], args: argparse.Namespace, info: str) -> list[dict[str, Any]]:
+    """One child per size, each within ``--timeout``; a table and two figures."""
+    rows = []
+    for n in sizes:
+        side, spheres = box_for(n)
+        print(f"scaling: {n} UUVs, box {side:g} m, {spheres} spheres ...", flush=True)
+        spec = {"case": "scaling", "n": n, "t_max": args.t_max, "budget_s": args.timeout}
+        res = in_child(spec, args.timeout)
+        res.update(n=n, box_m=side, spheres=spheres)
+        rows.append(res)
+        if "error" in res:
+            print(f"  {res['error'][:200]}; last progress: {res.get('progress')}", flush=True)
+            continue
+        state = (
+            f"stopped by the budget at t = {res['sim_time_s']:.0f} s"
+            if res["timed_out"]
+            else f"rendezvous {_f(res['rendezvous_time_s'])} s"
+        )
+        comp = ", ".join(
+            f"{k} {res['us_per_tick'].get(k, 0):.0f}" for k in bench_scaling.COMPONENTS
+        )
+        print(
+            f"  wall {res['wall_s']:.1f} s (build {res['build_s']:.1f}), {state}, "
+            f"{_f(res['sim_per_wall'])} sim s/wall s, peak RSS {res['peak_rss_mb']:.0f} MB; "
+            f"us per tick: {comp}; monitor {res['monitor']}",
+            flush=True,
+        )
+    cmd = f"tools/bench.py --only scaling --sizes {args.sizes} --timeout {args.timeout:g}"
+    note = f"{cmd}; {info}"
+    for path in bench_scaling.plot_scaling(rows, args.figures, note):
+        print(f"  wrote {path}", flush=True)
+    print()
+    print(bench_scaling.scaling_table(rows))
+    print(f"Measured with `python {cmd}` on {info}.")
+    return rows
 
 
 def markdown(results: dict[str, Any], n_batch: int, args: argparse.Namespace) -> str:
@@ -611,7 +701,7 @@ def _argv(args: argparse.Namespace) -> list[str]:
         out.append("--quick")
     if args.sizes != "200,1000,5000":
         out.append(f"--sizes {args.sizes}")
-    if args.only != ",".join(CASES):
+    if args.only != ",".join(DEFAULT_CASES):
         out.append(f"--only {args.only}")
     if args.t_max is not None:
         out.append(f"--t-max {args.t_max:g}")
