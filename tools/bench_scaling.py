@@ -173,9 +173,9 @@ def _cumulative_us(py: str, module: str, cwd: Path) -> float:
     )  # fmt: skip
     total = 0.0
     for line in proc.stderr.splitlines():
-        m = re.match(r"import time:\s+\d+ \|\s+(\d+) \| (\S.*)$", line)
-        if m and not m.group(2).startswith(" "):  # top-level imports only
-            total += float(m.group(1))
+        m = re.match(r"import time:\s+\d+ \|\s+(\d+) \| (\S+)$", line)
+        if m and m.group(2) == module:  # the module's own line, with all it imports
+            total = float(m.group(1))
     return total
 
 
