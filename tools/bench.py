@@ -630,6 +630,11 @@ def scaling_study(sizes: list[int], args: argparse.Namespace, info: str) -> list
         print(f"  wrote {path}", flush=True)
     print()
     print(bench_scaling.scaling_table(rows))
+    fits = bench_scaling.exponents(rows, fit_exponent)
+    print(
+        f"Fitted exponents against N (complete runs, sizes {fits.pop('sizes')}): "
+        + ", ".join(f"{k} {_f(v, '{:.2f}')}" for k, v in fits.items())
+    )
     print(f"Measured with `python {cmd}` on {info}.")
     return rows
 

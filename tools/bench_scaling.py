@@ -140,10 +140,10 @@ def child_scaling(spec: dict[str, Any], maxrss_mb: Callable[[], float]) -> dict[
         wall_s=time.perf_counter() - t0,
         sim_per_wall=sim.env.now / run_s if run_s > 0 else None,
         us_per_tick=per_tick,
-        monitor={
+        monitor={  # (getattr: older monitors lack some counters; the study compares)
             "rebuilds": mon.recomputes,
-            "updates": mon.updates,
-            "link_tests_per_tick": mon.link_tests / ticks,
+            "updates": getattr(mon, "updates", None),
+            "link_tests_per_tick": getattr(mon, "link_tests", 0) / ticks,
         },
         gc_collections=sum(s["collections"] for s in gc.get_stats()),
         peak_rss_mb=maxrss_mb(),
@@ -252,17 +252,30 @@ def _loglog(ax: Any, title: str, ylabel: str) -> None:
     ax.grid(True, which="both", alpha=0.3)
 
 
-def _series(ax: Any, rows: list[dict[str, Any]], get: Callable[[dict], Any], **kw: Any) -> None:
-    """Complete runs filled, runs stopped by the budget hollow."""
+def _series(
+    ax: Any,
+    rows: list[dict[str, Any]],
+    get: Callable[[dict], Any],
+    final: bool = False,
+    **kw: Any,
+) -> None:
+    """Complete runs filled, runs stopped by the budget hollow (in the same colour);
+    ``final``: the value is final once known (the tree depth), always filled."""
+    color = None
     for done in (True, False):
-        pts = [(r["n"], get(r)) for r in rows if (not r.get("timed_out")) == done]
+        pts = [(r["n"], get(r)) for r in rows if final or (not r.get("timed_out")) == done]
         pts = [(x, y) for x, y in pts if y is not None and y > 0]
-        if not pts:
+        if not pts or (final and not done):
             continue
         style = dict(kw)
+        if color is not None:
+            style["color"] = color
         if not done:
-            style.update(markerfacecolor="none", label=None)
-        ax.plot(*zip(*pts, strict=True), marker="o", **style)
+            style.update(markerfacecolor="none", linestyle="none")
+            if color is not None:
+                style["label"] = None
+        (line,) = ax.plot(*zip(*pts, strict=True), marker="o", **style)
+        color = line.get_color()
 
 
 def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[Path]:
@@ -303,12 +316,11 @@ def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[P
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
     a = axes[0, 0]
-    _series(a, rows, lambda r: r.get("rendezvous_time_s"), label="rendezvous time")
-    _series(a, rows, lambda r: r.get("sim_time_s") if r.get("timed_out") else None,
-            label="reached (budget)")  # fmt: skip
+    _series(a, rows, lambda r: r.get("rendezvous_time_s") if not r.get("timed_out")
+            else r.get("sim_time_s"), label="rendezvous time")  # fmt: skip
     _loglog(a, "rendezvous time (hollow: simulated time reached)", "simulated s")
     a = axes[0, 1]
-    _series(a, rows, lambda r: r.get("tree_depth"), label="tree depth")
+    _series(a, rows, lambda r: r.get("tree_depth"), final=True, label="tree depth")
     _loglog(a, "BFS tree depth (hops)", "hops")
     a = axes[1, 0]
     _series(a, rows, lambda r: r.get("messages_per_uuv"), label="all messages")
@@ -328,6 +340,17 @@ def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[P
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
     return paths
+
+
+def exponents(rows: list[dict[str, Any]], fit: Callable[[list, list], Any]) -> dict[str, Any]:
+    """Fitted log-log slopes against N over the complete runs: per-tick components and
+    wall time per simulated second."""
+    done = [r for r in rows if "error" not in r and not r.get("timed_out")]
+    ns = [r["n"] for r in done]
+    out = {c: fit(ns, [r["us_per_tick"].get(c) for r in done]) for c in COMPONENTS}
+    out["wall_per_sim_s"] = fit(ns, [1.0 / r["sim_per_wall"] for r in done])
+    out["peak_rss"] = fit(ns, [r["peak_rss_mb"] for r in done])
+    return {"sizes": ns, **out}
 
 
 def fmt(v: Any, spec: str = "{:.3g}") -> str:

@@ -113,6 +113,7 @@ class Simulation:
         self.trees: list[dict] = []
         self.bfs: dict = {}
         self.arrival: dict[int, float] = {}
+        self.arrived_mask = np.zeros(self.n, dtype=bool)  # the keys of ``arrival``
         self.encounter_distances: list[float] = []
         self.faulty: dict[int, str] = {}
         self.rendezvous_t: float | None = None
@@ -178,6 +179,7 @@ class Simulation:
             data = {**data, "distance_m": round(d, 3)}
         elif kind == "arrived":
             self.arrival[uuv] = t
+            self.arrived_mask[uuv] = True
             self.arrival_epoch[uuv] = data["epoch"]
         elif kind == "rendezvous":
             self.rendezvous_t = t
@@ -263,10 +265,7 @@ class Simulation:
     def _on_tick(self, t: float) -> None:
         world = self.world
         status = world.status()
-        if self.arrival:
-            arrived = np.fromiter(self.arrival, int)
-            ok = status[arrived] == int(UUVStatus.IDLE)
-            status[arrived[ok]] = int(UUVStatus.ARRIVED)
+        status[self.arrived_mask & (status == int(UUVStatus.IDLE))] = int(UUVStatus.ARRIVED)
         if self.record_trajectory:
             self.trajectory.append(t, world.positions, status)
         if world.moving.any():
