@@ -13,8 +13,8 @@ from uuvnet.physics.signal import SignalModel
 from uuvnet.sim.checks import Theorem1Monitor, bfs_check, connected_to, link_pairs
 
 
-def reference_cut(positions, p0, emitting, moving, root, obstacles, signal, p_link):
-    """networkx on a graph built from every pair (no k-d tree, no caching)."""
+def reference_graph(positions, p0, emitting, obstacles, signal, p_link):
+    """networkx graph built from every pair of emitters (no k-d tree, no caching)."""
     ids = np.flatnonzero(emitting)
     a, b = np.triu_indices(ids.size, k=1)
     a, b = ids[a], ids[b]
@@ -25,8 +25,18 @@ def reference_cut(positions, p0, emitting, moving, root, obstacles, signal, p_li
     g = nx.Graph()
     g.add_nodes_from(ids.tolist())
     g.add_edges_from(zip(a[clear].tolist(), b[clear].tolist(), strict=True))
+    return g
+
+
+def reference_cut(positions, p0, emitting, moving, root, obstacles, signal, p_link):
+    """Movers outside the root's component of the networkx reference graph."""
+    g = reference_graph(positions, p0, emitting, obstacles, signal, p_link)
     comp = nx.node_connected_component(g, root) if root in g else {root}
     return sorted(int(u) for u in np.flatnonzero(moving & emitting) if u not in comp)
+
+
+def partition(groups) -> list[list[int]]:
+    return sorted(sorted(int(u) for u in c) for c in groups)
 
 
 @pytest.mark.parametrize("cluster", [False, True])
@@ -161,3 +171,58 @@ def test_dynamic_components_match_networkx(seed):
         assert sorted(sorted(c) for c in labels.values()) == want
         assert all(g.label[u] == -1 for u in set(range(n)) - present)
     assert g.splits > 0
+
+
+def moving_churn(seed, steps=30):
+    """Standing UUVs while spheres sweep through: links open and close with no UUV
+    changing. Returns the monitor and, per step, its cut-off movers and its partition of
+    the standing UUVs, each with the networkx reference."""
+    rng = np.random.default_rng(100 + seed)
+    n = 150
+    signal = SignalModel(SignalConfig())
+    sweep = SphereSet(rng.uniform(0, 60, (2, 3)), rng.uniform(2, 4, 2), rng.normal(0, 1.5, (2, 3)))
+    obstacles = ObstacleField([SphereSet(rng.uniform(0, 60, (6, 3)), rng.uniform(1, 3, 6)), sweep])
+    monitor = Theorem1Monitor(obstacles, signal, 79.45)
+    positions = rng.uniform(0, 60, (n, 3))
+    p0 = np.full(n, 100.0)
+    emitting = np.ones(n, dtype=bool)
+    moving = np.zeros(n, dtype=bool)
+    moving[rng.choice(np.arange(1, n), 6, replace=False)] = True
+    out = []
+    for k in range(steps):
+        obstacles.advance(float(k))
+        positions[moving] += rng.normal(0, 1, (int(moving.sum()), 3))
+        tree = cKDTree(positions)
+        got = monitor.disconnected(positions, p0, emitting, moving, 0, tree)
+        want = reference_cut(positions, p0, emitting, moving, 0, obstacles, signal, 79.45)
+        labels = monitor.graph.label
+        mine: dict[int, list[int]] = {}
+        for u in np.flatnonzero(~moving).tolist():
+            mine.setdefault(int(labels[u]), []).append(u)
+        ref = reference_graph(positions, p0, emitting & ~moving, obstacles, signal, 79.45)
+        out.append(
+            (
+                (sorted(got.tolist()), partition(mine.values())),
+                (want, partition(nx.connected_components(ref))),
+            )
+        )
+    return monitor, out
+
+
+@pytest.mark.parametrize("seed", [1, 2, 4])
+def test_monitor_follows_moving_spheres_exactly(seed):
+    monitor, steps = moving_churn(seed)
+    assert all(got == want for got, want in steps)
+    assert len({tuple(want[0]) for _, want in steps}) > 1  # the sweep changed who is cut off
+    assert monitor.updates > 5  # updated in place around the spheres, not only rebuilt
+
+
+def test_moving_spheres_negative_control_ignoring_the_sweep_is_caught(monkeypatch):
+    """Planted fault: the UUVs near a moving sphere are not refreshed."""
+    monkeypatch.setattr(
+        Theorem1Monitor,
+        "_near_spheres",
+        lambda self, positions, p0, tree, spheres: np.zeros(len(positions), dtype=bool),
+    )
+    wrong = sum(got != want for seed in [1, 2, 4] for got, want in moving_churn(seed)[1])
+    assert wrong > 0

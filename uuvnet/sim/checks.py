@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from uuvnet.physics.links import BlockedTest, linked, segment_test
-from uuvnet.physics.obstacles import ObstacleField
+from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel
 from uuvnet.sim.components import DynamicComponents
 
@@ -118,8 +118,10 @@ class Theorem1Monitor:
     * The true links among standing UUVs are kept in a :class:`DynamicComponents` graph
       and updated only for the UUVs that changed since the last check (started or
       stopped moving, changed power or place, stopped emitting): their links are tested,
-      the rest stands. A change of root, moving obstacles, or a change of a large part
-      of the standing set rebuilds the graph from scratch instead.
+      the rest stands. Moving spheres change the UUVs within link range of where they
+      were at the last check and where they are now. A change of root, other moving
+      obstacles, or a change of a large part of the standing set rebuilds the graph from
+      scratch instead.
     * The UUVs gathered at the root are contracted into it: a standing UUV inside the
       root's obstacle-free ball that hears and is heard by the root is linked to it for
       sure, so the dense cluster of arrivals costs no pair tests.
@@ -148,6 +150,7 @@ class Theorem1Monitor:
         self._core = np.zeros(0, dtype=bool)  # contracted into the root
         self._root = -1
         self._rho = 0.0  # the root's clearance: its obstacle-free ball
+        self._spheres = (np.zeros((0, 3)), np.zeros(0))  # moving spheres at the last check
         self.recomputes = 0  # rebuilds from scratch
         self.updates = 0  # incremental updates
         self.link_tests = 0  # pairs handed to the true-link rule (the cost that matters)
@@ -189,16 +192,20 @@ class Theorem1Monitor:
         """Component label per standing UUV (-1 for the others), kept up to date."""
         g = self.graph
         n = len(positions)
+        spheres = self._moving_spheres()
         if (
             g is None
             or len(self._standing) != n
             or root != self._root
             or bool(standing[root]) != bool(self._standing[root])
-            or self.obstacles.moving
+            or spheres is None
         ):
             return self._rebuild(positions, p0, standing, root)
         was = self._standing
         same = (p0 == self._p0) & (positions == self._pos).all(axis=1)
+        if spheres[0].size:
+            same &= ~self._near_spheres(positions, p0, tree, spheres)
+        self._spheres = spheres
         removed = was & ~(standing & same)
         added = standing & ~(was & same)
         n_rem, n_add = int(removed.sum()), int(added.sum())
@@ -221,9 +228,31 @@ class Theorem1Monitor:
             self._insert(positions, p0, np.flatnonzero(added), root, tree)
         return g.label
 
+    def _moving_spheres(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Centres and radii of the moving spheres now; None if something else moves
+        (then every check rebuilds)."""
+        parts = getattr(self.obstacles, "parts", [self.obstacles])
+        if any(p.moving and not isinstance(p, SphereSet) for p in parts):
+            return None
+        centers, radii = self.obstacles.moving_spheres()
+        return np.array(centers, dtype=float).reshape(-1, 3), np.asarray(radii, dtype=float)
+
+    def _near_spheres(self, positions, p0, tree, spheres) -> np.ndarray:
+        """UUVs whose links a moving sphere may have changed: within link range plus the
+        radius of a moving sphere at the last check or now (a link's segment lies within
+        link range of either end)."""
+        tree = cKDTree(positions) if tree is None else tree
+        r = self._range(float(p0.max()))
+        near = np.zeros(len(positions), dtype=bool)
+        for centers, radii in (self._spheres, spheres):
+            for c, rad in zip(centers, radii, strict=True):
+                near[tree.query_ball_point(c, r + float(rad))] = True
+        return near
+
     def _rebuild(self, positions, p0, standing, root) -> np.ndarray:
         n = len(positions)
         self.recomputes += 1
+        self._spheres = self._moving_spheres() or (np.zeros((0, 3)), np.zeros(0))
         self._old_splits = self.splits
         self._pos, self._p0 = positions.copy(), p0.copy()
         self._standing, self._root = standing.copy(), root
