@@ -252,6 +252,11 @@ def _loglog(ax: Any, title: str, ylabel: str) -> None:
     ax.grid(True, which="both", alpha=0.3)
 
 
+def _legend(ax: Any, size: int) -> None:
+    if ax.get_legend_handles_labels()[0]:  # a panel with no data has nothing to name
+        ax.legend(fontsize=size)
+
+
 def _series(
     ax: Any,
     rows: list[dict[str, Any]],
@@ -295,7 +300,7 @@ def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[P
     _series(a, rows, lambda r: r.get("wall_s"), label="whole case (build + run)")
     _series(a, rows, lambda r: r.get("build_s"), label="build (deployment, agents)")
     _loglog(a, "wall time", "s")
-    a.legend(fontsize=8)
+    _legend(a, 8)
     a = axes[0, 1]
     _series(a, rows, lambda r: r.get("sim_per_wall"), label="simulated s per wall s")
     _loglog(a, "speed", "simulated s / wall s")
@@ -306,7 +311,7 @@ def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[P
     for c in COMPONENTS:
         _series(a, rows, lambda r, c=c: r.get("us_per_tick", {}).get(c), label=LABELS[c])
     _loglog(a, "cost per tick by component (mean over the run)", "us per tick")
-    a.legend(fontsize=7)
+    _legend(a, 7)
     fig.suptitle(f"uuvnet scaling: the simulator (hollow: stopped by the budget)\n{note}",
                  fontsize=9)  # fmt: skip
     fig.tight_layout()
@@ -326,13 +331,13 @@ def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[P
     _series(a, rows, lambda r: r.get("messages_per_uuv"), label="all messages")
     _series(a, rows, lambda r: r.get("handshake_messages_per_uuv"), label="encounter handshake")
     _loglog(a, "messages sent per UUV", "messages / UUV")
-    a.legend(fontsize=8)
+    _legend(a, 8)
     a = axes[1, 1]
     _series(a, rows, lambda r: r.get("handshake_messages_per_encounter"),
             label="messages per confirmed encounter")  # fmt: skip
     _series(a, rows, lambda r: r.get("encounters_per_uuv"), label="encounters per UUV")
     _loglog(a, "encounter handshake cost", "count")
-    a.legend(fontsize=8)
+    _legend(a, 8)
     fig.suptitle(f"uuvnet scaling: the algorithm (hollow: stopped by the budget)\n{note}",
                  fontsize=9)  # fmt: skip
     fig.tight_layout()
