@@ -26,9 +26,14 @@ def run(
     overrides: dict[str, Any] | None = None,
     record_trajectory: bool = True,
     world: str | Path | None = None,
+    stream_trajectory: bool | None = None,
 ) -> RunResult:
-    """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once;
-    ``world``: on this world file (docs/world-file.md) instead of the seed's world."""
+    """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once.
+
+    ``world``: on this world file (docs/world-file.md) instead of the seed's world;
+    ``stream_trajectory``: keep the trajectory on disk as it grows (True), in memory
+    (False), or by its projected size (None).
+    """
     from uuvnet.app.scenarios import load_scenario_with_path
     from uuvnet.core.config import Scenario
     from uuvnet.sim.simulation import Simulation
@@ -47,6 +52,7 @@ def run(
         base_dir=base_dir,
         record_trajectory=record_trajectory,
         world=None if world is None else read_world(world, scenario),
+        stream_trajectory=stream_trajectory,
     )
     return sim.run()
 

@@ -28,15 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
-
-from uuvnet.core.observe import UUVStatus  # noqa: E402
+from uuvnet.core.observe import UUVStatus
 
 FIGURES = ("initial", "t20", "trajectories", "final")
 GREEN = "#1ebe32"
@@ -203,6 +197,17 @@ def load_plot_data(source: Any) -> PlotData:
 
 
 # ------------------------------------------------------------------- drawing
+def _pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend, imported on first use (it costs start-up
+    time that only a figure needs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def view_box(
     points: np.ndarray, workspace_m: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -250,6 +255,7 @@ def _draw_meshes(
     ax: Any, meshes: list[tuple[np.ndarray, np.ndarray]], lo: np.ndarray, hi: np.ndarray
 ) -> None:
     """Mesh obstacles clipped to the view: subdivided, then only the triangles inside."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
     from trimesh.remesh import subdivide_to_size
 
     for vertices, faces in meshes:
@@ -276,6 +282,8 @@ def _draw_tree(
         return
     e = np.asarray(edges, dtype=int)
     segs = np.stack([pos[e[:, 0]], pos[e[:, 1]]], axis=1)
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
     ax.add_collection3d(
         Line3DCollection(
             segs, colors=color, linewidths=2.0 if rebuilt else 1.2, label=label,
@@ -398,7 +406,7 @@ def draw(data: PlotData, which: str, t: float | None = None) -> Any:
         k_view = tree_frame(first[0]) if first else 0
     lo, hi = view_box(data.trajectory[: k_view + 1], data.workspace_m)
 
-    fig = plt.figure(figsize=(8.0, 7.0), dpi=120)
+    fig = _pyplot().figure(figsize=(8.0, 7.0), dpi=120)
     ax = fig.add_subplot(projection="3d", computed_zorder=False)
     _setup_axes(ax, lo, hi)
     _draw_spheres(ax, data.sphere_centers, data.sphere_radii, lo, hi)
@@ -452,5 +460,5 @@ def figure(source: Any, which: str, out: str | Path, t: float | None = None) -> 
     try:
         fig.savefig(out, format="png")
     finally:
-        plt.close(fig)
+        _pyplot().close(fig)
     return out

@@ -36,8 +36,10 @@ from uuvnet.sim.checks import (
     discovered_graph,
     link_pairs,
 )
+from uuvnet.sim.gcpolicy import tuned_gc
 from uuvnet.sim.results import RunResult
 from uuvnet.sim.scheduler import Scheduler
+from uuvnet.sim.trajectory import STREAM_ABOVE_BYTES, TrajectoryStore, projected_bytes
 from uuvnet.sim.world import World
 from uuvnet.sim.world_file import (
     RNG_STREAMS,
@@ -61,8 +63,16 @@ class Simulation:
         base_dir: str | Path | None = None,
         record_trajectory: bool = True,
         world: DeployedWorld | None = None,
+        stream_trajectory: bool | None = None,
+        trajectory_dir: str | Path | None = None,
+        tune_gc: bool = True,
     ) -> None:
-        """``world``: run on this deployed world (a world file) instead of the seed's."""
+        """``world``: run on this deployed world (a world file) instead of the seed's;
+        ``stream_trajectory``: write the trajectory to disk as it grows (True), keep
+        it in memory (False), or decide by its projected size (None, see
+        :mod:`uuvnet.sim.trajectory`); ``trajectory_dir`` holds the streamed files;
+        ``tune_gc``: run under :func:`uuvnet.sim.gcpolicy.tuned_gc`."""
+        self.tune_gc = tune_gc
         self.wall_start = time.perf_counter()
         if world is not None and scenario.faults.detection is None:
             # fault detection defaults to "on iff faults": the world's faults decide
@@ -130,6 +140,7 @@ class Simulation:
         self.trees: list[dict] = []
         self.bfs: dict = {}
         self.arrival: dict[int, float] = {}
+        self.arrived_mask = np.zeros(self.n, dtype=bool)  # the keys of ``arrival``
         self.encounter_distances: list[float] = []
         self.faulty: dict[int, str] = {}
         self.rendezvous_t: float | None = None
@@ -138,9 +149,11 @@ class Simulation:
         self._winding_down = False
         self.tree_epoch = 0
         self.done = self.env.event()
-        self.times: list[float] = []
-        self.traj: list[np.ndarray] = []
-        self.stat: list[np.ndarray] = []
+        if stream_trajectory is None:
+            ticks = scenario.run.t_max_s / scenario.motion.dt_s
+            stream_trajectory = projected_bytes(self.n, ticks) > STREAM_ABOVE_BYTES
+        on_disk = bool(stream_trajectory) and record_trajectory
+        self.trajectory = TrajectoryStore(self.n, on_disk, trajectory_dir)
         self.t1_samples = 0
         self.t1_uuvs: set[int] = set()
         self.t1_causes: Counter[str] = Counter()
@@ -203,6 +216,7 @@ class Simulation:
             data = {**data, "distance_m": round(d, 3)}
         elif kind == "arrived":
             self.arrival[uuv] = t
+            self.arrived_mask[uuv] = True
             self.arrival_epoch[uuv] = data["epoch"]
         elif kind == "rendezvous":
             self.rendezvous_t = t
@@ -281,14 +295,9 @@ class Simulation:
     def _on_tick(self, t: float) -> None:
         world = self.world
         status = world.status()
-        if self.arrival:
-            arrived = np.fromiter(self.arrival, int)
-            ok = status[arrived] == int(UUVStatus.IDLE)
-            status[arrived[ok]] = int(UUVStatus.ARRIVED)
+        status[self.arrived_mask & (status == int(UUVStatus.IDLE))] = int(UUVStatus.ARRIVED)
         if self.record_trajectory:
-            self.times.append(t)
-            self.traj.append(world.positions.copy())
-            self.stat.append(status)
+            self.trajectory.append(t, world.positions, status)
         if world.moving.any():
             tree = world.kdtree()
             d, _ = tree.query(world.positions[world.moving], k=2)
@@ -348,7 +357,8 @@ class Simulation:
         if self.deployed.faults:
             env.process(self._fault_schedule())
         t_max = self.scenario.run.t_max_s
-        self.scheduler.run(until=t_max, stop=self.done)
+        with tuned_gc(self.tune_gc):
+            self.scheduler.run(until=t_max, stop=self.done)
         if self.rendezvous_t is None:
             self._emit(Event(env.now, "timeout", None, {"t_max_s": t_max}))
         result = self._result(setup)
@@ -424,13 +434,13 @@ class Simulation:
             "version": __version__,
             "wall_time_s": time.perf_counter() - self.wall_start,
         }
-        n = self.n
+        times, trajectory, status = self.trajectory.finish()
         return RunResult(
             summary=summary,
             setup=setup,
-            times=np.asarray(self.times),
-            trajectory=np.asarray(self.traj) if self.traj else np.zeros((0, n, 3)),
-            status=np.asarray(self.stat) if self.stat else np.zeros((0, n), dtype=int),
+            times=times,
+            trajectory=trajectory,
+            status=status,
             events=self.events,
             tree_edges=self.trees,
         )

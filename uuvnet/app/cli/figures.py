@@ -8,7 +8,6 @@ import click
 from rich.console import Console
 
 from uuvnet.app.cli.common import scenario_options
-from uuvnet.app.figures import make_paper_figures
 from uuvnet.app.scenarios import parse_set_options
 
 
@@ -23,6 +22,8 @@ def figures_command(scenario: str, sets: tuple[str, ...], seed: int | None, out:
     seed, and draw the paper's Figures 5-13 into OUT with an index.md."""
     console = Console(stderr=True)
     with console.status(f"running {scenario} and its fault variants..."):
+        from uuvnet.app.figures import make_paper_figures  # matplotlib: on use
+
         made = make_paper_figures(scenario, out, seed=seed, overrides=parse_set_options(sets))
     for m in made:
         click.echo(f"Figure {m.number:2d}: {m.path}")

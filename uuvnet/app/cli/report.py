@@ -6,8 +6,6 @@ from pathlib import Path
 
 import click
 
-from uuvnet.app.report import CONFIDENCE, make_report
-
 
 @click.command("report")
 @click.argument("results", type=click.Path(exists=True, path_type=Path))
@@ -16,7 +14,7 @@ from uuvnet.app.report import CONFIDENCE, make_report
     help="Folder for report.md, summary.csv/json and the PNG plots.",
 )  # fmt: skip
 @click.option(
-    "--confidence", type=click.FloatRange(0.5, 0.999), default=CONFIDENCE, show_default=True,
+    "--confidence", type=click.FloatRange(0.5, 0.999), default=0.95, show_default=True,
     help="Confidence level of every interval.",
 )  # fmt: skip
 @click.pass_context
@@ -24,6 +22,8 @@ def report_command(ctx: click.Context, results: Path, out: Path, confidence: flo
     """Summarise RESULTS (a sweep folder, its results.parquet, or an mc JSONL file) per
     cell with confidence intervals, and write OUT/report.md with its plots."""
     try:
+        from uuvnet.app.report import make_report  # matplotlib and pyarrow: on use
+
         report = make_report(results, out, confidence)
     except (ValueError, FileNotFoundError) as e:
         click.echo(f"uuvnet: {e}", err=True)

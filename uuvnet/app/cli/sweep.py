@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 from rich.console import Console
 from rich.table import Table
 
 from uuvnet.app.batch.executors import LOCAL_DASK
-from uuvnet.app.batch.sweep import SweepResult, parse_grid_options, plan_sweep, run_sweep
 from uuvnet.app.cli.common import format_user_error
 from uuvnet.app.errors import literal
 from uuvnet.app.scenarios import ScenarioError
+
+if TYPE_CHECKING:
+    from uuvnet.app.batch.sweep import SweepResult
 
 
 @click.command("sweep")
@@ -74,6 +77,8 @@ def sweep_command(
                 param_hint="'--dask'",
             )
     try:
+        from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
+
         plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
         result = run_sweep(
             plan,
