@@ -2,7 +2,9 @@
 
 A scenario file (TOML, see :mod:`uuvnet.app.scenarios`) overrides any of these fields; a key
 that is unknown, of the wrong type or out of range is rejected by pydantic and reported
-with the file, the dotted key and the allowed range.
+with the file, the dotted key and the allowed range. Types are strict (``"12"`` or
+``true`` is not a number; an integer is accepted where a float is expected) and numbers
+must be finite unless a field says otherwise (``channel.bitrate_bps = inf``).
 """
 
 from __future__ import annotations
@@ -14,18 +16,28 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
+#: A point or vector: a TOML array of 3 numbers (arrays are lists, hence not strict).
+Vec3 = Annotated[tuple[float, float, float], Field(strict=False)]
+
+#: Above this many ticks (``run.t_max_s / motion.dt_s``) a run is refused: it would not end
+#: in reasonable time (the paper's runs have 10,000).
+MAX_TICKS = 10_000_000
 
 
 class Section(BaseModel):
     """Base of every config section: unknown keys are errors, values are immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, validate_default=True, strict=True, allow_inf_nan=False
+    )
 
 
 class WorkspaceConfig(Section):
     """Axis-aligned box [0, size]^3 in the NED inertial frame (model §1)."""
 
-    size_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (200.0, 200.0, 200.0)
+    size_m: Annotated[
+        tuple[PositiveFloat, PositiveFloat, PositiveFloat], Field(strict=False)
+    ] = (200.0, 200.0, 200.0)
 
 
 class MeshSpec(Section):
@@ -33,15 +45,15 @@ class MeshSpec(Section):
 
     path: str = Field(description="mesh file, relative to the scenario file")
     scale: PositiveFloat = 1.0
-    translate_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    translate_m: Vec3 = (0.0, 0.0, 0.0)
 
 
 class MovingSphereSpec(Section):
     """A sphere that moves at constant velocity (dynamic scenarios)."""
 
-    center_m: tuple[float, float, float]
+    center_m: Vec3
     radius_m: PositiveFloat
-    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
 
 
 class ObstaclesConfig(Section):
@@ -134,7 +146,7 @@ class ChannelConfig(Section):
     temperature_c: float | None = Field(None, ge=-2, le=40, description="Mackenzie, with S, z")
     salinity_ppt: float = Field(35.0, ge=25, le=40)
     depth_m: float = Field(0.0, ge=0, le=8000)
-    bitrate_bps: float = Field(math.inf, gt=0)
+    bitrate_bps: float = Field(math.inf, gt=0, allow_inf_nan=True)
     processing_s: NonNegFloat = 0.0
     loss_probability: float = Field(0.0, ge=0, le=1)
     half_duplex: bool = False
