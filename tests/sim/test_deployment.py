@@ -276,7 +276,7 @@ def test_fleet_too_big_for_box_raises_clear_error():
         {
             "workspace.size_m": [15.0, 15.0, 15.0],
             "obstacles.n_spheres": 0,
-            "fleet.n_uuvs": 200,
+            "fleet.n_uuvs": 100,  # under the volume bound (122), over what the walk places
             "fleet.max_deploy_attempts": 2,
         },
     )
@@ -284,7 +284,7 @@ def test_fleet_too_big_for_box_raises_clear_error():
     with pytest.raises(DeploymentError) as info:
         deploy(sc, build_obstacles(sc, rng, path.parent), rng)
     msg = str(info.value)
-    assert "cannot deploy 200 UUVs" in msg and "2 attempts" in msg
+    assert "cannot deploy 100 UUVs" in msg and "2 attempts" in msg
     assert "fleet.n_uuvs" in msg and "workspace.size_m" in msg
 
 
@@ -331,3 +331,47 @@ def test_5000_uuvs_deploy_obeys_the_rules():
     signal = SignalModel(sc.signal)
     pairs = neighbour_pairs(pos, 100.0, obstacles, signal, thresholds(signal, sc.fleet).p_thres_db)
     assert is_connected(5000, pairs)
+
+
+def test_packing_bound_matches_hand_calculation():
+    """A 60 m box at 5 m spacing: balls of radius 2.5 m in the 65 m grown box."""
+    from uuvnet.sim.deployment import packing_bound
+
+    assert packing_bound([60.0, 60.0, 60.0], 5.0) == pytest.approx(65.0**3 / (np.pi / 6 * 125))
+    assert packing_bound([60.0, 60.0, 60.0], 0.0) == np.inf
+    # a cubic lattice at the spacing is a valid placement: the bound must not be below it
+    assert packing_bound([60.0, 60.0, 60.0], 5.0) >= 13**3
+
+
+def test_fleet_beyond_the_packing_bound_fails_at_once(monkeypatch):
+    """100,000 UUVs in the 60 m box: refused before any placement is tried."""
+    import uuvnet.sim.deployment as dep
+
+    sc, path = load_scenario_with_path("quick", {"fleet.n_uuvs": 100_000})
+    rng = np.random.default_rng(0)
+    obstacles = build_obstacles(sc, rng, path.parent)
+    monkeypatch.setattr(dep, "_walk", lambda *a: pytest.fail("placement was tried"))
+    with pytest.raises(DeploymentError, match=r"at most 4195 points .* lower fleet.n_uuvs"):
+        deploy(sc, obstacles, rng)
+    # negative control: at the bound's order of a feasible fleet, placement runs
+    ok, _ = load_scenario_with_path("quick", {"fleet.n_uuvs": 12})
+    with pytest.raises(BaseException, match="placement was tried"):
+        deploy(ok, obstacles, rng)
+
+
+def test_crowded_box_gives_up_after_a_few_failed_attempts(monkeypatch):
+    """Placement failing attempt after attempt stops early instead of 100 redraws."""
+    import uuvnet.sim.deployment as dep
+
+    calls = []
+
+    def crowded(*args):
+        calls.append(1)
+        raise dep._Failed("UUV 7 of 12 could not be placed")
+
+    monkeypatch.setattr(dep, "_walk", crowded)
+    sc, path = load_scenario_with_path("quick")
+    rng = np.random.default_rng(0)
+    with pytest.raises(DeploymentError, match="3 attempts in a row could not place"):
+        deploy(sc, build_obstacles(sc, rng, path.parent), rng)
+    assert len(calls) == dep.PLACEMENT_FAILURES_IN_A_ROW < sc.fleet.max_deploy_attempts

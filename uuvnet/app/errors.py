@@ -132,6 +132,15 @@ _LIMITS = {
 }
 
 
+#: Strict type errors (a string or a boolean where a number is expected, ...) by kind.
+_TYPE_ERRORS = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "bool_type": "a boolean (true or false)",
+    "string_type": "a string",
+}
+
+
 def _explain(err: dict[str, Any], loc: tuple[Any, ...]) -> str:
     """The 'what is allowed' part of one pydantic error."""
     kind = err["type"]
@@ -165,6 +174,12 @@ def _explain(err: dict[str, Any], loc: tuple[Any, ...]) -> str:
         return f"wrong number of items: expected {_describe_type(annotation)}"
     if kind == "value_error":
         return str(err["msg"]).removeprefix("Value error, ")
+    if kind == "scenario_rule":
+        return str(err["msg"])
+    if kind == "finite_number":
+        return "must be a finite number (not inf or nan)"
+    if kind in _TYPE_ERRORS and (loc and isinstance(loc[-1], int)):
+        return f"expected {_TYPE_ERRORS[kind]}"  # one item of an array
     _, annotation = _field_at(loc)
     if kind == "int_from_float":
         return "expected an integer, got a number with a fractional part"
@@ -209,6 +224,8 @@ def format_validation(
     seen: set[str] = set()
     for err in e.errors():
         loc = tuple(err["loc"])
+        if err["type"] == "scenario_rule":  # a rule between keys: the key it is about
+            loc = (*loc, *err["ctx"]["at"])
         if err["type"] == "missing" and loc and isinstance(loc[-1], int):
             loc = loc[:-1]  # a too-short array: report the array once
         key = _dotted(loc) or "(top level)"

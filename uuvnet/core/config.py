@@ -13,6 +13,7 @@ import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic_core import PydanticCustomError
 
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
@@ -35,9 +36,11 @@ class Section(BaseModel):
 class WorkspaceConfig(Section):
     """Axis-aligned box [0, size]^3 in the NED inertial frame (model §1)."""
 
-    size_m: Annotated[
-        tuple[PositiveFloat, PositiveFloat, PositiveFloat], Field(strict=False)
-    ] = (200.0, 200.0, 200.0)
+    size_m: Annotated[tuple[PositiveFloat, PositiveFloat, PositiveFloat], Field(strict=False)] = (
+        200.0,
+        200.0,
+        200.0,
+    )
 
 
 class MeshSpec(Section):
@@ -211,6 +214,49 @@ class Scenario(Section):
     channel: ChannelConfig = ChannelConfig()
     faults: FaultsConfig = FaultsConfig()
     run: RunConfig = RunConfig()
+
+    @model_validator(mode="after")
+    def _across_sections(self) -> Scenario:
+        """Rules between sections: a bounded tick count, faults that name real UUVs,
+        happen before ``t_max`` and leave at least two healthy UUVs."""
+        ticks = self.run.t_max_s / self.motion.dt_s
+        if ticks > MAX_TICKS:
+            _rule(
+                ("run", "t_max_s"),
+                f"run.t_max_s / motion.dt_s = {ticks:.3g} ticks, at most {MAX_TICKS:,}: "
+                "raise motion.dt_s or lower run.t_max_s",
+            )
+        n = self.fleet.n_uuvs
+        listed: set[int] = set()
+        n_random = 0
+        for i, ev in enumerate(self.faults.schedule):
+            if ev.time_s > self.run.t_max_s:
+                _rule(
+                    ("faults", "schedule", i, "time_s"),
+                    f"after run.t_max_s ({self.run.t_max_s:g} s): the fault would never happen",
+                )
+            if ev.uuvs is None:
+                n_random += ev.count
+                continue
+            bad = [u for u in ev.uuvs if not 0 <= u < n]
+            if bad:
+                _rule(
+                    ("faults", "schedule", i, "uuvs"),
+                    f"UUV ids must be 0..{n - 1} (fleet.n_uuvs = {n}); not {bad[0]}",
+                )
+            listed.update(ev.uuvs)
+        if len(listed) + n_random > n - 2:
+            _rule(
+                ("faults", "schedule"),
+                f"{len(listed) + n_random} faulty UUVs of fleet.n_uuvs = {n}: at most {n - 2}, "
+                "so that two healthy UUVs are left to meet",
+            )
+        return self
+
+
+def _rule(at: tuple[str | int, ...], message: str) -> None:
+    """Reject a scenario by a rule between keys; ``at`` is the key the message is about."""
+    raise PydanticCustomError("scenario_rule", "{message}", {"message": message, "at": at})
 
 
 def config_hash(scenario: Scenario) -> str:

@@ -39,13 +39,25 @@ if TYPE_CHECKING:
     from uuvnet.core.config import Scenario
     from uuvnet.physics.obstacles import ObstacleField
 
-__all__ = ["DeploymentError", "deploy", "is_connected", "neighbour_graph", "neighbour_pairs"]
+__all__ = [
+    "DeploymentError",
+    "check_packing",
+    "deploy",
+    "is_connected",
+    "neighbour_graph",
+    "neighbour_pairs",
+    "packing_bound",
+]
 
 #: Uniform samples tried for the root before the free space is declared empty.
 ROOT_SAMPLES = 50_000
 #: Anchor re-draws for one UUV (each after ``max_rejections`` rejections) before the
 #: attempt is abandoned and the whole fleet redrawn.
 MAX_REANCHORS = 100
+#: Whole-fleet attempts in a row that could not place every UUV before the deployment is
+#: given up (a box too crowded for the fleet: redrawing does not help, and each attempt
+#: costs a full search of the crowded box).
+PLACEMENT_FAILURES_IN_A_ROW = 3
 #: Candidates drawn per vectorised batch.
 BATCH = 32
 #: Placed points kept out of the k-d tree and checked by brute force until a rebuild.
@@ -142,7 +154,7 @@ def _walk(
     size = np.asarray(scenario.workspace.size_m, dtype=float)
     clearance = float(fleet.obstacle_clearance_m)
     ball = fleet.deployment == "ball"
-    spacing = 2.0 * fleet.epsilon_m if ball else fleet.walk_spacing * r_s
+    spacing = _spacing(scenario, r_s)
     lo, hi = fleet.walk_step_min * r_s, fleet.walk_step_max * r_s
     radius = fleet.ball_radius * r_s
 
@@ -194,29 +206,77 @@ def _walk(
     return pts
 
 
+def _placement_r_s(scenario: Scenario) -> float:
+    """The sensing range the placement steps are fractions of (model §3)."""
+    th = thresholds(SignalModel(scenario.signal), scenario.fleet)
+    return th.r_s_m if math.isfinite(th.r_s_m) and th.r_s_m > 0 else float(scenario.fleet.r_s_m)
+
+
+def _spacing(scenario: Scenario, r_s: float) -> float:
+    fleet = scenario.fleet
+    return 2.0 * fleet.epsilon_m if fleet.deployment == "ball" else fleet.walk_spacing * r_s
+
+
+def packing_bound(size_m: ArrayLike, spacing_m: float) -> float:
+    """Most points of a box that are pairwise at least ``spacing_m`` apart: the balls of
+    radius ``spacing/2`` around them are disjoint and lie in the box grown by that radius,
+    so N <= vol(grown box) / vol(ball) (a volume bound; inf for no spacing)."""
+    if spacing_m <= 0:
+        return math.inf
+    grown = np.asarray(size_m, dtype=float) + spacing_m
+    return float(np.prod(grown) / (math.pi / 6.0 * spacing_m**3))
+
+
+def check_packing(scenario: Scenario) -> None:
+    """Fail at once when ``fleet.n_uuvs`` points at the deployment's spacing cannot fit in
+    the box (the placement would otherwise search for minutes before giving up)."""
+    fleet = scenario.fleet
+    spacing = _spacing(scenario, _placement_r_s(scenario))
+    bound = packing_bound(scenario.workspace.size_m, spacing)
+    if fleet.n_uuvs > bound:
+        size = "x".join(f"{s:g}" for s in scenario.workspace.size_m)
+        key = "fleet.epsilon_m" if fleet.deployment == "ball" else "fleet.walk_spacing"
+        raise DeploymentError(
+            f"scenario {scenario.name!r}: fleet.n_uuvs = {fleet.n_uuvs} cannot fit in the "
+            f"{size} m box at the {fleet.deployment} deployment's spacing of {spacing:g} m: "
+            f"at most {int(bound)} points that far apart fit (a volume bound). To fix: lower "
+            f"fleet.n_uuvs, enlarge workspace.size_m or lower {key}."
+        )
+
+
 def deploy(
     scenario: Scenario, obstacles: ObstacleField, rng: np.random.Generator
 ) -> NDArray[np.float64]:
     """Initial positions (N, 3) by the scenario's rule (model §9); ``positions[root_id]`` is
     the first UUV placed. G0 at P_thres is connected, else :class:`DeploymentError`."""
+    check_packing(scenario)
     fleet = scenario.fleet
     signal = SignalModel(scenario.signal)
     th = thresholds(signal, fleet)
-    r_s = th.r_s_m if math.isfinite(th.r_s_m) and th.r_s_m > 0 else float(fleet.r_s_m)
+    r_s = _placement_r_s(scenario)
     n = fleet.n_uuvs
     order = np.array([fleet.root_id, *(i for i in range(n) if i != fleet.root_id)])
     p0 = np.full(n, float(scenario.signal.p0_db))
-    n_placement_failed = n_disconnected = 0
+    n_placement_failed = n_disconnected = in_a_row = 0
     last = ""
-    for _attempt in range(fleet.max_deploy_attempts):
+    for attempt in range(fleet.max_deploy_attempts):
         try:
             placed = _walk(scenario, obstacles, rng, r_s)
         except _NoFreeSpace as e:
             raise DeploymentError(_message(scenario, str(e), root=True)) from None
         except _Failed as e:
             n_placement_failed += 1
+            in_a_row += 1
             last = str(e)
+            if in_a_row >= PLACEMENT_FAILURES_IN_A_ROW and attempt + 1 < fleet.max_deploy_attempts:
+                tally = (
+                    f"{in_a_row} attempts in a row could not place every UUV (the box is too "
+                    f"crowded for the fleet; stopped before fleet.max_deploy_attempts = "
+                    f"{fleet.max_deploy_attempts}); last: {last}"
+                )
+                raise DeploymentError(_message(scenario, tally)) from None
             continue
+        in_a_row = 0
         positions = np.empty_like(placed)
         positions[order] = placed
         pairs = neighbour_pairs(positions, p0, obstacles, signal, th.p_thres_db)
