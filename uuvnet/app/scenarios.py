@@ -47,7 +47,8 @@ __all__ = [
 ENV_VAR = "UUVNET_SCENARIOS"
 #: The repository's scenario folder.
 BUILTIN_DIR = Path(__file__).resolve().parents[2] / "scenarios"
-#: Where a value given by ``overrides`` comes from, in messages.
+#: A scenario file larger than this is not one (the shipped ones are a few kB).
+MAX_FILE_BYTES = 1_000_000
 
 
 class ScenarioError(ValueError):
@@ -69,7 +70,7 @@ def available_scenarios() -> list[str]:
     names: set[str] = set()
     for d in scenario_dirs():
         if d.is_dir():
-            names.update(p.stem for p in d.glob("*.toml"))
+            names.update(p.stem for p in d.glob("*.toml") if p.is_file())
     return sorted(names)
 
 
@@ -93,6 +94,9 @@ def find_scenario(name_or_path: str | Path, relative_to: Path | None = None) -> 
     for c in candidates:
         if c.is_file():
             return c.resolve()
+    for c in candidates:
+        if c.exists():
+            raise ScenarioError(f"{_show_path(c)}: not a scenario file (a directory or device)")
     avail = ", ".join(available_scenarios()) or "(none)"
     where = ", ".join(_show_path(d) for d in scenario_dirs())
     raise ScenarioError(
@@ -107,8 +111,8 @@ def describe_scenarios() -> list[tuple[str, str, Path]]:
     through ``extends``; a file that does not load is described by its error)."""
     out = []
     for name in available_scenarios():
-        path = find_scenario(name)
         try:
+            path = find_scenario(name)
             raw, _ = _load_tree(path, ())
             desc = str(raw.get("description", ""))
         except ScenarioError as e:
@@ -129,14 +133,36 @@ def _show_path(p: Path) -> str:
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
+    """The TOML document of ``path``: UTF-8 text (TOML's encoding) with at least one key."""
+    if not path.is_file():
+        raise ScenarioError(f"{_show_path(path)}: not a scenario file (a directory or device)")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise ScenarioError(
+            f"{_show_path(path)}: {path.stat().st_size} bytes: not a scenario file "
+            f"(at most {MAX_FILE_BYTES} bytes)"
+        )
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except OSError as e:
         raise ScenarioError(f"{_show_path(path)}: cannot read: {e.strerror or e}") from None
     try:
-        return tomllib.loads(text)
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise ScenarioError(
+            f"{_show_path(path)}: not UTF-8 text (byte 0x{data[e.start]:02x} at line {line}): "
+            "a TOML scenario file must be UTF-8"
+        ) from None
+    try:
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{_show_path(path)}: TOML syntax error: {e}") from None
+    if not doc:
+        raise ScenarioError(
+            f"{_show_path(path)}: empty scenario file (no keys); for the defaults write "
+            '`extends = "paper"` or at least a `name`'
+        )
+    return doc
 
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -308,7 +334,25 @@ def load_scenario_with_path(
         scenario = Scenario.model_validate(raw)
     except ValidationError as e:
         raise ScenarioError(format_validation(e, raw, origin, shown)) from None
+    _check_meshes(scenario, path.parent, origin.get("obstacles.meshes", shown))
     return scenario, path
+
+
+def _check_meshes(scenario: Scenario, base_dir: Path, where: str) -> None:
+    """Load every mesh obstacle once now, so that a missing or unreadable mesh file is
+    reported with its key before any work starts (not as a failure of every run)."""
+    from uuvnet.physics.obstacles import load_mesh
+
+    for i, m in enumerate(scenario.obstacles.meshes):
+        p = base_dir / m.path
+        key = f"obstacles.meshes[{i}].path = {literal(m.path)}"
+        if not p.is_file():
+            why = "no such file" if not p.exists() else "not a file"
+            raise ScenarioError(f"{where}: {key}: {why} ({_show_path(p)})")
+        try:
+            load_mesh(p, m.scale, m.translate_m)
+        except ValueError as e:
+            raise ScenarioError(f"{where}: {key}: {e}") from None
 
 
 def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:

@@ -605,6 +605,8 @@ def load_mesh(
         raise ValueError(f"cannot read mesh file {path}: {exc}") from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"mesh file {path} holds no triangles")
+    if not np.isfinite(mesh.vertices).all():
+        raise ValueError(f"mesh file {path} has vertices that are not finite numbers")
     mesh.apply_scale(float(scale))
     mesh.apply_translation(np.asarray(translate_m, dtype=float))
     return mesh

@@ -46,7 +46,7 @@ from uuvnet.app.batch.records import (
     run_one,
 )
 from uuvnet.app.batch.summary import BatchSummary, summarise
-from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path
+from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.config import Scenario, config_hash
 
 #: ``scheduler`` values that start a dask LocalCluster for the batch.
@@ -189,17 +189,6 @@ def _check_scheduler(scheduler: str | None) -> None:
         )
 
 
-def _check_meshes(scenario: Scenario, base_dir: Path) -> None:
-    """Fail fast on a mesh file that does not exist (every run would fail on it)."""
-    for i, m in enumerate(scenario.obstacles.meshes):
-        p = base_dir / m.path
-        if not p.is_file():
-            raise ScenarioError(
-                f"scenario {scenario.name!r}: obstacles.meshes[{i}].path = {m.path!r}: "
-                f"no such file ({p})"
-            )
-
-
 # --------------------------------------------------------------------------- the batch
 
 
@@ -230,7 +219,6 @@ def run_batch(
     """
     sc, path = load_scenario_with_path(scenario, dict(overrides) if overrides else None)
     base_dir = path.parent
-    _check_meshes(sc, base_dir)
     if workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
     _check_scheduler(scheduler)
