@@ -24,7 +24,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("uuvnet.acoustics",),
     ("uuvnet.robot",),
     ("uuvnet.sim",),
-    ("uuvnet.app.errors", "uuvnet.app.scenarios"),
+    ("uuvnet.app.errors", "uuvnet.app.scenarios", "uuvnet.app.outputs", "uuvnet.app.signals"),
     ("uuvnet.app.replay", "uuvnet.app.recording", "uuvnet.app.plotting", "uuvnet.app.batch"),
     ("uuvnet.app.cli",),
     ("uuvnet",),  # the package's run() API (lazy imports) and __init__ files

@@ -116,12 +116,24 @@ def from_result(result: Any) -> PlotData:
 
 def from_json(path: str | Path) -> PlotData:
     """Plot data from a results JSON written with ``with_trajectory=True``."""
-    d = json.loads(Path(path).read_text())
-    if "trajectory" not in d or "setup" not in d:
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a readable results JSON file: {e}") from None
+    if not isinstance(d, dict) or "trajectory" not in d or "setup" not in d:
         raise ValueError(
             f"{path}: no trajectory in this results file; write it with "
             "RunResult.to_json(path, with_trajectory=True)"
         )
+    try:
+        return _from_dict(d)
+    except (KeyError, TypeError, ValueError, IndexError) as e:
+        raise ValueError(
+            f"{path}: a results file with a malformed trajectory or setup: {type(e).__name__}: {e}"
+        ) from None
+
+
+def _from_dict(d: dict[str, Any]) -> PlotData:
     s = d["setup"]
     traj = np.asarray(d["trajectory"], dtype=float)
     n = traj.shape[1] if traj.ndim == 3 else int(d.get("n_uuvs", 0))

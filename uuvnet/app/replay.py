@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import IO, Any
 from urllib.parse import quote
 
+from uuvnet.app.signals import sigterm_as_interrupt
+
 
 def rerun_executable() -> str:
     """Path of the native ``rerun`` binary shipped with rerun-sdk (not the Python wrapper)."""
@@ -187,15 +189,19 @@ def replay(
     ``web=False``: the native viewer, or, with no display, print how to open it (exit 0).
     ``web=True``: serve the web viewer on 127.0.0.1, print its URL, run until Ctrl-C.
     """
+    from uuvnet.app.recording import check_rrd
+
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such recording")
+    check_rrd(path)  # ValueError naming the file: never serve what the viewer cannot read
     if web:
         server = WebViewerServer(path, web_port=web_port, grpc_port=grpc_port, log=None)
         try:
-            server.start()
-            echo(f"Serving {path} in the Rerun web viewer: {server.url}\n(Ctrl-C stops it)")
-            return server.wait()
+            with sigterm_as_interrupt():  # `kill` stops the server like Ctrl-C does
+                server.start()
+                echo(f"Serving {path} in the Rerun web viewer: {server.url}\n(Ctrl-C stops it)")
+                return server.wait()
         except KeyboardInterrupt:  # Ctrl-C is how a web replay ends
             return 0
         finally:

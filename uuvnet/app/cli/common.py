@@ -9,12 +9,13 @@ from typing import Any
 
 import click
 
+from uuvnet.app.outputs import OutputError
 from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path, parse_set_options
 from uuvnet.core.config import Scenario
 from uuvnet.sim.deployment import DeploymentError
 
 #: Exceptions that are the user's input, not a bug: reported briefly, exit code 2.
-USER_ERRORS: tuple[type[Exception], ...] = (ScenarioError, DeploymentError)
+USER_ERRORS: tuple[type[Exception], ...] = (ScenarioError, DeploymentError, OutputError)
 
 
 class UUVNetGroup(click.Group):
@@ -30,7 +31,9 @@ class UUVNetGroup(click.Group):
 
 def format_user_error(e: Exception) -> str:
     """``uuvnet: scenario error: ...``; several problems are listed one per line."""
-    kind = "scenario error" if isinstance(e, ScenarioError) else "deployment error"
+    kind = {ScenarioError: "scenario error", OutputError: "output error"}.get(
+        type(e), "deployment error"
+    )
     lines = str(e).splitlines() or [""]
     if len(lines) == 1:
         return f"uuvnet: {kind}: {lines[0]}"

@@ -34,6 +34,7 @@ from uuvnet.app.cli.common import (
     load_from_cli,
     scenario_options,
 )
+from uuvnet.app.outputs import OutputError, writable_dir, writable_file
 from uuvnet.app.scenarios import (
     ScenarioError,
     describe_scenarios,
@@ -301,17 +302,20 @@ def run(
     """Run SCENARIO once (a name in scenarios/ or a TOML path) and report the results."""
     from uuvnet.sim.simulation import Simulation
 
+    user_json, user_record = json_out is not None, record is not None
     sc, path = load_from_cli(scenario, sets, seed)
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir is not None:  # every output is checked before the run: no result is lost
+        writable_dir(out_dir, "--out")
         json_out = json_out or str(out_dir / "results.json")
         record = record or (out_dir / "run.rrd")
+    if json_out not in (None, "-"):
+        writable_file(json_out, "--out" if out_dir and not user_json else "--json")
+    if record is not None:
+        writable_file(record, "--out" if out_dir and not user_record else "--record")
     observers = []
     if record is not None or live:
         from uuvnet.app.recording import RerunRecorder
 
-        if record is not None:
-            record.parent.mkdir(parents=True, exist_ok=True)
         observers.append(
             RerunRecorder(
                 record,
@@ -327,8 +331,10 @@ def run(
     if json_out == "-":
         click.echo(result.to_json(with_trajectory=with_trajectory))
     elif json_out is not None:
-        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
-        result.to_json(json_out, with_trajectory=with_trajectory)
+        try:
+            result.to_json(json_out, with_trajectory=with_trajectory)
+        except OSError as e:
+            raise OutputError(f"--json {json_out}: cannot write: {e.strerror or e}") from None
     if not quiet:
         console.print(_summary_table(result.summary))
         if json_out not in (None, "-"):

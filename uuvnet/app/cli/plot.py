@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from uuvnet.app.outputs import writable_file
 from uuvnet.app.plotting import FIGURES, figure
 
 
@@ -22,7 +23,7 @@ from uuvnet.app.plotting import FIGURES, figure
 )
 @click.option(
     "--out",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     required=True,
     help="PNG file to write.",
 )
@@ -35,8 +36,10 @@ from uuvnet.app.plotting import FIGURES, figure
 )
 def plot_command(source: Path, which: str, out: Path, t: float | None) -> None:
     """Draw a paper-style figure of RUN.rrd or a results.json (with trajectory)."""
+    writable_file(out, "--out")  # before the (slow) reading and drawing
     try:
         path = figure(source, which, out, t)
-    except (ValueError, FileNotFoundError) as exc:
-        raise click.ClickException(str(exc)) from exc
+    except (ValueError, OSError) as exc:
+        click.echo(f"uuvnet: plot: {exc}", err=True)
+        raise SystemExit(2) from None
     click.echo(f"wrote {path}")

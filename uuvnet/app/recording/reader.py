@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -112,9 +113,8 @@ def read_entities(path: str | Path) -> dict[str, list[dict[str, Any]]]:
     Each row is ``{"t": seconds | None, component: ndarray | None, ...}`` with the
     component columns named as Rerun names them (e.g. ``"Points3D:positions"``).
     """
-    reader = rr.chunk.RrdReader(str(path))
     out: dict[str, list[dict[str, Any]]] = {}
-    for chunk in reader.stream().to_chunks():
+    for chunk in _chunks(path):
         batch = chunk.to_record_batch()
         names = batch.schema.names
         times = _ns_to_s(batch.column(TIMELINE)) if TIMELINE in names else None
@@ -133,6 +133,26 @@ def read_entities(path: str | Path) -> dict[str, list[dict[str, Any]]]:
     for rows in out.values():
         rows.sort(key=lambda r: -math.inf if r["t"] is None else r["t"])
     return out
+
+
+def _chunks(path: str | Path) -> list[Any]:
+    """Every chunk of an .rrd file; ValueError naming the file when it is not a whole
+    Rerun recording (truncated, another format, not a file)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{p}: not a recording file (no such file, or a folder or device)")
+    try:
+        with warnings.catch_warnings():  # "no footer": what a truncated file also says
+            warnings.simplefilter("ignore")
+            return list(rr.chunk.RrdReader(str(p)).stream().to_chunks())
+    except (RuntimeError, OSError, ValueError) as e:
+        raise ValueError(f"{p}: not a readable Rerun recording: {e}") from None
+
+
+def check_rrd(path: str | Path) -> int:
+    """Read the whole recording once (ValueError naming the file when it cannot be read);
+    returns its number of chunks."""
+    return len(_chunks(path))
 
 
 def _latest(rows: list[dict[str, Any]], component: str) -> Any:

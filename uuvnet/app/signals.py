@@ -1,0 +1,61 @@
+"""Process lifetime: SIGTERM handled like Ctrl-C, and helper processes (pool workers, the
+``rerun`` server) that end with the process that started them."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+
+__all__ = ["end_with_parent", "sigterm_as_interrupt"]
+
+#: ``prctl`` option that sends a signal to this process when its parent dies (Linux).
+PR_SET_PDEATHSIG = 1
+#: How often the portable watchdog looks whether the parent is still there (s).
+WATCHDOG_PERIOD_S = 0.5
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block SIGTERM raises KeyboardInterrupt, so ``kill PID`` cleans up (stops
+    workers, servers, writes what is done) exactly like Ctrl-C. Main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def end_with_parent() -> None:
+    """Make this (child) process end when its parent dies, even by SIGKILL: on Linux the
+    kernel sends SIGKILL (``prctl(PR_SET_PDEATHSIG)``); elsewhere a daemon thread polls
+    the parent id and exits when the process has been re-parented."""
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
+                if os.getppid() != parent:  # the parent died before prctl took effect
+                    os._exit(1)
+                return
+        except (OSError, AttributeError):
+            pass  # no prctl: fall back to the watchdog
+
+    def watch() -> None:
+        while not threading.Event().wait(WATCHDOG_PERIOD_S):
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="uuvnet-parent-watchdog", daemon=True).start()
