@@ -139,14 +139,20 @@ def test_no_resume_starts_afresh(tmp_path: Path, batch4) -> None:
     assert summary.n_runs == 1 and summary.n_skipped == 0
 
 
-def test_torn_last_line_is_ignored(tmp_path: Path, batch4) -> None:
+def test_torn_last_line_is_repaired(tmp_path: Path, batch4) -> None:
     out = tmp_path / "torn.jsonl"
     text = batch4[0].read_text().splitlines()
     out.write_text("\n".join(text[:2]) + "\n" + text[2][:100])  # crash mid-write
     summary = run_batch("quick", SEEDS[:3], out, workers=1, progress=False)
     assert summary.n_skipped == 2 and summary.n_executed == 1
-    assert summary.n_unreadable_lines == 1 and summary.n_runs == 3
+    assert summary.n_unreadable_lines == 0 and summary.n_runs == 3
     assert sorted(r["seed"] for r in read_records(out)) == SEEDS[:3]
+    # every line is a whole JSON object again (what jq and pandas need)
+    lines = out.read_text().splitlines()
+    assert len(lines) == 3 and all(isinstance(json.loads(x), dict) for x in lines)
+    # negative control: the fragment alone is not JSON (so it had to go)
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(text[2][:100])
 
 
 def test_failing_run_is_recorded_and_batch_goes_on(tmp_path: Path, monkeypatch) -> None:

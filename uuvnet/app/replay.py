@@ -189,7 +189,7 @@ def replay(
     ``web=False``: the native viewer, or, with no display, print how to open it (exit 0).
     ``web=True``: serve the web viewer on 127.0.0.1, print its URL, run until Ctrl-C.
     """
-    from uuvnet.app.recording import check_rrd
+    from uuvnet.app.recording.reader import check_rrd
 
     path = Path(path)
     if not path.exists():

@@ -39,6 +39,7 @@ from rich.progress import (
 )
 
 from uuvnet.app.batch.records import (
+    FileLock,
     _Appender,
     _latest,
     _Outcome,
@@ -46,8 +47,11 @@ from uuvnet.app.batch.records import (
     run_one,
 )
 from uuvnet.app.batch.summary import BatchSummary, summarise
+from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path
+from uuvnet.app.signals import end_with_parent
 from uuvnet.core.config import Scenario, config_hash
+from uuvnet.sim.deployment import check_packing
 
 #: ``scheduler`` values that start a dask LocalCluster for the batch.
 LOCAL_DASK = ("local-dask", "local")
@@ -58,9 +62,12 @@ DASK_CONNECT_TIMEOUT = "20s"
 # --------------------------------------------------------------------------- executors
 
 
-def _ignore_sigint() -> None:
-    """Worker initialiser: Ctrl-C is the parent's business (it stops the workers)."""
+def _worker_init() -> None:
+    """Worker initialiser: Ctrl-C is the parent's business (it stops the workers), SIGTERM
+    ends the worker, and the worker ends with its parent (even a SIGKILLed one)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    end_with_parent()
 
 
 @contextmanager
@@ -101,7 +108,7 @@ def _start_pool(
     """Start the worker processes and queue every run now (before the progress thread
     exists); ``stack`` stops them: at once on an exception (Ctrl-C), else when done."""
     ex = ProcessPoolExecutor(
-        max_workers=workers, mp_context=_mp_context(), initializer=_ignore_sigint
+        max_workers=workers, mp_context=_mp_context(), initializer=_worker_init
     )
 
     def stop(exc_type: type[BaseException] | None, *_: object) -> bool:
@@ -140,7 +147,9 @@ def _dask_client(
             "n_workers": workers,
             "threads_per_worker": 1,  # the simulation holds the GIL: one run per process
             "processes": True,
-            "dashboard_address": ":0",  # any free port: never clash with another cluster
+            # loopback only, any free port (never clash with another cluster)
+            "dashboard_address": "127.0.0.1:0",
+            "host": "127.0.0.1",
             "silence_logs": logging.ERROR,  # not the warnings about runs cancelled by Ctrl-C
         }
         opts.update(cluster_options or {})
@@ -158,12 +167,17 @@ def _dask_client(
 
 
 def _iter_dask(
-    client: Any, scenario: Scenario, base_dir: str, seeds: list[int]
+    client: Any,
+    scenario: Scenario,
+    base_dir: str,
+    seeds: list[int],
+    console: Console | None = None,
 ) -> Iterator[_Outcome]:
     from distributed import as_completed as dask_as_completed
 
     futures = [client.submit(run_one, scenario, s, base_dir, pure=False) for s in seeds]
     seed_of = {f.key: s for f, s in zip(futures, seeds, strict=True)}
+    watchdog = _WorkerWatch(client, console)
     try:
         for fut in dask_as_completed(futures):
             seed = seed_of[fut.key]
@@ -179,6 +193,39 @@ def _iter_dask(
     except BaseException:  # Ctrl-C, or the consumer stopped: drop the queued runs
         client.cancel(futures)
         raise
+    finally:
+        watchdog.stop()
+
+
+class _WorkerWatch:
+    """Says so when a dask cluster has no worker left (the runs would wait silently for
+    one), and again when workers are back."""
+
+    def __init__(self, client: Any, console: Console | None, period_s: float = 2.0) -> None:
+        self.client, self.console, self.period_s = client, console, period_s
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._watch, name="uuvnet-dask-watch", daemon=True)
+        self.thread.start()
+
+    def _watch(self) -> None:
+        empty = False
+        while not self.stopped.wait(self.period_s):
+            try:
+                n = len(self.client.nthreads())
+            except Exception:  # the scheduler itself is gone: as_completed will say so
+                continue
+            if (n == 0) != empty:
+                empty = n == 0
+                text = (
+                    "dask: no worker left in the cluster: the remaining runs wait until "
+                    "workers join (start some, or press Ctrl-C: finished runs are kept)"
+                    if empty
+                    else f"dask: {n} workers again"
+                )
+                (self.console or Console(stderr=True)).print(text)
+
+    def stop(self) -> None:
+        self.stopped.set()
 
 
 def _check_scheduler(scheduler: str | None) -> None:
@@ -190,6 +237,35 @@ def _check_scheduler(scheduler: str | None) -> None:
 
 
 # --------------------------------------------------------------------------- the batch
+
+
+class _ProgressLog:
+    """Progress for a log file (stderr not a terminal, where the bar shows only its last
+    state): one line every ``every_s`` seconds, and a last one at the end."""
+
+    def __init__(self, console: Console, desc: str, total: int, every_s: float = 5.0) -> None:
+        self.console, self.desc, self.total, self.every_s = console, desc, total, every_s
+        self.counts = (0, 0, 0)
+        self.t0 = time.monotonic()
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._loop, name="uuvnet-progress", daemon=True)
+        self.thread.start()
+
+    def line(self) -> str:
+        done, ok, raised = self.counts
+        return (
+            f"{self.desc}: {done}/{self.total} runs, ok {ok}, raised {raised}, "
+            f"{time.monotonic() - self.t0:.0f} s"
+        )
+
+    def _loop(self) -> None:
+        while not self.stopped.wait(self.every_s):
+            self.console.print(self.line(), highlight=False)
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.thread.join()
+        self.console.print(self.line(), highlight=False)
 
 
 def run_batch(
@@ -219,15 +295,36 @@ def run_batch(
     """
     sc, path = load_scenario_with_path(scenario, dict(overrides) if overrides else None)
     base_dir = path.parent
+    check_packing(sc)  # a fleet that fits no box fails every seed: say so once, now
     if workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
     _check_scheduler(scheduler)
     wanted = list(dict.fromkeys(int(s) for s in seeds))
+    out = writable_file(out, "results file")
+    with FileLock(out):
+        return _run_locked(
+            sc, base_dir, wanted, out, workers, scheduler, progress, resume, retry_errors,
+            cluster_options, console,
+        )  # fmt: skip
+
+
+def _run_locked(
+    sc: Scenario,
+    base_dir: Path,
+    wanted: list[int],
+    out: Path,
+    workers: int,
+    scheduler: str | None,
+    progress: bool,
+    resume: bool,
+    retry_errors: bool,
+    cluster_options: Mapping[str, Any] | None,
+    console: Console | None,
+) -> BatchSummary:
+    """The batch, while this process holds the results file's lock."""
     h = config_hash(sc)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if not resume and out.exists():
-        out.unlink()
+    if not resume:
+        out.open("w").close()
     done: set[int] = set()
     if resume:
         for (rh, s), rec in _latest(_read(out)[0]).items():
@@ -260,7 +357,7 @@ def run_batch(
             client, n_used = _dask_client(scheduler, workers, cluster_options, stack)
             if n_used == 0:
                 console.print(f"dask scheduler {scheduler} has no workers yet: waiting for some")
-            outcomes = _iter_dask(client, sc, str(base_dir), todo)
+            outcomes = _iter_dask(client, sc, str(base_dir), todo, console)
         elif n_workers == 1:
             outcomes = _iter_inprocess(sc, str(base_dir), todo)
         else:
@@ -268,7 +365,11 @@ def run_batch(
         writer = _Appender(out)
         stack.callback(writer.close)
         stack.callback(getattr(outcomes, "close", lambda: None))  # runs first (LIFO)
-        with Progress(*columns, console=console, disable=not progress) as bar:
+        live = progress and console.is_terminal
+        log = _ProgressLog(console, desc, len(todo)) if progress and not live and todo else None
+        if log is not None:
+            stack.callback(log.stop)
+        with Progress(*columns, console=console, disable=not live) as bar:
             task = bar.add_task(desc, total=len(todo), ok=0, raised=0)
             for seed, rec, why in outcomes:
                 if rec is None:
@@ -279,6 +380,8 @@ def run_batch(
                     n_ok += rec.get("success") is True
                     n_raised += "error" in rec
                 bar.update(task, advance=1, ok=n_ok, raised=n_raised)
+                if log is not None:
+                    log.counts = (executed + len(lost), n_ok, n_raised)
     wall = time.perf_counter() - t0
 
     summary = summarise(out, scenario_hash=h, seeds=wanted)

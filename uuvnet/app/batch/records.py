@@ -69,7 +69,9 @@ def _read(path: Path) -> tuple[list[dict[str, Any]], int]:
     bad = 0
     if not path.exists():
         return records, bad
-    with path.open(encoding="utf-8") as f:
+    if not path.is_file():  # a device (/dev/zero ...) would be read for ever
+        raise ValueError(f"{path}: not a regular file, so not a results file")
+    with path.open(encoding="utf-8", errors="replace") as f:
         for line in f:
             line = line.strip()
             if not line:
@@ -103,10 +105,8 @@ class _Appender:
     """Appends one JSON object per line, flushed and fsynced after every record."""
 
     def __init__(self, path: Path) -> None:
-        torn = path.exists() and path.stat().st_size > 0 and not _ends_with_newline(path)
+        repair_torn_tail(path)
         self.f = path.open("a", encoding="utf-8")
-        if torn:  # a crash cut the last line: start ours on a fresh line
-            self.f.write("\n")
 
     def write(self, record: dict[str, Any]) -> None:
         self.f.write(json.dumps(record, separators=(",", ":")) + "\n")
@@ -117,10 +117,62 @@ class _Appender:
         self.f.close()
 
 
-def _ends_with_newline(path: Path) -> bool:
-    with path.open("rb") as f:
-        f.seek(-1, os.SEEK_END)
-        return f.read(1) == b"\n"
+def repair_torn_tail(path: Path) -> int:
+    """Cut a last line without its newline (a write cut by a crash) off the file, so that
+    every line is a whole record again (``jq`` reads the file); returns the bytes cut."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return 0
+    with path.open("r+b") as f:
+        size = f.seek(0, os.SEEK_END)
+        f.seek(size - 1)
+        if f.read(1) == b"\n":
+            return 0
+        keep, pos = 0, size
+        while pos > 0 and not keep:  # find the last newline, reading backwards
+            step = min(65536, pos)
+            pos -= step
+            f.seek(pos)
+            i = f.read(step).rfind(b"\n")
+            if i >= 0:
+                keep = pos + i + 1
+        f.truncate(keep)
+        os.fsync(f.fileno())
+        return size - keep
+
+
+class BatchLocked(RuntimeError):
+    """Another batch is writing this results file."""
+
+
+class FileLock:
+    """An exclusive ``flock`` on the results file while a batch runs: two batches on one
+    file would run the same seeds twice. No-op where ``fcntl`` is missing (Windows)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.f: Any = None
+
+    def __enter__(self) -> FileLock:
+        try:
+            import fcntl
+        except ImportError:
+            return self
+        self.f = self.path.open("a")
+        try:
+            fcntl.flock(self.f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.f.close()
+            self.f = None
+            raise BatchLocked(
+                f"{self.path}: another uuvnet mc is writing this file; wait for it to end, "
+                "or give another --out"
+            ) from None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.f is not None:
+            self.f.close()  # closing the file releases the lock
+            self.f = None
 
 
 # --------------------------------------------------------------------------- summary

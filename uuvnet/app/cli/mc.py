@@ -9,10 +9,18 @@ import click
 from rich.console import Console
 
 from uuvnet.app.batch.executors import LOCAL_DASK, _check_scheduler, run_batch
+from uuvnet.app.batch.records import BatchLocked
 from uuvnet.app.batch.summary import summarise
-from uuvnet.app.cli.common import format_user_error
-from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path, parse_set_options
+from uuvnet.app.cli.common import USER_ERRORS, format_user_error
+from uuvnet.app.outputs import writable_file
+from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options
+from uuvnet.app.signals import sigterm_as_interrupt
 from uuvnet.core.config import Scenario, config_hash
+
+#: Exit codes of ``uuvnet mc`` (docs/batch.md): 0 every run completed (reached rendezvous
+#: or timed out), 1 some runs did not complete (a worker died), 2 bad input (scenario,
+#: options, a results file locked by another batch), 3 some runs raised, 130 interrupted.
+EXIT_LOST, EXIT_USAGE, EXIT_RAISED, EXIT_INTERRUPTED = 1, 2, 3, 130
 
 
 def _default_out(scenario: Scenario) -> Path:
@@ -98,7 +106,9 @@ def mc_command(
     try:
         overrides = parse_set_options(sets)
         sc, _ = load_scenario_with_path(scenario, overrides)
-        out = out or _default_out(sc)
+        out = writable_file(out or _default_out(sc), "--out")
+        if summary_json is not None:
+            writable_file(summary_json, "--summary-json")
         scheduler = None
         if dask_address is not None:
             scheduler = "local-dask" if dask_address in LOCAL_DASK else dask_address
@@ -110,24 +120,28 @@ def mc_command(
                     "tcp://host:8786",
                     param_hint="'--dask'",
                 ) from None
-        summary = run_batch(
-            scenario,
-            seeds,
-            out,
-            workers=workers,
-            overrides=overrides,
-            scheduler=scheduler,
-            progress=progress,
-            resume=resume,
-            retry_errors=retry_errors,
-            console=Console(stderr=True),
-        )
-    except ScenarioError as e:
+        with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+            summary = run_batch(
+                scenario,
+                seeds,
+                out,
+                workers=workers,
+                overrides=overrides,
+                scheduler=scheduler,
+                progress=progress,
+                resume=resume,
+                retry_errors=retry_errors,
+                console=Console(stderr=True),
+            )
+    except BatchLocked as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(EXIT_USAGE)
+    except USER_ERRORS as e:
         click.echo(format_user_error(e), err=True)
-        ctx.exit(2)
+        ctx.exit(EXIT_USAGE)
     except ConnectionError as e:
         click.echo(f"uuvnet: {e}", err=True)
-        ctx.exit(2)
+        ctx.exit(EXIT_USAGE)
     except KeyboardInterrupt:
         if sc is None or out is None:
             raise
@@ -136,7 +150,7 @@ def mc_command(
             f"\ninterrupted: {n} of {runs} runs are in {out}; run the same command again to resume",
             err=True,
         )
-        ctx.exit(130)
+        ctx.exit(EXIT_INTERRUPTED)
     console.print(summary.to_rich())
     if summary_json is not None:
         summary_json.write_text(json.dumps(summary.to_dict(), indent=1) + "\n")
@@ -148,4 +162,12 @@ def mc_command(
             "command again to run them",
             err=True,
         )
-        ctx.exit(1)
+        ctx.exit(EXIT_LOST)
+    if summary.n_errors:
+        first = next(iter(summary.errors))
+        click.echo(
+            f"uuvnet: {summary.n_errors} of {summary.n_runs} runs raised ({first}); their "
+            f"records in {out} have an error field; --retry-errors runs them again",
+            err=True,
+        )
+        ctx.exit(EXIT_RAISED)
