@@ -41,6 +41,7 @@ __all__ = [
     "parse_set_options",
     "scenario_dirs",
     "scenario_hash",
+    "scenario_warnings",
 ]
 
 #: Environment variable with extra scenario directories (searched before the built-in one).
@@ -353,6 +354,30 @@ def _check_meshes(scenario: Scenario, base_dir: Path, where: str) -> None:
             load_mesh(p, m.scale, m.translate_m)
         except ValueError as e:
             raise ScenarioError(f"{where}: {key}: {e}") from None
+
+
+#: Where Mackenzie's (1981) sound-speed equation was fitted: temperature (°C), salinity
+#: (ppt), depth (m). Outside it the equation still gives a number, of unknown accuracy.
+MACKENZIE_VALIDITY = {
+    "temperature_c": (2.0, 30.0),
+    "salinity_ppt": (25.0, 40.0),
+    "depth_m": (0.0, 8000.0),
+}
+
+
+def scenario_warnings(scenario: Scenario) -> list[str]:
+    """Values that are allowed but probably not meant: one line each, for stderr."""
+    out = []
+    ch = scenario.channel
+    if ch.temperature_c is not None:  # the sound speed comes from Mackenzie's equation
+        for key, (lo, hi) in MACKENZIE_VALIDITY.items():
+            v = getattr(ch, key)
+            if not lo <= v <= hi:
+                out.append(
+                    f"channel.{key} = {v:g} is outside the range of Mackenzie's sound-speed "
+                    f"equation ({lo:g} to {hi:g}); the sound speed is an extrapolation"
+                )
+    return out
 
 
 def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:

@@ -10,7 +10,12 @@ from typing import Any
 import click
 
 from uuvnet.app.outputs import OutputError
-from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path, parse_set_options
+from uuvnet.app.scenarios import (
+    ScenarioError,
+    load_scenario_with_path,
+    parse_set_options,
+    scenario_warnings,
+)
 from uuvnet.core.config import Scenario
 from uuvnet.sim.deployment import DeploymentError
 
@@ -62,4 +67,7 @@ def load_from_cli(
     overrides: dict[str, Any] = parse_set_options(sets)
     if seed is not None:
         overrides["run.seed"] = seed
-    return load_scenario_with_path(scenario, overrides)
+    sc, path = load_scenario_with_path(scenario, overrides)
+    for text in scenario_warnings(sc):
+        click.echo(f"uuvnet: warning: {text}", err=True)
+    return sc, path

@@ -269,11 +269,11 @@ def _summary_table(summary: dict[str, Any]) -> Table:
     help="Write the per-run results (model §10) as JSON; '-' for standard output.",
 )  # fmt: skip
 @click.option(
-    "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+    "--out", "out_dir", type=click.Path(path_type=Path), default=None,
     help="Folder for results.json (and run.rrd with --record).",
 )  # fmt: skip
 @click.option(
-    "--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    "--record", type=click.Path(path_type=Path), default=None,
     help="Record the run to this .rrd file for the Rerun viewer.",
 )  # fmt: skip
 @click.option("--live", is_flag=True, help="Stream the run to a Rerun viewer while it runs.")

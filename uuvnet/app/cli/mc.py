@@ -13,7 +13,7 @@ from uuvnet.app.batch.records import BatchLocked
 from uuvnet.app.batch.summary import summarise
 from uuvnet.app.cli.common import USER_ERRORS, format_user_error
 from uuvnet.app.outputs import writable_file
-from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options
+from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
 from uuvnet.core.config import Scenario, config_hash
 
@@ -55,7 +55,7 @@ def _default_out(scenario: Scenario) -> Path:
 @click.option(
     "--out",
     "-o",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=None,
     help="JSONL results file [default: mc/NAME-HASH.jsonl].",
 )
@@ -76,7 +76,7 @@ def _default_out(scenario: Scenario) -> Path:
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @click.option(
     "--summary-json",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=None,
     help="Also write the summary as JSON to this file.",
 )
@@ -106,6 +106,8 @@ def mc_command(
     try:
         overrides = parse_set_options(sets)
         sc, _ = load_scenario_with_path(scenario, overrides)
+        for text in scenario_warnings(sc):
+            click.echo(f"uuvnet: warning: {text}", err=True)
         out = writable_file(out or _default_out(sc), "--out")
         if summary_json is not None:
             writable_file(summary_json, "--summary-json")

@@ -1,0 +1,328 @@
+"""Bad input never crashes or hangs: fuzzed scenario files and ``--set`` overrides end in
+a Scenario or a one-line error with exit code 2; outputs are checked before the work."""
+
+from __future__ import annotations
+
+import math
+import signal
+import tomllib
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pydantic import BaseModel
+
+from uuvnet.app.cli.main import main
+from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path, scenario_warnings
+from uuvnet.core.config import Scenario
+from uuvnet.sim.simulation import Simulation
+
+#: A scenario whose every example must end within this many seconds (they take ms).
+TIME_BOUND_S = 30
+
+
+def _leaf_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
+    """Every dotted key of the schema (a table's keys, not the table itself)."""
+    keys = []
+    for name, f in model.model_fields.items():
+        sub = f.annotation if isinstance(f.annotation, type) else None
+        if sub is not None and issubclass(sub, BaseModel):
+            keys += _leaf_keys(sub, f"{prefix}{name}.")
+        else:
+            keys.append(prefix + name)
+    return keys
+
+
+KEYS = _leaf_keys(Scenario)
+SPECIAL = [0, 1, 2, -1, 12, 4196, 10**5, 10**9, 2**63, 0.0, 1e-9, 1e300, -0.5, 0.5]
+SCALARS = st.one_of(
+    st.sampled_from(SPECIAL),
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(),
+    st.text(max_size=6),
+    st.sampled_from(["12", "yes", "ball", "paper", "inf", "nan", ""]),
+)
+FAULT = st.fixed_dictionaries(
+    {"time_s": SCALARS},
+    optional={"count": SCALARS, "uuvs": st.lists(SCALARS, max_size=3), "kind": SCALARS},
+)
+MESH_OR_SPHERE = st.fixed_dictionaries(
+    {},
+    optional={
+        "path": st.sampled_from(["meshes/wall.obj", "nope.obj", ".", "quick.toml"]),
+        "translate_m": st.lists(SCALARS, max_size=4),
+        "center_m": st.lists(SCALARS, max_size=4),
+        "radius_m": SCALARS,
+    },
+)
+VALUES = st.one_of(
+    SCALARS,
+    st.lists(SCALARS, max_size=4),
+    st.lists(FAULT, max_size=2),
+    st.lists(MESH_OR_SPHERE, max_size=2),
+    st.just({}),
+)
+OVERRIDES = st.dictionaries(st.sampled_from(KEYS), VALUES, min_size=1, max_size=3)
+
+
+@contextmanager
+def time_bound(seconds: int):
+    """Fail (instead of hanging) when the block runs longer than ``seconds``."""
+
+    def expire(*_: object) -> None:
+        raise TimeoutError(f"did not end within {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _assert_clear_error(text: str, exit_code: int) -> None:
+    assert exit_code == 2, text
+    assert "Traceback" not in text, text
+    first = text.strip().splitlines()[0]
+    assert first.startswith("uuvnet: "), text
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(overrides=OVERRIDES)
+def test_fuzzed_overrides_validate_or_explain(overrides: dict[str, Any]) -> None:
+    """Any override of any key: a Scenario, or a ScenarioError naming the key."""
+    with time_bound(TIME_BOUND_S):
+        try:
+            sc, _ = load_scenario_with_path("quick", overrides)
+        except ScenarioError as e:
+            lines = str(e).splitlines()
+            assert lines and all("quick.toml" in x for x in lines), str(e)
+            return
+    # accepted: every number in it is finite where the schema wants finite numbers
+    assert math.isfinite(sc.run.t_max_s) and math.isfinite(sc.motion.s_max_m_s)
+    assert all(math.isfinite(x) for x in sc.workspace.size_m)
+    assert sc.run.t_max_s / sc.motion.dt_s <= 10_000_000
+
+
+SHOW_VALUES = st.one_of(SCALARS, st.lists(SCALARS, max_size=4), st.lists(FAULT, max_size=2))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(key=st.sampled_from(KEYS), value=SHOW_VALUES)
+def test_fuzzed_show_ends_with_exit_0_or_a_one_line_error(key: str, value: Any) -> None:
+    """``uuvnet show`` with one fuzzed ``--set`` (as a TOML literal): exit 0 or exit 2 with
+    a one-line ``uuvnet:`` message and no traceback, within the time bound."""
+    literal = _toml_literal(value)
+    with time_bound(TIME_BOUND_S):
+        res = CliRunner().invoke(main, ["show", "quick", "--set", f"{key}={literal}"])
+    if res.exit_code == 0:
+        return
+    assert isinstance(res.exception, SystemExit), res.output
+    _assert_clear_error(res.output, res.exit_code)
+
+
+def _toml_literal(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return (
+            "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        )
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_literal(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_literal(x)}" for k, x in v.items()) + "}"
+    return str(v)
+
+
+@settings(max_examples=60, deadline=None)
+@given(body=st.one_of(st.binary(max_size=200), st.text(max_size=200)), extend=st.booleans())
+def test_fuzzed_scenario_files(tmp_path_factory: pytest.TempPathFactory, body, extend) -> None:
+    """Random bytes or text as a scenario file: loads, or a ScenarioError naming it."""
+    path = tmp_path_factory.mktemp("fuzz") / "f.toml"
+    head = b'extends = "quick"\n' if extend else b""
+    path.write_bytes(head + (body if isinstance(body, bytes) else body.encode("utf-8", "replace")))
+    try:
+        load_scenario_with_path(path)
+    except ScenarioError as e:
+        assert "f.toml" in str(e).splitlines()[0]
+
+
+def test_toml_literals_round_trip() -> None:
+    """The fuzz test's literal writer is read back by tomllib (so --set sees the value)."""
+    for v in [1, -2.5, math.inf, True, 'a"b', [1, "x"], [{"time_s": 1}], ""]:
+        assert tomllib.loads(f"v = {_toml_literal(v)}")["v"] == v
+
+
+# --------------------------------------------------------------------------- specific cases
+
+
+@pytest.mark.parametrize(
+    ("sets", "expect"),
+    [
+        ('fleet.n_uuvs="12"', 'fleet.n_uuvs = "12": expected an integer'),
+        ("fleet.neighbour_samples=true", "expected an integer"),
+        ('channel.half_duplex="yes"', "expected a boolean"),
+        ("motion.s_max_m_s=inf", "must be a finite number"),
+        ("fleet.p_thres_db=nan", "fleet.p_thres_db = nan: must be a finite number"),
+        ("workspace.size_m=[inf,60,60]", "workspace.size_m[0] = inf: must be a finite"),
+        ("obstacles.moving_spheres=[{center_m=[1,2,nan],radius_m=2}]", "center_m[2] = nan"),
+        ('obstacles.meshes=[{path="meshes/wall.obj",translate_m=[inf,0,0]}]', "translate_m[0]"),
+        ("faults.schedule=[{time_s=1,uuvs=[99]}]", "UUV ids must be 0..11"),
+        ("faults.schedule=[{time_s=1,count=11}]", "at most 10"),
+        ("faults.schedule=[{time_s=601}]", "after run.t_max_s (600 s)"),
+        ("motion.dt_s=1e-9", "ticks, at most 10,000,000"),
+        ("run.t_max_s=inf", "run.t_max_s = inf: must be a finite number"),
+        ('obstacles.meshes=[{path="nope.obj"}]', 'obstacles.meshes[0].path = "nope.obj"'),
+        ("fleet.n_uuvs=100000", "at most 4195 points"),
+    ],
+)
+def test_bad_values_fail_before_the_run(sets: str, expect: str, monkeypatch) -> None:
+    monkeypatch.setattr(Simulation, "run", lambda self: pytest.fail("the run started"))
+    res = CliRunner().invoke(main, ["run", "quick", "-q", "--set", sets])
+    _assert_clear_error(res.output, res.exit_code)
+    assert expect in res.output, res.output
+    assert len(res.output.strip().splitlines()) == 1
+
+
+def test_good_values_still_accepted() -> None:
+    """Negative control of the strict types: a TOML integer where a float is expected, a
+    fault count that leaves two healthy UUVs, an infinite bit rate."""
+    sc, _ = load_scenario_with_path(
+        "quick",
+        {
+            "motion.s_max_m_s": 2,
+            "workspace.size_m": [60, 60, 60],
+            "faults.schedule": [{"time_s": 600, "count": 10}],
+            "channel.bitrate_bps": math.inf,
+        },
+    )
+    assert sc.motion.s_max_m_s == 2.0 and isinstance(sc.motion.s_max_m_s, float)
+    assert sc.workspace.size_m == (60.0, 60.0, 60.0)
+
+
+def test_scenario_files_that_are_not_scenarios(tmp_path: Path, monkeypatch) -> None:
+    files = {
+        "latin1.toml": 'name = "caf\xe9"\n'.encode("latin-1"),
+        "binary.toml": bytes(range(256)),
+        "empty.toml": b"# nothing here\n",
+    }
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "fine.toml").write_text('extends = "quick"\n')  # negative control
+    expect = {
+        "latin1.toml": "not UTF-8 text (byte 0xe9 at line 1)",
+        "binary.toml": "not UTF-8",
+        "empty.toml": "empty scenario file",
+        "folder.toml": "not a scenario file",
+    }
+    for name, text in expect.items():
+        res = CliRunner().invoke(main, ["show", str(tmp_path / name)])
+        _assert_clear_error(res.output, res.exit_code)
+        assert name in res.output and text in res.output, res.output
+    monkeypatch.setenv("UUVNET_SCENARIOS", str(tmp_path))
+    res = CliRunner().invoke(main, ["scenarios"])
+    assert res.exit_code == 0, res.output
+    assert "does not load" in res.output and "fine" in res.output
+    assert "folder" not in res.output  # a directory is not a scenario
+
+
+def test_unreadable_mesh_is_a_scenario_error(tmp_path: Path) -> None:
+    (tmp_path / "junk.obj").write_bytes(bytes(range(256)) * 4)
+    (tmp_path / "latin.obj").write_bytes(b"# caf\xe9\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    for mesh, ok in [("junk.obj", False), ("latin.obj", True)]:
+        f = tmp_path / f"{mesh}.toml"
+        f.write_text(f'extends = "quick"\n[[obstacles.meshes]]\npath = "{mesh}"\n')
+        if ok:  # a Latin-1 comment is no reason to refuse a mesh (charset-normalizer)
+            load_scenario_with_path(f)
+            continue
+        with pytest.raises(ScenarioError, match=r"obstacles\.meshes\[0\]\.path = \"junk.obj\""):
+            load_scenario_with_path(f)
+
+
+def test_mackenzie_validity_warning() -> None:
+    warm, _ = load_scenario_with_path("quick", {"channel.temperature_c": 35})
+    assert any("temperature_c = 35" in w for w in scenario_warnings(warm))
+    fine, _ = load_scenario_with_path("quick", {"channel.temperature_c": 10})
+    assert scenario_warnings(fine) == []  # negative control
+    res = CliRunner().invoke(main, ["show", "quick", "--set", "channel.temperature_c=35"])
+    assert res.exit_code == 0 and "uuvnet: warning: channel.temperature_c" in res.output
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+@pytest.mark.parametrize(
+    ("option", "target", "expect"),
+    [
+        ("--json", "/dev/full", "not a regular file"),
+        ("--json", "{d}", "is a folder"),
+        ("--json", "{f}/x.json", "is not a folder"),
+        ("--record", "/dev/full", "not a regular file"),
+        ("--record", "{f}/r.rrd", "is not a folder"),
+        ("--out", "{f}", "is not a folder"),
+        ("--out", "/dev/full/x", "is not a folder"),
+    ],
+)
+def test_unwritable_outputs_fail_before_simulating(
+    tmp_path: Path, monkeypatch, option: str, target: str, expect: str
+) -> None:
+    (tmp_path / "file").write_text("x")
+    target = target.format(d=tmp_path, f=tmp_path / "file")
+    monkeypatch.setattr(Simulation, "run", lambda self: pytest.fail("the run started"))
+    res = CliRunner().invoke(main, ["run", "quick", "-q", option, target])
+    _assert_clear_error(res.output, res.exit_code)
+    assert f"output error: {option}" in res.output and expect in res.output, res.output
+
+
+def test_writable_output_runs(tmp_path: Path) -> None:
+    """Negative control: a writable --json gets the results."""
+    out = tmp_path / "new" / "r.json"
+    res = CliRunner().invoke(
+        main, ["run", "quick", "-q", "--set", "run.t_max_s=5", "--json", str(out)]
+    )
+    assert res.exit_code in (0, 1), res.output
+    assert out.is_file() and '"seed"' in out.read_text()
+
+
+def test_plot_and_replay_refuse_broken_inputs(tmp_path: Path) -> None:
+    rrd = tmp_path / "run.rrd"
+    res = CliRunner().invoke(
+        main, ["run", "quick", "-q", "--set", "run.t_max_s=3", "--record", str(rrd)]
+    )
+    assert res.exit_code in (0, 1) and rrd.is_file(), res.output
+    data = rrd.read_bytes()
+    (tmp_path / "cut.rrd").write_bytes(data[: len(data) // 2])
+    (tmp_path / "noise.rrd").write_bytes(bytes(range(256)) * 8)
+    (tmp_path / "broken.json").write_text('{"trajectory": [1, 2')
+    for bad in ("cut.rrd", "noise.rrd", "broken.json"):
+        res = CliRunner().invoke(
+            main, ["plot", str(tmp_path / bad), "--out", str(tmp_path / "p.png")]
+        )
+        _assert_clear_error(res.output, res.exit_code)
+        assert bad in res.output
+    res = CliRunner().invoke(main, ["replay", str(tmp_path / "cut.rrd"), "--web"])
+    _assert_clear_error(res.output, res.exit_code)
+    assert "not a readable Rerun recording" in res.output
+    res = CliRunner().invoke(main, ["replay", str(rrd), "--web-port", "99999"])
+    assert res.exit_code == 2 and "99999" in res.output and "Traceback" not in res.output
+    res = CliRunner().invoke(main, ["plot", str(rrd), "--out", "/dev/full"])
+    _assert_clear_error(res.output, res.exit_code)
+    # negative control: the whole recording plots
+    res = CliRunner().invoke(main, ["plot", str(rrd), "--out", str(tmp_path / "ok.png")])
+    assert res.exit_code == 0 and (tmp_path / "ok.png").stat().st_size > 0, res.output
+
+
+def test_annotations_cover_every_key() -> None:
+    """The fuzzer's key list is the schema's (a new key is fuzzed without a test edit)."""
+    assert "fleet.n_uuvs" in KEYS and "channel.half_duplex" in KEYS and "faults.schedule" in KEYS
+    assert len(KEYS) == len(set(KEYS)) > 60
