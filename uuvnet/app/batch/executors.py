@@ -55,6 +55,8 @@ from uuvnet.sim.deployment import check_packing
 
 #: ``scheduler`` values that start a dask LocalCluster for the batch.
 LOCAL_DASK = ("local-dask", "local")
+#: Seconds between progress lines when stderr is not a terminal (a log file).
+PROGRESS_LOG_EVERY_S = 5.0
 #: How long to try to reach a dask scheduler given by address.
 DASK_CONNECT_TIMEOUT = "20s"
 
@@ -366,7 +368,11 @@ def _run_locked(
         stack.callback(writer.close)
         stack.callback(getattr(outcomes, "close", lambda: None))  # runs first (LIFO)
         live = progress and console.is_terminal
-        log = _ProgressLog(console, desc, len(todo)) if progress and not live and todo else None
+        log = (
+            _ProgressLog(console, desc, len(todo), PROGRESS_LOG_EVERY_S)
+            if progress and not live and todo
+            else None
+        )
         if log is not None:
             stack.callback(log.stop)
         with Progress(*columns, console=console, disable=not live) as bar:
