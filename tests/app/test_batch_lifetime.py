@@ -188,3 +188,31 @@ def test_local_dask_dashboard_on_loopback() -> None:
     assert _dashboard_hosts(None) == {"127.0.0.1"}
     # negative control: the old setting listens on every interface, which the check sees
     assert _dashboard_hosts({"dashboard_address": ":0"}) - {"127.0.0.1"}
+
+
+def test_dask_watch_says_when_no_worker_is_left() -> None:
+    """A cluster whose workers all went away is reported, and their return too."""
+
+    class FakeClient:
+        def __init__(self) -> None:
+            self.workers = [{"w1": 1}, {}, {}, {"w2": 1}]
+
+        def nthreads(self) -> dict[str, int]:
+            return self.workers.pop(0) if len(self.workers) > 1 else self.workers[0]
+
+    buf = io.StringIO()
+    watch = executors._WorkerWatch(FakeClient(), Console(file=buf, width=200), period_s=0.01)
+    wait_for(lambda: "workers again" in buf.getvalue(), 10, "the return reported")
+    watch.stop()
+    text = buf.getvalue()
+    assert text.count("no worker left") == 1 and text.index("no worker left") < text.index("again")
+    # negative control: a cluster that keeps its workers says nothing
+    buf2 = io.StringIO()
+    steady = FakeClient()
+    steady.workers = [{"w1": 1}]
+    watch = executors._WorkerWatch(steady, Console(file=buf2), period_s=0.01)
+    deadline = time.monotonic() + 0.3
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+    watch.stop()
+    assert buf2.getvalue() == ""
