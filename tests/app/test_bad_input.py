@@ -156,6 +156,32 @@ def test_fuzzed_scenario_files(tmp_path_factory: pytest.TempPathFactory, body, e
         assert "f.toml" in str(e).splitlines()[0]
 
 
+def _toml_file(values: dict[str, Any]) -> str:
+    """A scenario file setting dotted keys: ``fleet.n_uuvs`` goes in ``[fleet]``."""
+    top, tables = [], {}
+    for key, v in values.items():
+        section, _, name = key.rpartition(".")
+        line = f"{name} = {_toml_literal(v)}"
+        (tables.setdefault(section, []) if section else top).append(line)
+    text = 'extends = "quick"\n' + "\n".join(top) + "\n"
+    return text + "".join(f"[{k}]\n" + "\n".join(v) + "\n" for k, v in tables.items())
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(values=OVERRIDES)
+def test_fuzzed_toml_files(tmp_path_factory: pytest.TempPathFactory, values) -> None:
+    """Scenario files with drawn keys, types and values: a Scenario, or one line per
+    problem naming the file and the key."""
+    path = tmp_path_factory.mktemp("toml") / "drawn.toml"
+    path.write_text(_toml_file(values))
+    with time_bound(TIME_BOUND_S):
+        try:
+            load_scenario_with_path(path)
+        except ScenarioError as e:
+            lines = str(e).splitlines()
+            assert all(x.startswith("drawn.toml") or "drawn.toml:" in x for x in lines), e
+
+
 def test_toml_literals_round_trip() -> None:
     """The fuzz test's literal writer is read back by tomllib (so --set sees the value)."""
     for v in [1, -2.5, math.inf, True, 'a"b', [1, "x"], [{"time_s": 1}], ""]:

@@ -86,7 +86,7 @@ class SignalConfig(Section):
 
     profile: Literal["paper", "physical"] = "paper"
     p0_db: float = Field(100.0, ge=0, le=300)
-    ep: PositiveFloat = 2.0
+    ep: float = Field(2.0, gt=0, le=10)
     gamma_db_m: float = Field(0.05, ge=0, le=10)
     sigma_db: NonNegFloat = 1.0
     d_min_m: PositiveFloat = 0.1

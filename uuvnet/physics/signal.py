@@ -121,7 +121,10 @@ class SignalModel:
                     return math.inf
         elif hi <= lo or float(self.mean_power(hi, p0)) >= p_db:
             return math.inf
-        return float(brentq(lambda x: float(self.mean_power(x, p0)) - p_db, lo, hi, xtol=1e-12))
+        f = lambda x: float(self.mean_power(x, p0)) - p_db  # noqa: E731
+        # maxiter: bisection over [d_min, turning distance] can need ~1000 halvings when
+        # gamma is tiny (the turning distance is then astronomically far)
+        return float(brentq(f, lo, hi, xtol=1e-12, maxiter=2000))
 
 
 @dataclass(frozen=True, slots=True)

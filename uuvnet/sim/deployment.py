@@ -224,7 +224,8 @@ def packing_bound(size_m: ArrayLike, spacing_m: float) -> float:
     if spacing_m <= 0:
         return math.inf
     grown = np.asarray(size_m, dtype=float) + spacing_m
-    return float(np.prod(grown) / (math.pi / 6.0 * spacing_m**3))
+    log_n = float(np.log(grown).sum()) - math.log(math.pi / 6.0) - 3.0 * math.log(spacing_m)
+    return math.exp(log_n) if log_n < 700 else math.inf  # logs: no overflow for huge boxes
 
 
 def check_packing(scenario: Scenario) -> None:
