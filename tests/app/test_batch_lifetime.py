@@ -216,3 +216,37 @@ def test_dask_watch_says_when_no_worker_is_left() -> None:
         time.sleep(0.05)
     watch.stop()
     assert buf2.getvalue() == ""
+
+
+@needs_proc
+def test_replay_web_server_stops_on_sigterm(tmp_path: Path) -> None:
+    """``kill`` of ``uuvnet replay --web`` stops its rerun server (its own process group);
+    negative control: after SIGKILL, which no handler sees, the server is still there."""
+    rrd = tmp_path / "run.rrd"
+    subprocess.run(
+        [UUVNET, "run", "quick", "-q", "--set", "run.t_max_s=3", "--record", str(rrd)],
+        check=False,
+        capture_output=True,
+    )
+    assert rrd.is_file()
+    for sig, server_survives in [(signal.SIGTERM, False), (signal.SIGKILL, True)]:
+        proc = subprocess.Popen(
+            [UUVNET, "replay", str(rrd), "--web"], stdout=subprocess.PIPE, text=True
+        )
+        server: set[int] = set()
+        try:
+            assert proc.stdout.readline().startswith("Serving"), "the viewer did not start"
+            server = children(proc.pid)
+            assert server, "no rerun server process"
+            proc.send_signal(sig)
+            proc.wait(timeout=30)
+            if server_survives:
+                assert any(alive(p) for p in server)
+            else:
+                wait_for(lambda s=server: not any(alive(p) for p in s), 15, "server gone")
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            for p in server:
+                if alive(p):
+                    os.killpg(p, signal.SIGKILL)

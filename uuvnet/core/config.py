@@ -99,7 +99,7 @@ class FleetConfig(Section):
     n_uuvs: int = Field(50, ge=2, le=100_000)
     root: int | None = Field(None, ge=0, description="root id; default the last UUV (u_N)")
     deployment: Literal["walk", "ball"] = "walk"
-    sensor_dr_m: PositiveFloat = 1.0
+    sensor_dr_m: float = Field(1.0, ge=1e-3, le=100)
     r_s_m: PositiveFloat = 10.0
     epsilon_m: PositiveFloat = 1.0
     p_thres_db: float | None = Field(None, description="overrides Pbar(r_s) when given")
