@@ -16,6 +16,8 @@ printed as one paragraph on stderr and the exit code is 2, without a traceback.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -329,7 +331,12 @@ def run(
     with console.status(f"running {sc.name} (seed {sc.run.seed}, {sc.fleet.n_uuvs} UUVs)..."):
         result = Simulation(sc, base_dir=path.parent, observers=observers).run()
     if json_out == "-":
-        click.echo(result.to_json(with_trajectory=with_trajectory))
+        try:
+            click.echo(result.to_json(with_trajectory=with_trajectory))
+            sys.stdout.flush()
+        except OSError as e:  # a full device, a closed pipe
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no 2nd error
+            raise OutputError(f"--json -: cannot write standard output: {e.strerror}") from None
     elif json_out is not None:
         try:
             result.to_json(json_out, with_trajectory=with_trajectory)
