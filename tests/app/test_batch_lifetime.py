@@ -177,7 +177,8 @@ def test_progress_lines_when_not_a_terminal(tmp_path: Path, monkeypatch) -> None
 
 def _dashboard_hosts(options: dict | None) -> set[str]:
     with ExitStack() as stack:
-        client, _ = executors._dask_client("local-dask", 1, options, stack)
+        # no workers: the scheduler (and its dashboard) is what is checked, and it is quick
+        client, _ = executors._dask_client("local-dask", 0, options, stack)
         sockets = client.cluster.scheduler.http_server._sockets.values()
         assert client.cluster.scheduler.address.startswith("tcp://127.0.0.1:")
         return {s.getsockname()[0] for s in sockets}
@@ -223,12 +224,12 @@ def test_replay_web_server_stops_on_sigterm(tmp_path: Path) -> None:
     """``kill`` of ``uuvnet replay --web`` stops its rerun server (its own process group);
     negative control: after SIGKILL, which no handler sees, the server is still there."""
     rrd = tmp_path / "run.rrd"
-    subprocess.run(
-        [UUVNET, "run", "quick", "-q", "--set", "run.t_max_s=3", "--record", str(rrd)],
-        check=False,
-        capture_output=True,
+    from uuvnet.app.cli.main import main
+
+    res = CliRunner().invoke(
+        main, ["run", "quick", "-q", "--set", "run.t_max_s=3", "--record", str(rrd)]
     )
-    assert rrd.is_file()
+    assert rrd.is_file(), res.output
     for sig, server_survives in [(signal.SIGTERM, False), (signal.SIGKILL, True)]:
         proc = subprocess.Popen(
             [UUVNET, "replay", str(rrd), "--web"], stdout=subprocess.PIPE, text=True
