@@ -160,7 +160,9 @@ class FileLock:
         self.f = self.path.open("a")
         try:
             fcntl.flock(self.f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except OSError as e:
+            if not isinstance(e, BlockingIOError):  # no locks on this file system: go on
+                return self
             self.f.close()
             self.f = None
             raise BatchLocked(
