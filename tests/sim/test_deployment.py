@@ -375,3 +375,35 @@ def test_crowded_box_gives_up_after_a_few_failed_attempts(monkeypatch):
     with pytest.raises(DeploymentError, match="3 attempts in a row could not place"):
         deploy(sc, build_obstacles(sc, rng, path.parent), rng)
     assert len(calls) == dep.PLACEMENT_FAILURES_IN_A_ROW < sc.fleet.max_deploy_attempts
+
+
+def test_free_point_bound_against_sampling():
+    """The bound of the chance that a point is free is above the free fraction of a drawn
+    sphere field measured by sampling it (Monte Carlo with the field's contains())."""
+    from uuvnet.sim.deployment import free_point_chance_bound
+
+    sc, path = load_scenario_with_path("quick", {"obstacles.n_spheres": 400})
+    rng = np.random.default_rng(1)
+    field = build_obstacles(sc, rng, path.parent)
+    pts = rng.uniform(0, 1, size=(20_000, 3)) * np.asarray(sc.workspace.size_m)
+    free = 1.0 - np.asarray(field.contains(pts), dtype=float).mean()
+    bound = free_point_chance_bound(sc)
+    assert 0.0 < free <= bound < 1.0
+    # hand calculation, radius fixed at 5 m in a 60 m box: (1 - pi/6 * 125 / 216000)^n
+    fixed, _ = load_scenario_with_path(
+        "quick", {"obstacles.radius_min_m": 5.0, "obstacles.radius_max_m": 5.0}
+    )
+    expect = (1 - np.pi / 6 * 125 / 216_000) ** 8
+    assert free_point_chance_bound(fixed) == pytest.approx(expect)
+
+
+def test_box_full_of_spheres_fails_at_once(monkeypatch):
+    import uuvnet.sim.deployment as dep
+
+    sc, path = load_scenario_with_path("quick", {"obstacles.n_spheres": 100_000})
+    monkeypatch.setattr(dep, "_walk", lambda *a: pytest.fail("placement was tried"))
+    with pytest.raises(DeploymentError, match="fill the 60x60x60 m box"):
+        deploy(sc, build_obstacles(sc, np.random.default_rng(0), path.parent), None)
+    # negative control: the paper's density is far from the refusal
+    ok, _ = load_scenario_with_path("paper")
+    assert dep.free_point_chance_bound(ok) > 0.9

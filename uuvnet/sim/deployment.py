@@ -43,6 +43,7 @@ __all__ = [
     "DeploymentError",
     "check_packing",
     "deploy",
+    "free_point_chance_bound",
     "is_connected",
     "neighbour_graph",
     "neighbour_pairs",
@@ -228,10 +229,45 @@ def packing_bound(size_m: ArrayLike, spacing_m: float) -> float:
     return math.exp(log_n) if log_n < 700 else math.inf  # logs: no overflow for huge boxes
 
 
+#: Refuse a sphere field whose chance of leaving any given point free is below this.
+FREE_POINT_CHANCE_MIN = 1e-12
+
+
+def free_point_chance_bound(scenario: Scenario) -> float:
+    """An upper bound of the chance that a given point of the box is outside every random
+    sphere: each sphere (centre uniform in the box) covers any point with probability at
+    least vol(ball of radius min(r, shortest side / 2)) / 8 / vol(box), since that ball's
+    octant towards the point's farther sides lies in the box."""
+    oc = scenario.obstacles
+    size = np.asarray(scenario.workspace.size_m, dtype=float)
+    lo, hi = oc.radius_min_m, oc.radius_max_m
+    cap = min(hi, float(size.min()) / 2.0)
+    # E[min(r, cap)^3] for r ~ U[lo, hi]: the integral below the cap, then the capped part
+    if cap <= lo:
+        e_r3 = cap**3
+    else:
+        e_r3 = ((cap**4 - lo**4) / 4.0 + cap**3 * (hi - cap)) / (hi - lo)
+    p_cover = (math.pi / 6.0) * e_r3 / float(np.prod(size))
+    if p_cover >= 1.0:
+        return 0.0
+    return math.exp(oc.n_spheres * math.log1p(-p_cover))
+
+
 def check_packing(scenario: Scenario) -> None:
     """Fail at once when ``fleet.n_uuvs`` points at the deployment's spacing cannot fit in
-    the box (the placement would otherwise search for minutes before giving up)."""
+    the box, or when the random spheres almost surely leave no free point (the placement
+    would otherwise search for minutes before giving up)."""
     fleet = scenario.fleet
+    free = free_point_chance_bound(scenario)
+    if free < FREE_POINT_CHANCE_MIN:
+        size = "x".join(f"{s:g}" for s in scenario.workspace.size_m)
+        raise DeploymentError(
+            f"scenario {scenario.name!r}: obstacles.n_spheres = {scenario.obstacles.n_spheres} "
+            f"spheres of radius {scenario.obstacles.radius_min_m:g}-"
+            f"{scenario.obstacles.radius_max_m:g} m fill the {size} m box: a point is free "
+            f"with a chance below {free:.1e}. To fix: lower obstacles.n_spheres or "
+            "obstacles.radius_max_m, or enlarge workspace.size_m."
+        )
     spacing = _spacing(scenario, _placement_r_s(scenario))
     bound = packing_bound(scenario.workspace.size_m, spacing)
     if fleet.n_uuvs > bound:
