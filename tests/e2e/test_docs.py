@@ -42,6 +42,7 @@ DOCS = ("docs", "README.md")
 SUFFIXES = {".py", ".md", ".toml"}
 #: The internal notes' name, built so that this file does not contain it.
 FORBIDDEN = "SP" + "EC"
+FORBIDDEN_WORD = re.compile(rf"\b{FORBIDDEN}\b")  # the word, not SPECIAL
 THIS = Path(__file__).resolve().relative_to(ROOT).as_posix()  # holds planted examples
 #: Example names that stand for the user's own files, not files of this repository.
 PLACEHOLDERS = {"scenarios/x.toml"}
@@ -166,7 +167,7 @@ def problems(root: Path) -> list[str]:
             if n not in sections:
                 out.append(f"{rel}:{line}: cites model §{n}, which docs/model.md does not have")
         for k, line_text in enumerate(text.splitlines(), 1):
-            if FORBIDDEN in line_text:
+            if FORBIDDEN_WORD.search(line_text):
                 out.append(f"{rel}:{k}: mentions {FORBIDDEN} (cite docs/model.md §n instead)")
         is_doc = rel.parts[0] in DOCS
         if not (is_doc or rel.parts[0] == "uuvnet"):

@@ -117,11 +117,10 @@ def _plural(text: str) -> str:
             text = text[len(article) :]
     if text == "table":
         return "tables"
-    return (
-        text.replace("integer", "integers")
-        .replace("number", "numbers")
-        .replace("string", "strings")
-    )
+    for word in ("integer", "number", "string"):  # the first one named, once
+        if word in text and f"{word}s" not in text:
+            return text.replace(word, f"{word}s", 1)
+    return text
 
 
 _LIMITS = {
@@ -129,6 +128,15 @@ _LIMITS = {
     "greater_than": (">", "gt"),
     "less_than_equal": ("<=", "le"),
     "less_than": ("<", "lt"),
+}
+
+
+#: Strict type errors (a string or a boolean where a number is expected, ...) by kind.
+_TYPE_ERRORS = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "bool_type": "a boolean (true or false)",
+    "string_type": "a string",
 }
 
 
@@ -165,6 +173,12 @@ def _explain(err: dict[str, Any], loc: tuple[Any, ...]) -> str:
         return f"wrong number of items: expected {_describe_type(annotation)}"
     if kind == "value_error":
         return str(err["msg"]).removeprefix("Value error, ")
+    if kind == "scenario_rule":
+        return str(err["msg"])
+    if kind == "finite_number":
+        return "must be a finite number (not inf or nan)"
+    if kind in _TYPE_ERRORS and (loc and isinstance(loc[-1], int)):
+        return f"expected {_TYPE_ERRORS[kind]}"  # one item of an array
     _, annotation = _field_at(loc)
     if kind == "int_from_float":
         return "expected an integer, got a number with a fractional part"
@@ -209,6 +223,8 @@ def format_validation(
     seen: set[str] = set()
     for err in e.errors():
         loc = tuple(err["loc"])
+        if err["type"] == "scenario_rule":  # a rule between keys: the key it is about
+            loc = (*loc, *err["ctx"]["at"])
         if err["type"] == "missing" and loc and isinstance(loc[-1], int):
             loc = loc[:-1]  # a too-short array: report the array once
         key = _dotted(loc) or "(top level)"

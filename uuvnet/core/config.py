@@ -2,29 +2,44 @@
 
 A scenario file (TOML, see :mod:`uuvnet.app.scenarios`) overrides any of these fields; a key
 that is unknown, of the wrong type or out of range is rejected by pydantic and reported
-with the file, the dotted key and the allowed range.
+with the file, the dotted key and the allowed range. Types are strict (``"12"`` or
+``true`` is not a number; an integer is accepted where a float is expected) and numbers
+must be finite unless a field says otherwise (``channel.bitrate_bps = inf``).
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
+#: A point or vector: a TOML array of 3 numbers (arrays are lists, hence not strict).
+Vec3 = Annotated[tuple[float, float, float], Field(strict=False)]
+
+#: Above this many ticks (``run.t_max_s / motion.dt_s``) a run is refused: it would not end
+#: in reasonable time (the paper's runs have 10,000).
+MAX_TICKS = 10_000_000
 
 
 class Section(BaseModel):
     """Base of every config section: unknown keys are errors, values are immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, validate_default=True, strict=True, allow_inf_nan=False
+    )
 
 
 class WorkspaceConfig(Section):
     """Axis-aligned box [0, size]^3 in the NED inertial frame (model §1)."""
 
-    size_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (200.0, 200.0, 200.0)
+    size_m: Annotated[tuple[PositiveFloat, PositiveFloat, PositiveFloat], Field(strict=False)] = (
+        200.0,
+        200.0,
+        200.0,
+    )
 
 
 class MeshSpec(Section):
@@ -32,15 +47,15 @@ class MeshSpec(Section):
 
     path: str = Field(description="mesh file, relative to the scenario file")
     scale: PositiveFloat = 1.0
-    translate_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    translate_m: Vec3 = (0.0, 0.0, 0.0)
 
 
 class MovingSphereSpec(Section):
     """A sphere that moves at constant velocity (dynamic scenarios)."""
 
-    center_m: tuple[float, float, float]
+    center_m: Vec3
     radius_m: PositiveFloat
-    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
 
 
 class ObstaclesConfig(Section):
@@ -70,7 +85,7 @@ class SignalConfig(Section):
 
     profile: Literal["paper", "physical"] = "paper"
     p0_db: float = Field(100.0, ge=0, le=300)
-    ep: PositiveFloat = 2.0
+    ep: float = Field(2.0, gt=0, le=10)
     gamma_db_m: float = Field(0.05, ge=0, le=10)
     sigma_db: NonNegFloat = 1.0
     d_min_m: PositiveFloat = 0.1
@@ -83,7 +98,7 @@ class FleetConfig(Section):
     n_uuvs: int = Field(50, ge=2, le=100_000)
     root: int | None = Field(None, ge=0, description="root id; default the last UUV (u_N)")
     deployment: Literal["walk", "ball"] = "walk"
-    sensor_dr_m: PositiveFloat = 1.0
+    sensor_dr_m: float = Field(1.0, ge=1e-3, le=100)
     r_s_m: PositiveFloat = 10.0
     epsilon_m: PositiveFloat = 1.0
     p_thres_db: float | None = Field(None, description="overrides Pbar(r_s) when given")
@@ -149,7 +164,16 @@ class ChannelConfig(Section):
     sound_speed_profile: list[tuple[Annotated[float, Field(ge=0, le=12000)], PositiveFloat]] = (
         Field([], description="(depth m, c m/s) pairs, depths increasing; `sound_speed_profile`")
     )
-    bitrate_bps: float | None = Field(None, gt=0)
+
+    @field_validator("sound_speed_profile", mode="before")
+    @classmethod
+    def _pairs_from_arrays(cls, v: object) -> object:
+        """TOML writes a pair as an array: read ``[[0, 1500], [160, 1550]]`` as pairs."""
+        if isinstance(v, list):
+            return [tuple(x) if isinstance(x, list) else x for x in v]
+        return v
+
+    bitrate_bps: float | None = Field(None, gt=0, allow_inf_nan=True)
     processing_s: NonNegFloat = 0.0
     reception: ModelName | None = Field(
         None, description="`none` / `bernoulli` / `link_budget` / import path"
@@ -236,6 +260,49 @@ class Scenario(Section):
     channel: ChannelConfig = ChannelConfig()
     faults: FaultsConfig = FaultsConfig()
     run: RunConfig = RunConfig()
+
+    @model_validator(mode="after")
+    def _across_sections(self) -> Scenario:
+        """Rules between sections: a bounded tick count, faults that name real UUVs,
+        happen before ``t_max`` and leave at least two healthy UUVs."""
+        ticks = self.run.t_max_s / self.motion.dt_s
+        if ticks > MAX_TICKS:
+            _rule(
+                ("run", "t_max_s"),
+                f"run.t_max_s / motion.dt_s = {ticks:.3g} ticks, at most {MAX_TICKS:,}: "
+                "raise motion.dt_s or lower run.t_max_s",
+            )
+        n = self.fleet.n_uuvs
+        listed: set[int] = set()
+        n_random = 0
+        for i, ev in enumerate(self.faults.schedule):
+            if ev.time_s > self.run.t_max_s:
+                _rule(
+                    ("faults", "schedule", i, "time_s"),
+                    f"after run.t_max_s ({self.run.t_max_s:g} s): the fault would never happen",
+                )
+            if ev.uuvs is None:
+                n_random += ev.count
+                continue
+            bad = [u for u in ev.uuvs if not 0 <= u < n]
+            if bad:
+                _rule(
+                    ("faults", "schedule", i, "uuvs"),
+                    f"UUV ids must be 0..{n - 1} (fleet.n_uuvs = {n}); not {bad[0]}",
+                )
+            listed.update(ev.uuvs)
+        if len(listed) + n_random > n - 2:
+            _rule(
+                ("faults", "schedule"),
+                f"{len(listed) + n_random} faulty UUVs of fleet.n_uuvs = {n}: at most {n - 2}, "
+                "so that two healthy UUVs are left to meet",
+            )
+        return self
+
+
+def _rule(at: tuple[str | int, ...], message: str) -> None:
+    """Reject a scenario by a rule between keys; ``at`` is the key the message is about."""
+    raise PydanticCustomError("scenario_rule", "{message}", {"message": message, "at": at})
 
 
 def config_hash(scenario: Scenario) -> str:

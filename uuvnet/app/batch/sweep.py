@@ -39,7 +39,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from uuvnet.app.batch.executors import Job, _check_meshes, start_jobs
+from uuvnet.app.batch.executors import Job, start_jobs
 from uuvnet.app.batch.records import _Appender, _Outcome, _read
 from uuvnet.app.batch.table import record_row, rows_to_table
 from uuvnet.app.errors import OVERRIDE_SOURCE, literal
@@ -269,7 +269,6 @@ def plan_sweep(
             shown_params = ", ".join(f"{k} = {literal(v)}" for k, v in params.items())
             raise ScenarioError(f"sweep cell {shown_params}: {str(e).splitlines()[0]}") from None
         cells.append(Cell(i, params, sc))
-    _check_meshes(cells[0].scenario, path.parent)
     return SweepPlan(path, full, list(range(start, start + n_runs)), cells)
 
 

@@ -16,6 +16,8 @@ printed as one paragraph on stderr and the exit code is 2, without a traceback.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,7 @@ from uuvnet.app.cli.common import (
     load_from_cli,
     scenario_options,
 )
+from uuvnet.app.outputs import OutputError, writable_dir, writable_file
 from uuvnet.app.scenarios import (
     ScenarioError,
     describe_scenarios,
@@ -279,11 +282,11 @@ def _summary_table(summary: dict[str, Any]) -> Table:
     help="Write the per-run results (model §10) as JSON; '-' for standard output.",
 )  # fmt: skip
 @click.option(
-    "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+    "--out", "out_dir", type=click.Path(path_type=Path), default=None,
     help="Folder for results.json (and run.rrd with --record).",
 )  # fmt: skip
 @click.option(
-    "--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    "--record", type=click.Path(path_type=Path), default=None,
     help="Record the run to this .rrd file for the Rerun viewer.",
 )  # fmt: skip
 @click.option("--live", is_flag=True, help="Stream the run to a Rerun viewer while it runs.")
@@ -317,6 +320,7 @@ def run(
     """Run SCENARIO once (a name in scenarios/ or a TOML path) and report the results."""
     from uuvnet.sim.simulation import Simulation
 
+    user_json, user_record = json_out is not None, record is not None
     sc, path = load_from_cli(scenario, sets, seed)
     world = None
     if world_file is not None:
@@ -327,16 +331,18 @@ def run(
         except WorldFileError as e:
             click.echo(f"uuvnet: world file error: {e}", err=True)
             raise SystemExit(2) from None
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir is not None:  # every output is checked before the run: no result is lost
+        writable_dir(out_dir, "--out")
         json_out = json_out or str(out_dir / "results.json")
         record = record or (out_dir / "run.rrd")
+    if json_out not in (None, "-"):
+        writable_file(json_out, "--out" if out_dir and not user_json else "--json")
+    if record is not None:
+        writable_file(record, "--out" if out_dir and not user_record else "--record")
     observers = []
     if record is not None or live:
         from uuvnet.app.recording import RerunRecorder
 
-        if record is not None:
-            record.parent.mkdir(parents=True, exist_ok=True)
         observers.append(
             RerunRecorder(
                 record,
@@ -350,10 +356,17 @@ def run(
     with console.status(f"running {sc.name} (seed {sc.run.seed}, {sc.fleet.n_uuvs} UUVs)..."):
         result = Simulation(sc, base_dir=path.parent, observers=observers, world=world).run()
     if json_out == "-":
-        click.echo(result.to_json(with_trajectory=with_trajectory))
+        try:
+            click.echo(result.to_json(with_trajectory=with_trajectory))
+            sys.stdout.flush()
+        except OSError as e:  # a full device, a closed pipe
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no 2nd error
+            raise OutputError(f"--json -: cannot write standard output: {e.strerror}") from None
     elif json_out is not None:
-        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
-        result.to_json(json_out, with_trajectory=with_trajectory)
+        try:
+            result.to_json(json_out, with_trajectory=with_trajectory)
+        except OSError as e:
+            raise OutputError(f"--json {json_out}: cannot write: {e.strerror or e}") from None
     if not quiet:
         console.print(_summary_table(result.summary))
         if json_out not in (None, "-"):
