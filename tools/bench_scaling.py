@@ -79,7 +79,7 @@ def _state(sim: Any) -> dict[str, Any]:
 
 def child_scaling(spec: dict[str, Any], maxrss_mb: Callable[[], float]) -> dict[str, Any]:
     """One size of the study: build, run under the budget, time every component."""
-    from bench import BudgetExceeded, TickTimer, scale_overrides
+    from bench_common import BudgetExceeded, TickTimer, scale_overrides
 
     from uuvnet.app.scenarios import load_scenario_with_path
     from uuvnet.sim.simulation import Simulation
@@ -208,7 +208,7 @@ def child_startup(spec: dict[str, Any], root: Path) -> dict[str, Any]:
 def child_gc(spec: dict[str, Any], maxrss_mb: Callable[[], float]) -> dict[str, Any]:
     """One run at ``spec["n"]`` UUVs for ``spec["t_max"]`` simulated s; the collector's
     share of the run's wall time, as tuned (``tune``) or with CPython's defaults."""
-    from bench import scale_overrides
+    from bench_common import scale_overrides
 
     from uuvnet.app.scenarios import load_scenario_with_path
     from uuvnet.sim.simulation import Simulation

@@ -104,11 +104,9 @@ def _iter_inprocess(scenario: Scenario, base_dir: str, seeds: list[int]) -> Iter
         yield s, run_one(scenario, s, base_dir), None
 
 
-def _start_pool(
-    scenario: Scenario, base_dir: str, seeds: list[int], workers: int, stack: ExitStack
-) -> Iterator[_Outcome]:
-    """Start the worker processes and queue every run now (before the progress thread
-    exists); ``stack`` stops them: at once on an exception (Ctrl-C), else when done."""
+def _pool(workers: int, stack: ExitStack) -> ProcessPoolExecutor:
+    """A process pool that ``stack`` shuts down: at once on an exception (Ctrl-C, its
+    workers terminated), else after the queued runs."""
     ex = ProcessPoolExecutor(
         max_workers=workers, mp_context=_mp_context(), initializer=_worker_init
     )
@@ -123,6 +121,15 @@ def _start_pool(
         return False
 
     stack.push(stop)
+    return ex
+
+
+def _start_pool(
+    scenario: Scenario, base_dir: str, seeds: list[int], workers: int, stack: ExitStack
+) -> Iterator[_Outcome]:
+    """Start the worker processes and queue every run now (before the progress thread
+    exists); ``stack`` stops them: at once on an exception (Ctrl-C), else when done."""
+    ex = _pool(workers, stack)
     futures = {ex.submit(run_one, scenario, s, base_dir): s for s in seeds}
     return _iter_futures(futures)
 
@@ -456,16 +463,5 @@ def start_jobs(
     n = max(1, min(workers, len(jobs)))
     if n == 1:
         return ((i, run_one(sc, s, b), None) for i, (sc, b, s) in enumerate(jobs)), 1
-    ex = ProcessPoolExecutor(max_workers=n, mp_context=_mp_context(), initializer=_worker_init)
-
-    def stop(exc_type: type[BaseException] | None, *_: object) -> bool:
-        if exc_type is not None:
-            for p in list((getattr(ex, "_processes", None) or {}).values()):
-                p.terminate()
-            ex.shutdown(wait=True, cancel_futures=True)
-        else:
-            ex.shutdown(wait=True)
-        return False
-
-    stack.push(stop)
+    ex = _pool(n, stack)
     return _iter_futures(_submit_jobs(ex.submit, jobs)), n
