@@ -71,3 +71,20 @@ def load_from_cli(
     for text in scenario_warnings(sc):
         click.echo(f"uuvnet: warning: {text}", err=True)
     return sc, path
+
+
+def dask_scheduler(dask_address: str | None) -> str | None:
+    """``--dask``: None (local pool), ``local-dask`` for 'local', else a scheduler address."""
+    from uuvnet.app.batch.executors import LOCAL_DASK, _check_scheduler
+
+    if dask_address is None:
+        return None
+    scheduler = "local-dask" if dask_address in LOCAL_DASK else dask_address
+    try:
+        _check_scheduler(scheduler)
+    except ValueError:
+        raise click.BadParameter(
+            f"{dask_address!r}: give 'local' or a scheduler address such as tcp://host:8786",
+            param_hint="'--dask'",
+        ) from None
+    return scheduler

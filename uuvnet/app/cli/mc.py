@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 from rich.console import Console
 
-from uuvnet.app.cli.common import USER_ERRORS, format_user_error
+from uuvnet.app.cli.common import USER_ERRORS, dask_scheduler, format_user_error
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
@@ -98,7 +98,7 @@ def mc_command(
     again resumes (seeds already in the file are skipped).
     """
     # the batch machinery (process pools, progress bars) is imported by this command only
-    from uuvnet.app.batch.executors import LOCAL_DASK, _check_scheduler, run_batch
+    from uuvnet.app.batch.executors import run_batch
     from uuvnet.app.batch.records import BatchLocked
     from uuvnet.app.batch.summary import summarise
 
@@ -113,17 +113,7 @@ def mc_command(
         out = writable_file(out or _default_out(sc), "--out")
         if summary_json is not None:
             writable_file(summary_json, "--summary-json")
-        scheduler = None
-        if dask_address is not None:
-            scheduler = "local-dask" if dask_address in LOCAL_DASK else dask_address
-            try:
-                _check_scheduler(scheduler)
-            except ValueError:
-                raise click.BadParameter(
-                    f"{dask_address!r}: give 'local' or a scheduler address such as "
-                    "tcp://host:8786",
-                    param_hint="'--dask'",
-                ) from None
+        scheduler = dask_scheduler(dask_address)
         with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
             summary = run_batch(
                 scenario,

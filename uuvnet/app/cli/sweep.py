@@ -9,10 +9,10 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from uuvnet.app.batch.executors import LOCAL_DASK
-from uuvnet.app.cli.common import format_user_error
+from uuvnet.app.cli.common import dask_scheduler, format_user_error
 from uuvnet.app.errors import literal
 from uuvnet.app.scenarios import ScenarioError
+from uuvnet.app.signals import sigterm_as_interrupt
 
 if TYPE_CHECKING:
     from uuvnet.app.batch.sweep import SweepResult
@@ -68,29 +68,23 @@ def sweep_command(
 ) -> None:
     """Run SCENARIO for every combination of the --set value lists (and the file's
     [sweep.grid]), the same seeds in every cell, into OUT/results.parquet."""
-    scheduler = None
-    if dask_address is not None:
-        scheduler = "local-dask" if dask_address in LOCAL_DASK else dask_address
-        if scheduler not in LOCAL_DASK and ":" not in scheduler:
-            raise click.BadParameter(
-                f"{dask_address!r}: give 'local' or a scheduler address such as tcp://host:8786",
-                param_hint="'--dask'",
-            )
+    scheduler = dask_scheduler(dask_address)
     try:
         from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
 
         plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
-        result = run_sweep(
-            plan,
-            out,
-            workers=workers,
-            scheduler=scheduler,
-            progress=progress,
-            resume=resume,
-            retry_errors=retry_errors,
-            csv=write_csv,
-            console=Console(stderr=True),
-        )
+        with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+            result = run_sweep(
+                plan,
+                out,
+                workers=workers,
+                scheduler=scheduler,
+                progress=progress,
+                resume=resume,
+                retry_errors=retry_errors,
+                csv=write_csv,
+                console=Console(stderr=True),
+            )
     except ScenarioError as e:
         click.echo(format_user_error(e), err=True)
         ctx.exit(2)
