@@ -20,11 +20,13 @@ def run_example(name: str, *args: str) -> str:
 
 
 def test_sound_speed_sweep_slower_sound_builds_the_tree_later():
-    out = run_example("sound_speed_sweep.py", "--seed", "1", "--speeds", "1500,15")
-    rows = [line.split() for line in out.splitlines()[1:]]
-    built = {float(r[0]): float(r[1]) for r in rows}
-    assert built[15.0] > built[1500.0]
-    assert all(r[2] != "None" for r in rows)  # both reach rendezvous
+    """Same seeds at both speeds: the slow sound's median tree is later (each hop of
+    Algorithm 1 waits for the sound) and every run still reaches rendezvous."""
+    out = run_example("sound_speed_sweep.py", "--seeds", "3", "--speeds", "1500,15")
+    rows = {float(r[0]): r for r in (line.split() for line in out.splitlines()[1:])}
+    assert set(rows) == {1500.0, 15.0}
+    assert float(rows[15.0][2]) > float(rows[1500.0][2])  # tree built later
+    assert rows[1500.0][1] == rows[15.0][1] == "3/3"
 
 
 def test_lossy_modem_costs_messages_and_the_ideal_one_reaches_rendezvous():
