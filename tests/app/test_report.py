@@ -88,6 +88,8 @@ def _recompute(table: Any) -> dict[tuple, dict[str, Any]]:
         healthy = np.asarray(t["n_healthy"].to_pylist(), dtype=float)
         sent = np.asarray(t["messages_sent"].to_pylist(), dtype=float)
         reb = np.asarray(t["rebuilds"].to_pylist(), dtype=float)
+        ready = np.asarray([x for x in t["tree_ready_s"].to_pylist() if x is not None])
+        rebroadcasts = np.asarray(t["bfs_rebroadcasts"].to_pylist(), dtype=float)
         half = stats.t.ppf(0.975, len(sent) - 1) * sent.std(ddof=1) / math.sqrt(len(sent))
         out[(n, sched)] = {
             "n": t.num_rows,
@@ -101,6 +103,8 @@ def _recompute(table: Any) -> dict[tuple, dict[str, Any]]:
             "sent": float(sent.mean()),
             "sent_ci": (sent.mean() - half, sent.mean() + half),
             "rebuilds": float(reb.mean()),
+            "tree_ready": float(np.median(ready)),
+            "rebroadcasts": float(rebroadcasts.mean()),
         }
     return out
 
@@ -121,6 +125,8 @@ def _check(cells: list[dict[str, Any]], expected: dict[tuple, dict[str, Any]]) -
         lo, hi = s["messages_sent"]["low"], s["messages_sent"]["high"]
         assert (lo, hi) == pytest.approx(e["sent_ci"])
         assert s["rebuilds"]["value"] == pytest.approx(e["rebuilds"])
+        assert s["tree_ready_s"]["value"] == pytest.approx(e["tree_ready"])
+        assert s["bfs_rebroadcasts"]["value"] == pytest.approx(e["rebroadcasts"])
 
 
 def test_report_numbers_equal_a_recomputation_from_parquet(swept, reported, tmp_path) -> None:
@@ -171,9 +177,10 @@ def test_report_command_writes_markdown_and_plots(reported, tmp_path) -> None:
         assert f"]({png})" in md
         img = _png(out / png)
         assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50, png  # not blank
-    assert md.count("\n| ") == 1 + 4  # header + one row per cell
+    assert md.count("\n| ") == 2 * (1 + 4)  # two tables: header + one row per cell
     for col in ("success", "Theorem 1", "healthy arrived", "rebuilds", "power raises",
-                "messages sent", "rendezvous median"):  # fmt: skip
+                "messages sent", "rendezvous median", "tree ready median",
+                "handshake latency median", "BFS re-broadcasts", "hop mismatches"):  # fmt: skip
         assert col in md
     assert (out / "summary.csv").read_text().count("\n") == 5
     res = CliRunner().invoke(main, ["report", str(tmp_path), "--out", str(tmp_path / "x")])

@@ -66,6 +66,15 @@ METRICS: tuple[Metric, ...] = (
     Metric("messages_received", "messages_received", "mean", "messages received (receptions)"),
     Metric("messages_collided", "messages_collided", "mean", "messages collided"),
     Metric("obstacle_contacts", "obstacle_contacts", "mean", "obstacle contacts"),
+    # protocol timing (uuvnet/sim/handshakes.py, docs/results.md)
+    Metric("tree_ready_s", "tree_ready_s", "median", "tree ready: root's start [s]"),
+    Metric("encounter_latency_s", "encounter_latency_median_s", "median",
+           "encounter handshake latency, run median [s]"),
+    Metric("encounter_requests_per_confirmed", "encounter_requests_per_confirmed", "mean",
+           "encounter requests per confirmed encounter"),
+    Metric("bfs_rebroadcasts", "bfs_rebroadcasts", "mean", "BFS re-broadcasts (re-parentings)"),
+    Metric("bfs_hop_mismatches", "bfs_hop_mismatches", "mean",
+           "tree hops != networkx shortest hops (UUVs)"),
 )  # fmt: skip
 
 
@@ -458,6 +467,29 @@ def _markdown(
             _with_ci(s["messages_sent"], 4),
             _with_ci(s["messages_received"], 4),
             _with_ci(s["tree_depth"]),
+        ]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "Protocol timing and the tree: the time the root starts Algorithm 2 (the "
+              "tree is ready), each run's median encounter handshake latency (first request "
+              "to confirmation), requests per confirmed encounter, receptions lost to "
+              "collisions, BFS re-broadcasts (a UUV's hop-count floods beyond its first) and "
+              "UUVs whose tree hop count differs from networkx's shortest path (first tree).",
+              ""]  # fmt: skip
+    header = [*(f"`{k}`" for k in report.params), "tree ready median [s]",
+              "handshake latency median [s]", "requests / encounter", "collided",
+              "BFS re-broadcasts", "hop mismatches"]  # fmt: skip
+    lines.append("| " + " | ".join(header) + " |")
+    lines.append("|" + "---|" * len(header))
+    for c in report.cells:
+        s = c["stats"]
+        row = [
+            *(str(c["params"][k]) for k in report.params),
+            _with_ci(s["tree_ready_s"], 4),
+            _with_ci(s["encounter_latency_s"]),
+            _with_ci(s["encounter_requests_per_confirmed"]),
+            _with_ci(s["messages_collided"], 4),
+            _with_ci(s["bfs_rebroadcasts"]),
+            _with_ci(s["bfs_hop_mismatches"]),
         ]
         lines.append("| " + " | ".join(row) + " |")
     n_err = sum(c["stats"]["n_errors"] for c in report.cells)

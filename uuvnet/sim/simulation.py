@@ -37,6 +37,7 @@ from uuvnet.sim.checks import (
     link_pairs,
 )
 from uuvnet.sim.gcpolicy import tuned_gc
+from uuvnet.sim.handshakes import HandshakeClock
 from uuvnet.sim.results import RunResult
 from uuvnet.sim.scheduler import Scheduler
 from uuvnet.sim.trajectory import STREAM_ABOVE_BYTES, TrajectoryStore, projected_bytes
@@ -139,6 +140,7 @@ class Simulation:
         self.events: list[Event] = []
         self.trees: list[dict] = []
         self.bfs: dict = {}
+        self.handshakes = HandshakeClock()  # tree-ready time, encounter latencies
         self.arrival: dict[int, float] = {}
         self.arrived_mask = np.zeros(self.n, dtype=bool)  # the keys of ``arrival``
         self.encounter_distances: list[float] = []
@@ -200,6 +202,7 @@ class Simulation:
         if not outbox.items and not records:
             return
         if outbox.items:
+            self.handshakes.on_sent(self.env.now, outbox.items)
             self.channel.drain(outbox)
         for t, kind, u, data in records:
             self._handle(t, kind, u, data)
@@ -223,6 +226,7 @@ class Simulation:
             if not self._winding_down:
                 self._winding_down = True
                 self.env.process(self._wind_down())
+        self.handshakes.on_event(t, kind, uuv, data)
         self._emit(Event(t, kind, uuv, data))
 
     def _required(self) -> set[int]:
@@ -407,6 +411,7 @@ class Simulation:
             "messages_lost": stats.get("lost", {}),
             "messages_collided": stats.get("collided", {}),
             "bfs_broadcasts": {a.id: a.bfs_broadcasts for a in self.agents},
+            **self.handshakes.summary({a.id: a.bfs_broadcasts for a in self.agents}),
             **self.bfs,
             "theorem1_violations": self.t1_samples,
             "theorem1_violating_uuvs": len(self.t1_uuvs),

@@ -1,0 +1,129 @@
+"""Tree-ready time, encounter handshake latency and BFS re-broadcasts in the run results
+(uuvnet/sim/handshakes.py), checked against the channel's own message log."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uuvnet.acoustics.messages import EncounterRequest, HopCount
+from uuvnet.app.scenarios import load_scenario_with_path
+from uuvnet.core.observe import Observer
+from uuvnet.sim.handshakes import HandshakeClock
+from uuvnet.sim.simulation import Simulation
+
+
+class _MessageLog(Observer):
+    """Every delivery the channel reports: (t_sent, t_arrival, kind, sender, receiver)."""
+
+    wants_messages = True
+
+    def __init__(self) -> None:
+        self.log: list[tuple[float, float, str, int, int]] = []
+
+    def on_message(self, t_sent, t, kind, sender, receiver) -> None:
+        self.log.append((t_sent, t, kind, sender, receiver))
+
+
+def _run(overrides: dict, seed: int = 0):
+    scenario, path = load_scenario_with_path("quick", overrides)
+    log = _MessageLog()
+    result = Simulation(scenario, seed, base_dir=path.parent, observers=[log]).run()
+    return result, log.log
+
+
+def _req(sender: int, to: int) -> tuple[int, EncounterRequest]:
+    return sender, EncounterRequest(sender=sender, epoch=0, p0_db=100.0, to=to)
+
+
+# ------------------------------------------------------------------ the clock alone
+
+
+def test_latency_runs_from_first_request_to_confirmation():
+    c = HandshakeClock()
+    c.on_sent(1.0, [_req(3, 7)])
+    c.on_sent(1.3, [_req(3, 7)])  # a retry: the handshake still started at 1.0
+    c.on_event(2.2, "encounter", 3, {"target": 7})
+    s = c.summary({3: 1, 7: 1})
+    assert s["encounter_latency_median_s"] == pytest.approx(1.2)
+    assert s["encounters_confirmed"] == 1
+    assert s["encounter_requests"] == 2
+    assert s["encounter_requests_per_confirmed"] == 2.0
+
+
+def test_a_new_target_restarts_the_handshake_and_waypoints_do_not_count():
+    """Negative control of the reset: a mover that gave up target 7 (faulty) and then
+    met 9 is timed from its first request to 9, not to 7."""
+    c = HandshakeClock()
+    c.on_sent(1.0, [_req(3, 7)])
+    c.on_sent(5.0, [_req(3, 9)])
+    c.on_event(5.6, "encounter", 3, {"target": 9})
+    c.on_event(6.0, "encounter", 4, {"target": 3, "waypoint": True})  # no request
+    s = c.summary({})
+    assert s["encounters_confirmed"] == 1
+    assert s["encounter_latency_max_s"] == pytest.approx(0.6)
+
+
+def test_tree_ready_is_the_first_start_and_rebroadcasts_count_extra_floods():
+    c = HandshakeClock()
+    c.on_sent(0.5, [(1, HopCount(sender=1, epoch=0, p0_db=100.0))])  # not a request
+    c.on_event(2.0, "start", 0, {"epoch": 0})
+    c.on_event(9.0, "start", 0, {"epoch": 1})  # a rebuild's start: not the first
+    s = c.summary({0: 1, 1: 3, 2: 2, 3: 0})
+    assert s["tree_ready_s"] == 2.0
+    assert s["bfs_rebroadcasts"] == 3 and s["reparented_uuvs"] == 2
+    assert s["encounter_requests"] == 0
+    assert s["encounter_latency_median_s"] is None
+    assert s["encounter_requests_per_confirmed"] is None
+
+
+# ------------------------------------------------------------------ in a run
+
+
+@pytest.mark.parametrize("propagation", ["none", "constant"])
+def test_run_results_agree_with_the_channel_log(propagation):
+    r, log = _run({"channel.propagation": propagation})
+    s = r.summary
+    assert s["success"]
+    # the root's start flood: its first transmission in the channel's own log
+    starts = [t_sent for t_sent, _, kind, _, _ in log if kind == "start"]
+    assert s["tree_ready_s"] == pytest.approx(min(starts), abs=1e-12)
+    assert s["tree_ready_s"] < s["rendezvous_time_s"]
+    # every request is counted once, as the channel counts its sends
+    assert s["encounter_requests"] == s["messages_sent"]["encounter"]
+    # one confirmed encounter per UUV but the root on a fault-free run
+    confirmed = [e for e in r.events if e.kind == "encounter" and not e.data.get("waypoint")]
+    assert s["encounters_confirmed"] == len(confirmed) >= s["n_uuvs"] - 1
+    assert s["encounter_requests_per_confirmed"] >= 1.0
+    # every handshake ends with a request the target received at most one
+    # latency earlier: the longest handshake is bounded by the run
+    assert 0.0 <= s["encounter_latency_median_s"] <= s["encounter_latency_max_s"]
+    assert s["encounter_latency_max_s"] < s["rendezvous_time_s"]
+    assert s["bfs_rebroadcasts"] == sum(max(0, b - 1) for b in s["bfs_broadcasts"].values())
+
+
+def test_without_delay_a_handshake_lasts_whole_sensing_ticks_and_delay_adds_to_it():
+    """With no propagation delay a request and the confirming reply happen at sense ticks
+    (multiples of dt = 0.3 s): every latency is a whole number of ticks. A slow medium
+    (c = 10 m/s, 0.1 s per metre each way) makes the handshakes and the tree slower: a
+    planted delay the metrics must see."""
+    dt = 0.3
+    r, _ = _run({"channel.propagation": "none"})
+    s = r.summary
+    assert s["tree_ready_s"] == pytest.approx(dt * round(s["tree_ready_s"] / dt), abs=1e-9)
+    ticks = s["encounter_latency_max_s"] / dt
+    assert ticks == pytest.approx(round(ticks), abs=1e-6)
+    slow = _run({"channel.sound_speed_m_s": 10.0})[0].summary
+    assert slow["success"]
+    assert slow["tree_ready_s"] > s["tree_ready_s"] + 5.0
+    assert slow["encounter_latency_mean_s"] > s["encounter_latency_mean_s"]
+
+
+def test_rebroadcasts_appear_when_a_lossy_channel_forces_reparenting():
+    """Loss delays hop counts, so some UUVs hear a shorter path later and broadcast
+    again (Algorithm 1 line 9): the counter must rise above the loss-free run's."""
+    clean = _run({}, seed=1)[0].summary
+    lossy = [_run({"channel.loss_probability": 0.3}, seed=s)[0].summary for s in range(3)]
+    assert clean["bfs_rebroadcasts"] == 0
+    assert max(x["bfs_rebroadcasts"] for x in lossy) > 0
+    assert all(np.isfinite(x["bfs_rebroadcasts"]) for x in lossy)
