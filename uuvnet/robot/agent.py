@@ -668,8 +668,11 @@ class UUVAgent:
         return () if u is None else ((u.member, u.incarnation, int(u.status)),)
 
     def _merge_claims(self, claims) -> None:
-        """Merge claims carried by a message; a claim against me is refuted at once."""
-        for c in self.members.merge((Update(m, i, Status(st)) for m, i, st in claims), self.env.now):
+        """Merge claims carried by a message; a claim against me is refuted at once. A
+        suspicion of another UUV is not taken over (only its raiser confirms it)."""
+        ups = (Update(m, i, Status(st)) for m, i, st in claims)
+        ups = [u for u in ups if u.member == self.id or u.status != Status.SUSPECT]
+        for c in self.members.merge(ups, self.env.now):
             if c.member == self.id:
                 self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
                 self._announce((c,))
@@ -814,7 +817,9 @@ class UUVAgent:
         pending = self.wait_list - self.encountered
         gone = self.waypoints | self.faulty | self.members.faulty() | self.encountered
         orphans = {m for m in pending if self.tree_parent.get(m) in gone}
-        return (pending & self.children) | orphans | (pending & heard)
+        # a far orphan is probed only through a neighbour that heard it (a real path)
+        reach = {m for m in orphans if any(m in h for h in self.neighbour_heard.values())}
+        return (pending & self.children) | (orphans & (reach | heard)) | (pending & heard)
 
     def _is_far_orphan(self, m: int) -> bool:
         return (

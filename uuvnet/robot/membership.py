@@ -87,9 +87,15 @@ class Membership:
         return frozenset(m for m, u in self.view.items() if u.status == Status.SUSPECT)
 
     def table(self) -> tuple[Update, ...]:
-        """Every non-default claim, for a stop flood (sorted: equal tables compare equal)."""
+        """Confirmed faults and alive claims above incarnation 0, for a stop flood (sorted:
+        equal tables compare equal). Suspicions stay local: each is confirmed by the UUV
+        that raised it, or refuted to it, never by a UUV that only heard of it."""
         mine = Update(self.me, self.incarnation, Status.ALIVE)
-        rows = {m: u for m, u in self.view.items() if u.rank > (0, 0)}
+        rows = {
+            m: u
+            for m, u in self.view.items()
+            if u.status == Status.FAULTY or (u.status == Status.ALIVE and u.incarnation > 0)
+        }
         if self.incarnation > 0:
             rows[self.me] = mine
         return tuple(sorted(rows.values()))
@@ -111,11 +117,11 @@ class Membership:
             return None  # the default belief: nothing to store
         self.view[update.member] = update
         if update.status == Status.SUSPECT:
-            self.suspected_at.setdefault(update.member, now)
+            self.suspected_at.setdefault(update.member, now)  # only my own: see suspect()
         else:
-            if self.suspected_at.pop(update.member, None) is not None:
-                if update.status == Status.ALIVE:
-                    self.cleared += 1
+            cleared = self.suspected_at.pop(update.member, None) is not None
+            if cleared and update.status == Status.ALIVE:
+                self.cleared += 1
         return update
 
     def merge(self, updates, now: float) -> list[Update]:
