@@ -391,7 +391,7 @@ class UUVAgent:
     def _add_waypoints(self, waypoints: frozenset[int]) -> None:
         """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
         that no one above waits for a UUV that cannot move (4.3.2)."""
-        waypoints = frozenset(waypoints) - {self.id}
+        waypoints = frozenset(waypoints)
         if waypoints <= self.waypoints:
             return
         self.waypoints = self.waypoints | waypoints
@@ -516,6 +516,7 @@ class UUVAgent:
                     if reply.value:  # confirmed: my readings of `after` are one tick old
                         got = self.body.latest.get(after) if after is not None else None
                         self._carry = None if got is None else {after: got}
+                        self.body.halt()  # the next visit commands from the carried reading
                         self.encounters += 1
                         self.telemetry.emit("encounter", self.id, target=target)
                         return
@@ -530,12 +531,9 @@ class UUVAgent:
                     if p.detect_faults and unanswered >= p.missed_acks:
                         self._raise_suspicion(target, "encounter")
                 readings = self.body.latest.get(target)
-            if target in self.waypoints and (readings is None or not heard):
-                if readings is None or p.approach == "waypoint":
-                    self.body.halt()  # known static faulty, met or not: go on (4.3.2)
-                    if readings is not None:
-                        self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
-                    return
+            if readings is None and target in self.waypoints:
+                self.body.halt()  # a known static faulty UUV I cannot hear: go on (4.3.2)
+                return
             if readings is None:
                 if moves:
                     (dx, dy, dz), s = moves.pop()
@@ -561,6 +559,9 @@ class UUVAgent:
             direction, s, p_mean = step(readings, p_e)  # eqs 6, 10-17
             if p_mean > p_e and target in self.waypoints:
                 self.body.halt()  # a static faulty UUV: reached as a waypoint (4.3.2)
+                # one request, no wait: a UUV wrongly named a waypoint still counts me
+                self._request_encounter(target)
+                self._encounter_reply = None
                 self.met_waypoints = self.met_waypoints | {target}
                 self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
                 return
@@ -714,10 +715,11 @@ class UUVAgent:
         return [e for e in ok if e not in self.waypoints and e not in self.faulty]
 
     def _probe(self, member: int, helpers: list[int]) -> None:
-        """SWIM: a direct ping; after ack_timeout, ping-req through helpers."""
+        """SWIM: a direct ping; after a round trip (twice ack_timeout), ping-req through
+        helpers (two round trips)."""
         pr = self.members.probe(member, self.env.now)
         self._send(Ping, to=member, seq=pr.seq, claims=self._claims_about(member))
-        timer = self.env.timeout(self.params.ack_timeout_s)
+        timer = self.env.timeout(2 * self.params.ack_timeout_s)
         timer.callbacks.append(lambda _ev: self._probe_timeout(pr.seq, member, helpers))
 
     def _probe_timeout(self, seq: int, member: int, helpers: list[int]) -> None:
@@ -731,7 +733,7 @@ class UUVAgent:
             claims = self._claims_about(member)
             for h in value:
                 self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
-            timer = self.env.timeout(2 * self.params.ack_timeout_s)
+            timer = self.env.timeout(4 * self.params.ack_timeout_s)
             timer.callbacks.append(lambda _ev: self._probe_timeout(seq, member, helpers))
         elif value is not None:
             how = self._suspect_how.setdefault(member, "probe")
@@ -781,6 +783,9 @@ class UUVAgent:
         """Every ``ping_interval_s``: confirm suspicions that timed out, and, while I wait
         for descendants (Algorithm 2, line 8), probe those nobody else watches."""
         p = self.params
+        n = len(p.fleet)
+        # staggered phases: probes of neighbours at the same instant would collide
+        yield self.env.timeout(p.ping_interval_s * (self.id % n) / n)
         while self.alive:
             yield self.env.timeout(p.ping_interval_s)
             if not self.alive:
@@ -937,7 +942,7 @@ class UUVAgent:
         self.epoch = stop.epoch
         self.root = stop.root
         self.faulty = stop.faulty - {self.id}
-        self.waypoints = stop.waypoints - {self.id}
+        self.waypoints = stop.waypoints  # may name me (wrongly): kept, so merges converge
         self.stop_hops = stop.hops
         self._merge_claims(stop.members)
         if stop.power_db != self.p0_db:

@@ -354,7 +354,9 @@ class Simulation:
             + sum(1 for e in self.events if e.kind == "refuted"),
             "healthy_left_out": len(self._required() - self._arrived_now()),
             "theorem1_events_before_detection": sum(1 for t in t1 if first is None or t < first),
-            "theorem1_events_after_detection": sum(1 for t in t1 if first is not None and t >= first),
+            "theorem1_events_after_detection": sum(
+                1 for t in t1 if first is not None and t >= first
+            ),
             "encounter_requests": sum(a.encounter_requests for a in self.agents),
             "encounters_confirmed": sum(a.encounters for a in self.agents),
         }
