@@ -500,10 +500,7 @@ def test_message_size_table_in_docs_matches_the_messages() -> None:
     _check_size_table(text)
     # planted faults: a wrong size, a wrong field sum, a missing kind
     for old, new in [
-        (
-            "| `ping` | header 64 + seq 16 + origin 16 + claims (32 per claim) | 96 |",
-            "| `ping` | header 64 + seq 16 + origin 16 + claims (32 per claim) | 80 |",
-        ),
+        ("| `ping` | header 64 + seq 16 | 80 |", "| `ping` | header 64 + seq 16 | 72 |"),
         ("| `start` | header 64 | 64 |", "| `start` | header 64 + flag 1 | 64 |"),
         ("| `stop` |", "| `halt` |"),
     ]:
