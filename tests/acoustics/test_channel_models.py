@@ -20,7 +20,6 @@ from uuvnet.acoustics.messages import (
     HEADER_BITS,
     ID_BITS,
     MESSAGE_KINDS,
-    Announce,
     EncounterReply,
     EncounterRequest,
     HopCount,
@@ -28,7 +27,6 @@ from uuvnet.acoustics.messages import (
     ParentAck,
     Ping,
     PingAck,
-    PingReq,
     Start,
     Stop,
     SubtreeReport,
@@ -468,13 +466,11 @@ EMPTY: dict[str, tuple[Message, tuple[str, ...]]] = {
     "parent_ack": (ParentAck(0, 0, 100.0), ()),
     "subtree_report": (SubtreeReport(0, 0, 100.0), ("descendants", "waypoints")),
     "start": (Start(0, 0, 100.0), ()),
-    "stop": (Stop(0, 0, 100.0), ("waypoints",)),
+    "stop": (Stop(0, 0, 100.0), ("faulty", "waypoints")),
     "encounter": (EncounterRequest(0, 0, 100.0), ("waypoints",)),
-    "encounter_reply": (EncounterReply(0, 0, 100.0), ("waypoints",)),
+    "encounter_reply": (EncounterReply(0, 0, 100.0), ()),
     "ping": (Ping(0, 0, 100.0), ()),
     "ping_ack": (PingAck(0, 0, 100.0), ()),
-    "ping_req": (PingReq(0, 0, 100.0), ()),
-    "announce": (Announce(0, 0, 100.0), ("waypoints",)),
 }
 
 
