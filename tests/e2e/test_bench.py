@@ -23,8 +23,9 @@ def test_scaling_cases_report_what_they_reached(tmp_path, capsys):
     assert not done["timed_out"] and done["sim_time_s"] == 6.0 and done["ticks"] == 20
     assert set(bench_scaling.COMPONENTS) <= set(done["us_per_tick"])
     assert done["messages_per_uuv"] > 0 and done["tree_depth"] >= 1
-    # a budget far below what the run needs: it stops at a tick and says where
-    cut = bench_scaling.child_scaling({"n": 60, "t_max": 5000.0, "budget_s": 0.5}, maxrss)
+    # a budget far below what the run needs (its hundreds of ticks take well over 0.05 s
+    # of wall time): it stops at a tick and says where
+    cut = bench_scaling.child_scaling({"n": 60, "t_max": 5000.0, "budget_s": 0.05}, maxrss)
     assert cut["timed_out"] and 0 < cut["sim_time_s"] < 5000.0
     assert cut["rendezvous_time_s"] is None
     printed = capsys.readouterr().out
