@@ -18,6 +18,7 @@ PROFILES = {
     "5 kbit/s, 10% loss, half-duplex, collisions": {
         "channel.bitrate_bps": 5000.0,
         "channel.loss_probability": 0.1,
+        "protocol.repeat_reports": True,  # the agents are told the modem is lossy
         "channel.half_duplex": True,
         "channel.collisions": True,
         "channel.mac_backoff_s": 0.5,

@@ -256,3 +256,25 @@ def test_walk_finds_a_planted_leak(walk, plant, uuv, expect):
     _, found = walk_mid_run(walk, plant=plant)
     assert expect in found[uuv]
     assert all(not v for k, v in found.items() if k != uuv)
+
+
+def _params(overrides: dict) -> list:
+    scenario, path = load_scenario_with_path("quick", overrides)
+    return [a.params for a in Simulation(scenario, 1, base_dir=path.parent).agents]
+
+
+def test_agent_behaviour_comes_from_its_protocol_settings_only():
+    """Neither a fault schedule nor a lossy channel changes what an agent is told: the
+    fleet cannot know that faults will come or how the channel behaves. Its own
+    protocol settings (faults.detection, protocol.repeat_reports) do (the control)."""
+    plain = _params({})
+    told = _params({
+        "faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}],
+        "channel.loss_probability": 0.2, "channel.bitrate_bps": 5000.0,
+        "channel.collisions": True, "channel.half_duplex": True,
+    })  # fmt: skip
+    key = repr  # dataclass repr holds every field (arrays by value)
+    assert [key(p) for p in told] == [key(p) for p in plain]
+    settings = _params({"faults.detection": False, "protocol.repeat_reports": True})
+    assert all(not p.detect_faults and p.unreliable_channel for p in settings)
+    assert all(p.detect_faults and not p.unreliable_channel for p in plain)

@@ -88,9 +88,14 @@ def test_concurrent_stops_merge_into_one_epoch():
     assert not {3, 10} & set(root.descendants)
 
 
-def test_fault_free_runs_do_not_ping():
+def test_fault_free_runs_ping_but_detect_nothing():
+    """Detection runs in every scenario (a fleet cannot know that faults will come): a
+    fault-free run pings and finds no fault; with detection off nobody pings."""
     r = uuvnet.run("quick", seed=1)
-    assert r.summary["messages_sent"]["ping"] == 0
+    assert r.success and r.summary["messages_sent"]["ping"] > 0
+    assert not [e for e in r.events if e.kind == "fault_detected"]
+    off = uuvnet.run("quick", seed=1, overrides={"faults.detection": False})
+    assert off.summary["messages_sent"]["ping"] == 0
 
 
 def test_broken_uuvs_are_red_in_the_status_after_their_fault():

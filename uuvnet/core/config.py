@@ -223,8 +223,11 @@ class FaultsConfig(Section):
 
     schedule: list[FaultEvent] = []
     approach: Literal["discard", "waypoint"] = "discard"
-    detection: bool | None = Field(
-        None, description="fault detection protocol (pings...); default: on iff a schedule"
+    detection: bool = Field(
+        True,
+        description="fault detection protocol (pings, missing encounter replies, lost "
+        "signal): on in every scenario, faults scheduled or not (a fleet cannot know that "
+        "faults will come)",
     )
     ping_interval_s: PositiveFloat = 2.0
     missed_acks: int = Field(2, ge=1, le=100)
@@ -236,6 +239,17 @@ class FaultsConfig(Section):
     power_step_db: PositiveFloat = 10.0
     power_max_db: float = Field(120.0, ge=0, le=300)
     bfs_timeout_s: PositiveFloat = 10.0
+
+
+class ProtocolConfig(Section):
+    """The agents' own protocol settings (docs/protocol.md): what every UUV is told
+    before the run, never derived from the channel or the fault schedule."""
+
+    repeat_reports: bool = Field(
+        False,
+        description="repeat subtree reports and floods (start, stop): for channels that "
+        "lose packets (loss, collisions, half-duplex, link budget)",
+    )
 
 
 class RunConfig(Section):
@@ -259,6 +273,7 @@ class Scenario(Section):
     motion: MotionConfig = MotionConfig()
     channel: ChannelConfig = ChannelConfig()
     faults: FaultsConfig = FaultsConfig()
+    protocol: ProtocolConfig = ProtocolConfig()
     run: RunConfig = RunConfig()
 
     @model_validator(mode="after")

@@ -60,7 +60,7 @@ class AgentParams:
     ack_timeout_s: float
     max_retries: int
     backtrack_memory: int
-    unreliable_channel: bool = False  # loss or collisions possible: repeat reports
+    unreliable_channel: bool = False  # protocol.repeat_reports: repeat reports and floods
     detect_faults: bool = False  # pings, missing encounter replies, lost signal (4.3)
     approach: str = "discard"  # or "waypoint" (4.3.2)
     ping_interval_s: float = 2.0
@@ -99,8 +99,8 @@ class AgentParams:
             ack_timeout_s=c.ack_timeout_s,
             max_retries=c.max_retries,
             backtrack_memory=m.backtrack_memory,
-            unreliable_channel=c.loss_probability > 0 or c.collisions or c.half_duplex,
-            detect_faults=(bool(f.schedule) if f.detection is None else bool(f.detection)),
+            unreliable_channel=scenario.protocol.repeat_reports,
+            detect_faults=f.detection,
             approach=f.approach,
             ping_interval_s=f.ping_interval_s,
             missed_acks=f.missed_acks,

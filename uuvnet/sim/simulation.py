@@ -75,12 +75,6 @@ class Simulation:
         ``tune_gc``: run under :func:`uuvnet.sim.gcpolicy.tuned_gc`."""
         self.tune_gc = tune_gc
         self.wall_start = time.perf_counter()
-        if world is not None and scenario.faults.detection is None:
-            # fault detection defaults to "on iff faults": the world's faults decide
-            detect = bool(world.faults)
-            if detect != bool(scenario.faults.schedule):
-                faults = scenario.faults.model_copy(update={"detection": detect})
-                scenario = scenario.model_copy(update={"faults": faults})
         self.scenario = scenario
         self.seed = scenario.run.seed if seed is None else int(seed)
         self.observers = list(observers)
