@@ -182,28 +182,10 @@ def _iter_dask(
     seeds: list[int],
     console: Console | None = None,
 ) -> Iterator[_Outcome]:
-    from distributed import as_completed as dask_as_completed
-
-    futures = [client.submit(run_one, scenario, s, base_dir, pure=False) for s in seeds]
-    seed_of = {f.key: s for f, s in zip(futures, seeds, strict=True)}
-    watchdog = _WorkerWatch(client, console)
-    try:
-        for fut in dask_as_completed(futures):
-            seed = seed_of[fut.key]
-            if fut.status == "finished":
-                rec = fut.result()
-                fut.release()
-                yield seed, rec, None
-            else:  # "error" (KilledWorker, ...) or "cancelled"
-                exc = fut.exception() if fut.status == "error" else None
-                why = f"{type(exc).__name__}: {exc}" if exc is not None else fut.status
-                fut.release()
-                yield seed, None, why
-    except BaseException:  # Ctrl-C, or the consumer stopped: drop the queued runs
-        client.cancel(futures)
-        raise
-    finally:
-        watchdog.stop()
+    """One scenario's seeds on dask: :func:`_iter_dask_jobs` keyed by seed."""
+    jobs = [(scenario, base_dir, s) for s in seeds]
+    for i, rec, why in _iter_dask_jobs(client, jobs, console):
+        yield seeds[i], rec, why
 
 
 class _WorkerWatch:
@@ -419,11 +401,16 @@ def _submit_jobs(submit: Any, jobs: Sequence[Job]) -> dict[Future[dict[str, Any]
     return {submit(run_one, sc, seed, base): i for i, (sc, base, seed) in enumerate(jobs)}
 
 
-def _iter_dask_jobs(client: Any, jobs: Sequence[Job]) -> Iterator[_Outcome]:
+def _iter_dask_jobs(
+    client: Any, jobs: Sequence[Job], console: Console | None = None
+) -> Iterator[_Outcome]:
+    """Jobs on dask, outcomes ``(job index, record or None, why not)`` as they finish;
+    a watchdog says so when no worker is left."""
     from distributed import as_completed as dask_as_completed
 
     futures = [client.submit(run_one, sc, s, b, pure=False) for sc, b, s in jobs]
     index_of = {f.key: i for i, f in enumerate(futures)}
+    watchdog = _WorkerWatch(client, console)
     try:
         for fut in dask_as_completed(futures):
             i = index_of[fut.key]
@@ -431,14 +418,16 @@ def _iter_dask_jobs(client: Any, jobs: Sequence[Job]) -> Iterator[_Outcome]:
                 rec = fut.result()
                 fut.release()
                 yield i, rec, None
-            else:
+            else:  # "error" (KilledWorker, ...) or "cancelled"
                 exc = fut.exception() if fut.status == "error" else None
                 why = f"{type(exc).__name__}: {exc}" if exc is not None else fut.status
                 fut.release()
                 yield i, None, why
-    except BaseException:
+    except BaseException:  # Ctrl-C, or the consumer stopped: drop the queued runs
         client.cancel(futures)
         raise
+    finally:
+        watchdog.stop()
 
 
 def start_jobs(
