@@ -220,9 +220,9 @@ def test_dask_watch_says_when_no_worker_is_left() -> None:
 
 
 @needs_proc
-def test_replay_web_server_stops_on_sigterm(tmp_path: Path) -> None:
-    """``kill`` of ``uuvnet replay --web`` stops its rerun server (its own process group);
-    negative control: after SIGKILL, which no handler sees, the server is still there."""
+def test_replay_web_server_ends_with_the_command(tmp_path: Path) -> None:
+    """``kill`` (SIGTERM, handled) and ``kill -9`` (SIGKILL, which no handler sees) of
+    ``uuvnet replay --web`` both take its rerun server down: no orphan process."""
     rrd = tmp_path / "run.rrd"
     from uuvnet.app.cli.main import main
 
@@ -230,7 +230,7 @@ def test_replay_web_server_stops_on_sigterm(tmp_path: Path) -> None:
         main, ["run", "quick", "-q", "--set", "run.t_max_s=3", "--record", str(rrd)]
     )
     assert rrd.is_file(), res.output
-    for sig, server_survives in [(signal.SIGTERM, False), (signal.SIGKILL, True)]:
+    for sig in (signal.SIGTERM, signal.SIGKILL):
         proc = subprocess.Popen(
             [UUVNET, "replay", str(rrd), "--web"], stdout=subprocess.PIPE, text=True
         )
@@ -241,13 +241,37 @@ def test_replay_web_server_stops_on_sigterm(tmp_path: Path) -> None:
             assert server, "no rerun server process"
             proc.send_signal(sig)
             proc.wait(timeout=30)
-            if server_survives:
-                assert any(alive(p) for p in server)
-            else:
-                wait_for(lambda s=server: not any(alive(p) for p in s), 15, "server gone")
+            wait_for(lambda s=server: not any(alive(p) for p in s), 15, f"server gone ({sig})")
         finally:
             if proc.poll() is None:
                 proc.kill()
             for p in server:
                 if alive(p):
                     os.killpg(p, signal.SIGKILL)
+
+
+@needs_proc
+def test_an_untied_server_outlives_a_killed_parent(tmp_path: Path) -> None:
+    """Negative control for the test above: a parent that starts the same rerun server
+    without ``tie_child_to_parent`` and is SIGKILLed leaves it running (the orphan the
+    check must see)."""
+    from uuvnet.app.replay import WebViewerServer
+
+    cmd = WebViewerServer(None).command()
+    code = (
+        "import subprocess, sys; "
+        f"p = subprocess.Popen({cmd!r}, start_new_session=True, "
+        "stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL); "
+        "print(p.pid, flush=True); sys.stdin.read()"
+    )
+    parent = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    pid = int(parent.stdout.readline())
+    try:
+        parent.kill()
+        parent.wait(timeout=30)
+        assert alive(pid), "an untied server died with its parent: the control shows nothing"
+    finally:
+        if alive(pid):
+            os.killpg(pid, signal.SIGKILL)

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import IO, Any
 from urllib.parse import quote
 
-from uuvnet.app.signals import sigterm_as_interrupt
+from uuvnet.app.signals import sigterm_as_interrupt, tie_child_to_parent
 
 
 def rerun_executable() -> str:
@@ -128,7 +128,7 @@ class WebViewerServer:
             stdin=subprocess.DEVNULL,
             stdout=self.log,
             stderr=subprocess.STDOUT if self.log is not None else None,
-            start_new_session=True,
+            **tie_child_to_parent(),  # own process group; killed with us, even by SIGKILL
         )
         deadline = time.monotonic() + timeout_s
         pending = {self.web_port, self.grpc_port}

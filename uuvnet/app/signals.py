@@ -10,7 +10,7 @@ import sys
 import threading
 from collections.abc import Iterator
 
-__all__ = ["end_with_parent", "sigterm_as_interrupt"]
+__all__ = ["end_with_parent", "sigterm_as_interrupt", "tie_child_to_parent"]
 
 #: ``prctl`` option that sends a signal to this process when its parent dies (Linux).
 PR_SET_PDEATHSIG = 1
@@ -59,3 +59,22 @@ def end_with_parent() -> None:
                 os._exit(1)
 
     threading.Thread(target=watch, name="uuvnet-parent-watchdog", daemon=True).start()
+
+
+def _set_parent_death_signal() -> None:
+    """In a forked child before exec: SIGKILL me when my parent dies (survives exec)."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
+def tie_child_to_parent() -> dict[str, object]:
+    """``subprocess.Popen`` keyword arguments for a helper binary (the rerun server) that
+    must not outlive this process even when it is SIGKILLed: its own process group (so
+    ``stop`` can signal all of it) and, on Linux, a parent-death signal set before exec.
+    The kernel sends it when the *thread* that started the child ends: start helpers
+    from a thread that lives as long as they should."""
+    kwargs: dict[str, object] = {"start_new_session": True}
+    if sys.platform.startswith("linux"):
+        kwargs["preexec_fn"] = _set_parent_death_signal
+    return kwargs
