@@ -255,6 +255,21 @@ def test_override_array_item_and_parse_set_options():
         parse_set_options(["fleet.n_uuvs"])
 
 
+def test_a_table_override_sets_its_keys_and_keeps_the_others(tmp_path):
+    """``--set channel={...}`` (or a table-valued sweep axis) merges into the file's own
+    table as ``extends`` does; an array still replaces the whole array."""
+    f = tmp_path / "s.toml"
+    f.write_text('extends = "paper"\n[channel]\nack_timeout_s = 2.5\nmax_retries = 7\n')
+    sc = load_scenario(f, {"channel": "{loss_probability = 0.1, collisions = true}"})
+    assert sc.channel.loss_probability == 0.1 and sc.channel.collisions is True
+    # keys the table does not name keep the file's values (not the schema defaults)
+    assert (sc.channel.ack_timeout_s, sc.channel.max_retries) == (2.5, 7)
+    assert sc == load_scenario(f, {"channel.loss_probability": "0.1", "channel.collisions": "true"})
+    # an array replaces: one event instead of the file's schedule
+    sc = load_scenario("paper-discard", {"faults.schedule": "[{time_s = 5.0, count = 2}]"})
+    assert [(e.time_s, e.count) for e in sc.faults.schedule] == [(5.0, 2)]
+
+
 def test_override_errors_name_the_override():
     msg = _error("paper", {"fleet.n_uuvs": "1"})
     assert msg.endswith("paper.toml (--set fleet.n_uuvs): fleet.n_uuvs = 1: must be >= 2")

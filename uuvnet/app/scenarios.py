@@ -288,7 +288,11 @@ def _apply_overrides(raw: dict[str, Any], overrides: dict[str, Any], file: str) 
                     f"{file}: {OVERRIDE_SOURCE} {key}: {where} is a value, not a table"
                 )
             node = sub
-        _set_child(node, parts[-1], _parse_value(value), key, file)
+        value = _parse_value(value)
+        current = _child(node, parts[-1])
+        if isinstance(value, dict) and isinstance(current, dict):
+            value = _deep_merge(current, value)  # a table sets its keys, like `extends`
+        _set_child(node, parts[-1], value, key, file)
     return raw
 
 
