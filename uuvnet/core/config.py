@@ -22,6 +22,8 @@ Vec3 = Annotated[tuple[float, float, float], Field(strict=False)]
 #: Above this many ticks (``run.t_max_s / motion.dt_s``) a run is refused: it would not end
 #: in reasonable time (the paper's runs have 10,000).
 MAX_TICKS = 10_000_000
+#: free water between a hiding sphere and each of the anchor and the hidden UUV, m
+HIDE_GAP_M = 1.0
 
 
 class Section(BaseModel):
@@ -51,11 +53,53 @@ class MeshSpec(Section):
 
 
 class MovingSphereSpec(Section):
-    """A sphere that moves at constant velocity (dynamic scenarios)."""
+    """A moving sphere (dynamic scenarios, model §9).
 
-    center_m: Vec3
+    ``aim = "none"``: the sphere moves from ``center_m`` at ``velocity_m_s`` from t = 0.
+    ``aim = "root_link"``: placed after deployment so that its centre crosses the
+    midpoint of a true link of the root at ``cross_at_s``, across the link at
+    ``speed_m_s``, along a straight path of ``travel_m`` centred on the link (at rest
+    before and after). ``aim = "hide"``: UUV ``uuv`` is placed behind the sphere so that
+    no UUV hears it at t = 0; at ``reveal_at_s`` the sphere moves ``travel_m`` sideways
+    at ``speed_m_s`` and the UUV becomes audible (docs/scenarios.md, dynamic scenarios).
+    """
+
+    center_m: Vec3 | None = Field(None, description="centre at t = 0, m (only aim = `none`)")
     radius_m: PositiveFloat
-    velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    velocity_m_s: Vec3 = Field((0.0, 0.0, 0.0), description="constant velocity (aim = `none`)")
+    aim: Literal["none", "root_link", "hide"] = Field(
+        "none", description="`none` / `root_link` (cut a link of the root) / `hide` (hide `uuv`)"
+    )
+    cross_at_s: NonNegFloat = Field(15.0, description="root_link: centre on the link then, s")
+    speed_m_s: float = Field(0.25, gt=0, le=20, description="aimed spheres' speed, m/s")
+    travel_m: float | None = Field(
+        None, gt=0, le=1000, description="aimed path length, m (default 4 radius_m)"
+    )
+    uuv: int | None = Field(None, ge=0, description="hide: the hidden UUV (not the root)")
+    reveal_at_s: NonNegFloat = Field(30.0, description="hide: the sphere starts moving away, s")
+
+    @model_validator(mode="after")
+    def _aim_keys(self) -> MovingSphereSpec:
+        if self.aim == "none" and self.center_m is None:
+            raise ValueError("center_m is required unless aim is `root_link` or `hide`")
+        if self.aim != "none" and self.center_m is not None:
+            raise ValueError(
+                f"center_m must be left out with aim = {self.aim!r} (placed after deployment)"
+            )
+        if self.aim != "none" and any(self.velocity_m_s):
+            raise ValueError(
+                f"velocity_m_s must be left out with aim = {self.aim!r} (use speed_m_s)"
+            )
+        if self.aim == "hide" and self.uuv is None:
+            raise ValueError("aim = 'hide' needs uuv (the id of the hidden UUV)")
+        if self.aim != "hide" and self.uuv is not None:
+            raise ValueError("uuv is only used with aim = 'hide'")
+        return self
+
+    @property
+    def path_m(self) -> float:
+        """The aimed path length (``travel_m``, default four radii)."""
+        return 4.0 * self.radius_m if self.travel_m is None else self.travel_m
 
 
 class ObstaclesConfig(Section):
@@ -73,7 +117,14 @@ class ObstaclesConfig(Section):
             raise ValueError(
                 f"radius_max_m ({self.radius_max_m}) must be >= radius_min_m ({self.radius_min_m})"
             )
+        if sum(m.aim == "hide" for m in self.moving_spheres) > 1:
+            raise ValueError("at most one moving sphere with aim = 'hide'")
         return self
+
+    @property
+    def hidden_uuv(self) -> int | None:
+        """The UUV a ``hide`` sphere hides at t = 0 (outside G0), or None."""
+        return next((m.uuv for m in self.moving_spheres if m.aim == "hide"), None)
 
 
 class SignalConfig(Section):
@@ -209,19 +260,62 @@ class ChannelConfig(Section):
 
 
 class FaultEvent(Section):
-    """One scheduled fault: ``count`` random (or listed) UUVs break at ``time_s``."""
+    """One scheduled fault: ``count`` random (or listed) UUVs break at ``time_s``;
+    ``root = true``: the root breaks, whatever its id."""
 
     time_s: NonNegFloat
     kind: Literal["dead", "static_beacon"] = "dead"
     count: int = Field(1, ge=0)
     uuvs: list[int] | None = None
     include_root: bool = False
+    root: bool = Field(False, description="the root breaks (no `uuvs`, count 1)")
+
+    @model_validator(mode="after")
+    def _root_alone(self) -> FaultEvent:
+        if self.root and (self.uuvs is not None or self.count != 1):
+            raise ValueError("root = true names the victim: leave out uuvs and count")
+        return self
+
+
+FloatRange = Annotated[tuple[NonNegFloat, NonNegFloat], Field(strict=False)]
+
+
+class RandomFaults(Section):
+    """Random faults drawn from the run's seed (model §8): a fraction of the fleet drawn
+    uniformly in ``fraction``, each UUV's kind uniform in ``kinds`` and its time uniform
+    in ``window_s`` (``after = "time"``) or ``delay_s`` after the first stop flood
+    (``after = "stop"``: inside the rebuild it starts)."""
+
+    fraction: Annotated[
+        tuple[Annotated[float, Field(ge=0, le=1)], Annotated[float, Field(ge=0, le=1)]],
+        Field(strict=False),
+    ] = Field((0.1, 0.5), description="[lo, hi]: fraction of the fleet, drawn uniformly")
+    kinds: list[Literal["dead", "static_beacon"]] = Field(
+        ["dead", "static_beacon"], min_length=1, description="kinds drawn uniformly"
+    )
+    after: Literal["time", "stop"] = Field(
+        "time", description="`time`: at t in window_s; `stop`: delay_s after the first stop"
+    )
+    window_s: FloatRange = Field((10.0, 60.0), description="[a, b]: times (after = `time`), s")
+    delay_s: FloatRange = Field((0.5, 3.0), description="[a, b]: delays (after = `stop`), s")
+    include_root: bool = Field(False, description="the root may be drawn")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> RandomFaults:
+        for key in ("fraction", "window_s", "delay_s"):
+            lo, hi = getattr(self, key)
+            if hi < lo:
+                raise ValueError(f"{key} = [{lo:g}, {hi:g}]: the second must be >= the first")
+        return self
 
 
 class FaultsConfig(Section):
     """Faults, detection and the dynamic-event responses (model §8)."""
 
     schedule: list[FaultEvent] = []
+    random: list[RandomFaults] = Field(
+        [], description="random faults from the run's seed, `[[faults.random]]` tables"
+    )
     approach: Literal["discard", "waypoint"] = "discard"
     detection: bool = Field(
         True,
@@ -296,6 +390,9 @@ class Scenario(Section):
                     ("faults", "schedule", i, "time_s"),
                     f"after run.t_max_s ({self.run.t_max_s:g} s): the fault would never happen",
                 )
+            if ev.root:
+                listed.add(self.fleet.root_id)
+                continue
             if ev.uuvs is None:
                 n_random += ev.count
                 continue
@@ -306,6 +403,26 @@ class Scenario(Section):
                     f"UUV ids must be 0..{n - 1} (fleet.n_uuvs = {n}); not {bad[0]}",
                 )
             listed.update(ev.uuvs)
+        for i, rf in enumerate(self.faults.random):
+            if rf.after == "time" and rf.window_s[1] > self.run.t_max_s:
+                _rule(
+                    ("faults", "random", i, "window_s"),
+                    f"must end by run.t_max_s ({self.run.t_max_s:g} s)",
+                )
+            n_random += round(rf.fraction[1] * n)
+        for i, ms in enumerate(self.obstacles.moving_spheres):
+            at = ("obstacles", "moving_spheres", i, "uuv")
+            if ms.uuv is not None and ms.uuv >= n:
+                _rule(at, f"UUV ids must be 0..{n - 1} (fleet.n_uuvs = {n}); not {ms.uuv}")
+            if ms.uuv is not None and ms.uuv == self.fleet.root_id:
+                _rule(at, f"{ms.uuv} is the root: the hidden UUV must be another one")
+            if ms.aim == "hide" and 2 * (ms.radius_m + HIDE_GAP_M) > self.fleet.r_s_m:
+                _rule(
+                    ("obstacles", "moving_spheres", i, "radius_m"),
+                    f"at most (fleet.r_s_m - {2 * HIDE_GAP_M:g}) / 2 = "
+                    f"{(self.fleet.r_s_m - 2 * HIDE_GAP_M) / 2:g} m with aim = 'hide', so the "
+                    "hidden UUV is in range of its anchor once the sphere has gone",
+                )
         if len(listed) + n_random > n - 2:
             _rule(
                 ("faults", "schedule"),

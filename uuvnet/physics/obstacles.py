@@ -117,7 +117,11 @@ class SphereSet(Obstacle):
         centers: ArrayLike,
         radii: ArrayLike,
         velocities: ArrayLike | None = None,
+        start_s: ArrayLike | None = None,
+        stop_s: ArrayLike | None = None,
     ) -> None:
+        """``start_s``/``stop_s`` (S,): each sphere moves only between these times (default
+        0 and forever), at rest at ``centers + velocities * (stop - start)`` after."""
         c = np.asarray(centers, dtype=float).reshape(-1, 3)
         r = np.asarray(radii, dtype=float).reshape(-1)
         if len(c) != len(r):
@@ -133,6 +137,14 @@ class SphereSet(Obstacle):
             if len(v) != len(c):
                 raise ValueError(f"{len(c)} centres but {len(v)} velocities")
             self.velocities = v.copy()
+        self.start_s = np.broadcast_to(
+            np.asarray(0.0 if start_s is None else start_s, float), r.shape
+        ).copy()
+        self.stop_s = np.broadcast_to(
+            np.asarray(np.inf if stop_s is None else stop_s, float), r.shape
+        ).copy()
+        if np.any(self.stop_s < self.start_s):
+            raise ValueError("a moving sphere must stop after it starts")
         self.moving = bool(self.velocities is not None and np.any(self.velocities != 0.0))
         self.t_s = 0.0
         self.centers: FloatArray = self.centers0.copy()
@@ -151,8 +163,15 @@ class SphereSet(Obstacle):
             return
         assert self.velocities is not None
         self.t_s = float(t_s)
-        self.centers = self.centers0 + self.velocities * self.t_s
+        self.centers = self.centers_at(self.t_s)
         self._rebuild()
+
+    def centers_at(self, t_s: float) -> FloatArray:
+        """The centres at absolute time ``t_s`` (each moves between its start and stop)."""
+        if self.velocities is None:
+            return self.centers0.copy()
+        run = np.clip(float(t_s), self.start_s, self.stop_s) - self.start_s
+        return self.centers0 + self.velocities * run[:, None]
 
     def bounds(self) -> tuple[FloatArray, FloatArray]:
         if not len(self.radii):
@@ -649,8 +668,8 @@ def build_obstacles(
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     for spec in oc.meshes:
         parts.append(MeshObstacle(load_mesh(base / spec.path, spec.scale, spec.translate_m)))
-    if oc.moving_spheres:
-        ms = oc.moving_spheres
+    ms = [m for m in oc.moving_spheres if m.aim == "none"]  # aimed: after deployment
+    if ms:
         parts.append(
             SphereSet(
                 [m.center_m for m in ms],

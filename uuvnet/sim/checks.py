@@ -43,6 +43,26 @@ def link_pairs(
     return pairs[linked(signal, positions, p0_db, pairs[:, 0], pairs[:, 1], p_link_db, blocked)]
 
 
+def healthy_connectable(
+    positions: np.ndarray,
+    healthy: np.ndarray,
+    obstacles: ObstacleField,
+    signal: SignalModel,
+    p_link_db: float,
+    power_max_db: float,
+) -> bool:
+    """Can the healthy UUVs at ``positions`` form one connected graph when every one emits
+    at full power ``power_max_db`` (true-link rule at ``p_link_db``, model §3, 8)? Healthy
+    UUVs left out are a failure of the protocol only when this holds."""
+    members = np.asarray(healthy, dtype=bool)
+    ids = np.flatnonzero(members)
+    if ids.size <= 1:
+        return True
+    p0 = np.full(len(positions), float(power_max_db))
+    pairs = link_pairs(positions, p0, members, obstacles, signal, p_link_db)
+    return bool(connected_to(int(ids[0]), len(positions), pairs)[members].all())
+
+
 def reachable(start: int, a: list[int], b: list[int]) -> set[int]:
     """Nodes reachable from ``start`` over the undirected edges a[k]-b[k] (BFS)."""
     adjacency: dict[int, list[int]] = {}

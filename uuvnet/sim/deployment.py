@@ -293,7 +293,11 @@ def deploy(
     th = thresholds(signal, fleet)
     r_s = _placement_r_s(scenario)
     n = fleet.n_uuvs
-    order = np.array([fleet.root_id, *(i for i in range(n) if i != fleet.root_id)])
+    # a hidden UUV (model §9, dynamic scenarios) is placed last: G0 of the others is then
+    # connected without it, whatever later moves it behind its sphere
+    hidden = scenario.obstacles.hidden_uuv
+    rest = [i for i in range(n) if i not in (fleet.root_id, hidden)]
+    order = np.array([fleet.root_id, *rest, *([] if hidden is None else [hidden])])
     p0 = np.full(n, float(scenario.signal.p0_db))
     n_placement_failed = n_disconnected = in_a_row = 0
     last = ""

@@ -34,6 +34,7 @@ from uuvnet.sim.checks import (
     bfs_check,
     connected_to,
     discovered_graph,
+    healthy_connectable,
     link_pairs,
 )
 from uuvnet.sim.gcpolicy import tuned_gc
@@ -139,6 +140,10 @@ class Simulation:
         self.arrived_mask = np.zeros(self.n, dtype=bool)  # the keys of ``arrival``
         self.encounter_distances: list[float] = []
         self.faulty: dict[int, str] = {}
+        self.fault_log: list[dict] = []  # who broke, when, kind, trigger (results)
+        self._after_stop = sorted(
+            (f for f in self.deployed.faults if f.after == "stop"), key=lambda f: f.time_s
+        )
         self.rendezvous_t: float | None = None
         self.must_arrive: set[int] = set()  # healthy UUVs connected to the root (truth)
         self.arrival_epoch: dict[int, int] = {}
@@ -215,6 +220,11 @@ class Simulation:
             self.arrival[uuv] = t
             self.arrived_mask[uuv] = True
             self.arrival_epoch[uuv] = data["epoch"]
+        elif kind == "stop" and self._after_stop:
+            # faults timed from the first stop flood: inside the rebuild it starts
+            env = self.env
+            env.process(self._fault_schedule(self._after_stop, t0=env.now))
+            self._after_stop = []
         elif kind == "rendezvous":
             self.rendezvous_t = t
             if not self._winding_down:
@@ -275,11 +285,13 @@ class Simulation:
             self.bfs = check
         return {"edges": edges, "hops": hops, "depth": depth, "rebuilt": epoch > 0, **check}
 
-    def _fault_schedule(self):
-        """Break the UUVs of the resolved schedule (the world's) at their times."""
-        for fault in self.deployed.faults:
-            if fault.time_s > self.env.now:
-                yield self.env.timeout(fault.time_s - self.env.now)
+    def _fault_schedule(self, faults, t0: float = 0.0):
+        """Break the UUVs of the resolved schedule (the world's) at their times, counted
+        from ``t0`` (0, or the first stop flood for faults ``after = "stop"``)."""
+        for fault in faults:
+            at = t0 + fault.time_s
+            if at > self.env.now:
+                yield self.env.timeout(at - self.env.now)
             u = fault.uuv
             if u in self.faulty:
                 continue
@@ -288,7 +300,10 @@ class Simulation:
             self.agents[u].crash()
             self._wake_agent(u)
             self.channel.disable(u)
-            self._emit(Event(self.env.now, "fault", u, {"kind": fault.kind}))
+            self.fault_log.append(
+                {"uuv": u, "time_s": self.env.now, "kind": fault.kind, "after": fault.after}
+            )
+            self._emit(Event(self.env.now, "fault", u, {"kind": fault.kind, "after": fault.after}))
 
     def _on_tick(self, t: float) -> None:
         world = self.world
@@ -352,8 +367,9 @@ class Simulation:
         self._emit(Event(0.0, "deployed", None, {"n": self.n, "root": self.root}))
         env = self.env
         env.process(self.world.run())
-        if self.deployed.faults:
-            env.process(self._fault_schedule())
+        timed = [f for f in self.deployed.faults if f.after == "time"]
+        if timed:
+            env.process(self._fault_schedule(timed))
         t_max = self.scenario.run.t_max_s
         with tuned_gc(self.tune_gc):
             self.scheduler.run(until=t_max, stop=self.done)
@@ -419,6 +435,23 @@ class Simulation:
                 else None
             ),
             "faulty": {u: k for u, k in sorted(self.faulty.items())},
+            # every fault that happened (random ones drawn from the seed), and the faults
+            # timed from a stop flood that never came
+            "faults": self.fault_log,
+            "faults_not_triggered": [
+                {"uuv": f.uuv, "delay_s": f.time_s, "kind": f.kind} for f in self._after_stop
+            ],
+            # healthy UUVs (the root included) that did not arrive, and whether the healthy
+            # fleet could be connected at full power where it ended (model §10)
+            "healthy_left_out": len(set(healthy) - {self.root} - self._arrived_now()),
+            "healthy_connectable": healthy_connectable(
+                w.positions,
+                w.healthy,
+                self.obstacles,
+                self.signal,
+                self.thresholds.p_thres_db,
+                self.scenario.faults.power_max_db,
+            ),
             "thresholds": {
                 "p_thres_db": self.thresholds.p_thres_db,
                 "p_e_db": self.thresholds.p_e_db,

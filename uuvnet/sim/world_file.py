@@ -33,6 +33,7 @@ from uuvnet.physics.obstacles import (
     load_mesh,
 )
 from uuvnet.sim.deployment import deploy
+from uuvnet.sim.dynamic import aimed_spheres
 
 __all__ = [
     "RNG_STREAMS",
@@ -54,7 +55,7 @@ SCHEMA_VERSION = 1
 #: A rotation matrix is accepted when ``R R^T`` is within this of the identity.
 ROTATION_TOLERANCE = 1e-6
 
-RNG_STREAMS = ("obstacles", "deployment", "attitudes", "sensing", "channel", "faults")
+RNG_STREAMS = ("obstacles", "deployment", "attitudes", "sensing", "channel", "faults", "dynamic")
 
 
 def rng_streams(seed: int) -> dict[str, np.random.Generator]:
@@ -73,11 +74,13 @@ class WorldFileError(ValueError):
 
 @dataclass(frozen=True)
 class Fault:
-    """One UUV that breaks at ``time_s`` (``dead`` or ``static_beacon``, model §8)."""
+    """One UUV that breaks at ``time_s`` (``dead`` or ``static_beacon``, model §8);
+    ``after = "stop"``: ``time_s`` after the first stop flood of the run instead."""
 
     uuv: int
     time_s: float
     kind: str
+    after: str = "time"
 
 
 @dataclass(frozen=True)
@@ -116,7 +119,9 @@ def world_hash(world: DeployedWorld) -> str:
     for vertices, faces in world.obstacles.meshes():
         h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
         h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
-    faults = [(f.uuv, f.time_s, f.kind) for f in world.faults]
+    faults = [
+        (f.uuv, f.time_s, f.kind, *([f.after] if f.after != "time" else [])) for f in world.faults
+    ]
     h.update(json.dumps([int(world.root), float(world.p0_db), faults]).encode())
     return h.hexdigest()[:16]
 
@@ -132,7 +137,9 @@ def resolve_faults(scenario: Scenario, n: int, rng: np.random.Generator) -> list
     broken: set[int] = set()
     out: list[Fault] = []
     for ev in sorted(scenario.faults.schedule, key=lambda e: e.time_s):
-        if ev.uuvs is not None:
+        if ev.root:
+            victims = [root] if root not in broken else []
+        elif ev.uuvs is not None:
             victims = [u for u in ev.uuvs if u not in broken]
         else:
             pool = [u for u in range(n) if u not in broken and (ev.include_root or u != root)]
@@ -142,6 +149,18 @@ def resolve_faults(scenario: Scenario, n: int, rng: np.random.Generator) -> list
             if u not in broken:
                 broken.add(u)
                 out.append(Fault(int(u), float(ev.time_s), ev.kind))
+    for rf in scenario.faults.random:
+        k = round(float(rng.uniform(*rf.fraction)) * n)
+        pool = [u for u in range(n) if u not in broken and (rf.include_root or u != root)]
+        k = min(k, len(pool))
+        victims = rng.choice(pool, size=k, replace=False).tolist() if k else []
+        kinds = rng.choice(len(rf.kinds), size=k).tolist()
+        span = rf.window_s if rf.after == "time" else rf.delay_s
+        times = rng.uniform(*span, size=k).tolist()
+        for u, kind, t in zip(victims, kinds, times, strict=True):
+            broken.add(int(u))
+            out.append(Fault(int(u), float(t), rf.kinds[kind], rf.after))
+    out.sort(key=lambda f: (f.after != "time", f.time_s, f.uuv))
     return out
 
 
@@ -163,6 +182,9 @@ def deploy_world(
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     obstacles = build_obstacles(scenario, rngs["obstacles"], base)
     positions = deploy(scenario, obstacles, rngs["deployment"])
+    positions, aimed = aimed_spheres(scenario, positions, obstacles, rngs["dynamic"])
+    if aimed:
+        obstacles = ObstacleField([*obstacles.parts, *aimed])
     n = len(positions)
     attitudes = random_attitudes(n, rngs["attitudes"])
     meshes = [
@@ -221,6 +243,7 @@ class FaultModel(_Strict):
     uuv: int = Field(ge=0)
     time_s: float = Field(ge=0, allow_inf_nan=False)
     kind: Literal["dead", "static_beacon"]
+    after: Literal["time", "stop"] = "time"
 
 
 class WorldFileModel(_Strict):
@@ -273,7 +296,11 @@ def write_world(path: str | os.PathLike[str], world: DeployedWorld) -> Path:
             {"path": _relative(m.path, folder), "transform": np.asarray(m.transform).tolist()}
             for m in world.meshes
         ],
-        "faults": [{"uuv": f.uuv, "time_s": f.time_s, "kind": f.kind} for f in world.faults],
+        "faults": [
+            {"uuv": f.uuv, "time_s": f.time_s, "kind": f.kind}
+            | ({"after": f.after} if f.after != "time" else {})
+            for f in world.faults
+        ],
     }
     WorldFileModel.model_validate(doc)  # what we write, we can read
     path.write_text(_format(doc) + "\n")
@@ -439,7 +466,7 @@ def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorl
         except ValueError as e:
             raise WorldFileError(path, f"meshes[{k}].path", str(e)) from None
         meshes.append(MeshRef(file, t))
-    ms = scenario.obstacles.moving_spheres
+    ms = [s for s in scenario.obstacles.moving_spheres if s.aim == "none"]
     if ms:
         parts.append(
             SphereSet(
@@ -448,7 +475,17 @@ def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorl
                 velocities=[s.velocity_m_s for s in ms],
             )
         )
+    if scenario.obstacles.hidden_uuv is not None:
+        raise WorldFileError(
+            path,
+            "",
+            f"scenario {scenario.name!r} hides a UUV behind a sphere placed with its "
+            "deployment: run it from a seed, not a world file",
+        )
     obstacles = ObstacleField(parts)
+    _, aimed = aimed_spheres(scenario, positions, obstacles, rng_streams(m.seed or 0)["dynamic"])
+    if aimed:
+        obstacles = ObstacleField([*parts, *aimed])
     inside = np.flatnonzero(np.asarray(obstacles.contains(positions), dtype=bool))
     if inside.size:
         i = int(inside[0])
@@ -456,7 +493,8 @@ def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorl
             path, f"positions[{i}]", f"{positions[i].tolist()} is inside an obstacle"
         )
     faults = sorted(
-        (Fault(f.uuv, float(f.time_s), f.kind) for f in m.faults), key=lambda f: f.time_s
+        (Fault(f.uuv, float(f.time_s), f.kind, f.after) for f in m.faults),
+        key=lambda f: (f.after != "time", f.time_s),
     )
     return DeployedWorld(
         positions=positions,
