@@ -34,6 +34,8 @@ __all__ = ["HIDE_GAP_M", "TRIES", "aimed_spheres", "segment_sphere_distance"]
 
 #: random directions tried per anchor (root_link: per child) before the next one
 TRIES = 64
+#: directions tried around the root, the preferred anchor of a hidden UUV
+ROOT_TRIES = 1024
 
 
 def segment_sphere_distance(
@@ -67,6 +69,13 @@ def _blocks_any(pos: NDArray, pairs: NDArray, c: NDArray, r: float) -> bool:
         return False
     cc = np.broadcast_to(c, (len(pairs), 3))
     return bool((segment_sphere_distance(pos[pairs[:, 0]], pos[pairs[:, 1]], cc) <= r).any())
+
+
+def _sweeps_any(pos: NDArray, c0: NDArray, c1: NDArray, keep: float) -> bool:
+    """Does a sphere moving from c0 to c1 come within ``keep`` of a UUV at ``pos``?"""
+    n = len(pos)
+    d = segment_sphere_distance(np.repeat(c0[None], n, 0), np.repeat(c1[None], n, 0), pos)
+    return bool((d <= keep).any())
 
 
 def aimed_spheres(
@@ -120,7 +129,8 @@ def _cut_root_link(scenario, spec: MovingSphereSpec, pos, field, signal, p_thres
         for _ in range(TRIES):
             v = _perpendicular(e, rng)
             c0 = mid - v * spec.speed_m_s * (spec.cross_at_s - start)
-            if (np.linalg.norm(pos - c0, axis=1) <= keep).any() or _blocks_any(pos, pairs, c0, r):
+            c1 = mid + v * spec.speed_m_s * (stop - spec.cross_at_s)
+            if _sweeps_any(pos, c0, c1, keep) or _blocks_any(pos, pairs, c0, r):
                 continue
             return SphereSet(
                 [c0], [r], velocities=[v * spec.speed_m_s], start_s=[start], stop_s=[stop]
@@ -147,9 +157,11 @@ def _hide(scenario, spec: MovingSphereSpec, pos, field, signal, p_thres, p0, rng
     step = r + HIDE_GAP_M
     L = spec.path_m
     po = pos[others]
-    for anchor in rng.permutation(others).tolist():
+    root = fleet.root_id  # the root never moves: the best anchor, tried first
+    order = [root, *rng.permutation(others[others != root]).tolist()]
+    for anchor in order:
         a = pos[anchor]
-        for _ in range(TRIES):
+        for _ in range(ROOT_TRIES if anchor == root else TRIES):
             u = _unit(rng)
             c, hpt = a + u * step, a + 2.0 * u * step
             if not np.all((hpt >= 0) & (hpt <= size)):
@@ -168,7 +180,7 @@ def _hide(scenario, spec: MovingSphereSpec, pos, field, signal, p_thres, p0, rng
                 continue
             w = _perpendicular(u, rng)
             c_end = c + w * L
-            if (np.linalg.norm(po - c_end, axis=1) <= r + margin + clear).any():
+            if _sweeps_any(po, c, c_end, r + margin + clear):
                 continue
             if segment_sphere_distance(a[None], hpt[None], c_end[None])[0] <= r:
                 continue
