@@ -40,7 +40,10 @@ DESCRIPTIONS: dict[str, str] = {
     "obstacles.radius_min_m": "sphere radius drawn uniformly in [radius_min_m, radius_max_m]",
     "obstacles.radius_max_m": "upper bound of the sphere radius (>= radius_min_m)",
     "obstacles.meshes": "static triangle-mesh obstacles, `[[obstacles.meshes]]` tables",
-    "obstacles.moving_spheres": "moving spheres, `[[obstacles.moving_spheres]]`: at constant velocity, or aimed after deployment (dynamic scenarios)",
+    "obstacles.moving_spheres": (
+        "moving spheres, `[[obstacles.moving_spheres]]`: at constant velocity, or aimed "
+        "after deployment (dynamic scenarios)"
+    ),
     "obstacles.meshes.scale": "uniform scale applied to the mesh (before translate_m)",
     "obstacles.meshes.translate_m": "translation applied after scaling, m",
     "obstacles.moving_spheres.center_m": "centre at t = 0, m",

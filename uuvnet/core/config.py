@@ -291,7 +291,7 @@ class RandomFaults(Section):
         Field(strict=False),
     ] = Field((0.1, 0.5), description="[lo, hi]: fraction of the fleet, drawn uniformly")
     kinds: list[Literal["dead", "static_beacon"]] = Field(
-        ["dead", "static_beacon"], min_length=1, description="kinds drawn uniformly"
+        ["dead", "static_beacon"], description="kinds drawn uniformly"
     )
     after: Literal["time", "stop"] = Field(
         "time", description="`time`: at t in window_s; `stop`: delay_s after the first stop"
@@ -302,6 +302,8 @@ class RandomFaults(Section):
 
     @model_validator(mode="after")
     def _ordered(self) -> RandomFaults:
+        if not self.kinds:
+            raise ValueError("kinds must name at least one of 'dead', 'static_beacon'")
         for key in ("fraction", "window_s", "delay_s"):
             lo, hi = getattr(self, key)
             if hi < lo:
