@@ -278,3 +278,24 @@ def test_healthy_connectable_controls():
     ends = np.array([True, False, True])
     assert not healthy_connectable(pos, ends, none, sig, p_link, 110.0)
     assert healthy_connectable(pos, ends, none, sig, p_link, 120.0)
+
+
+def test_world_files_keep_stop_faults_and_reaim_spheres(tmp_path):
+    """A world file keeps faults timed from a stop (``after``); an aimed sphere is aimed
+    again from the file's positions and seed, to the same place; a hide scenario, whose
+    sphere was placed with the deployment, is refused by name."""
+    from uuvnet.sim.world_file import WorldFileError, read_world, write_world
+
+    sc = load_scenario("random-faults")
+    dw = deploy_world(sc, 2)
+    back = read_world(write_world(tmp_path / "rf.json", dw), sc)
+    assert back.faults == dw.faults and any(f.after == "stop" for f in back.faults)
+    sc = load_scenario("moving-obstacle")
+    dw = deploy_world(sc, 2)
+    back = read_world(write_world(tmp_path / "mo.json", dw), sc)
+    for t in (0.0, 15.0, 30.0):
+        assert np.allclose(_aimed(back).centers_at(t), _aimed(dw).centers_at(t))
+    sc = load_scenario("hidden-uuv")
+    path = write_world(tmp_path / "hu.json", deploy_world(sc, 2))
+    with pytest.raises(WorldFileError, match="run it from a seed"):
+        read_world(path, sc)

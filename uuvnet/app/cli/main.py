@@ -118,7 +118,8 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
     import networkx as nx  # heavy imports where they are used (start-up time)
     from scipy.spatial import cKDTree
 
-    from uuvnet.physics.obstacles import build_obstacles
+    from uuvnet.physics.obstacles import ObstacleField, build_obstacles
+    from uuvnet.sim.dynamic import aimed_spheres
     from uuvnet.sim.simulation import rng_streams
 
     rngs = rng_streams(seed)
@@ -129,6 +130,10 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
     t0 = time.perf_counter()
     positions = deploy(scenario, obstacles, rngs["deployment"])
     wall = time.perf_counter() - t0
+    # aimed moving spheres (and the hidden UUV) are placed after deployment, as in a run
+    positions, aimed = aimed_spheres(scenario, positions, obstacles, rngs["dynamic"])
+    if aimed:
+        obstacles = ObstacleField([*obstacles.parts, *aimed])
     signal = SignalModel(scenario.signal)
     th = thresholds(signal, scenario.fleet)
     n = scenario.fleet.n_uuvs
@@ -137,6 +142,11 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
         positions, np.full(n, scenario.signal.p0_db), obstacles, signal, th.p_thres_db
     )
     connected = nx.is_connected(g)
+    shown: bool | str = connected
+    hidden = scenario.obstacles.hidden_uuv
+    if hidden is not None and not connected:
+        rest = nx.is_connected(g.subgraph(set(g) - {hidden}))
+        shown = f"false (UUV {hidden} hidden; the others: {str(rest).lower()})"
     depth = nx.single_source_shortest_path_length(g, root)
     if not connected:
         diameter: str = "inf (not connected)"
@@ -155,7 +165,7 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
         "n_moving": len(obstacles.moving_spheres()[1]),
         "edges": g.number_of_edges(),
         "mean_degree": 2.0 * g.number_of_edges() / n,
-        "connected": connected,
+        "connected": shown,
         "diameter": diameter,
         "root_eccentricity": max(depth.values()),
         "root_farthest_m": float(far.max()),
