@@ -135,3 +135,23 @@ def test_good_dynamic_keys_are_accepted():
     assert sc.faults.random[0].fraction == (0.0, 0.4)
     sc = load_scenario("root-failure", {"faults.schedule.0.include_root": True})
     assert sc.faults.schedule[0].root
+
+
+@pytest.mark.slow
+def test_moving_obstacle_cut_holds_in_every_seed_of_the_study():
+    """Seeds 0-19 (the study of docs/findings.md): the cut link is a tree edge of the
+    first tree, both ends stand at the crossing and their line of sight is blocked."""
+    sc = load_scenario("moving-obstacle", {"run.t_max_s": 15.3})
+    spec = sc.obstacles.moving_spheres[0]
+    root = sc.fleet.root_id
+    for seed in range(20):
+        sim = Simulation(sc, seed=seed, record_trajectory=False)
+        c = sim.obstacles.parts[-1].centers_at(spec.cross_at_s)[0]
+        pos0 = sim.world.positions.copy()
+        mids = np.linalg.norm((pos0 + pos0[root]) / 2 - c, axis=1)
+        mids[root] = np.inf
+        child = int(np.argmin(mids))
+        res = sim.run()
+        assert (child, root) in {tuple(e) for e in res.tree_edges[0]["edges"]}, seed
+        assert np.allclose(sim.world.positions[[root, child]], pos0[[root, child]]), seed
+        assert sim.world.los_blocked(np.array([root]), np.array([child]))[0], seed

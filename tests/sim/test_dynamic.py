@@ -299,3 +299,34 @@ def test_world_files_keep_stop_faults_and_reaim_spheres(tmp_path):
     path = write_world(tmp_path / "hu.json", deploy_world(sc, 2))
     with pytest.raises(WorldFileError, match="run it from a seed"):
         read_world(path, sc)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exclusive_descendants_match_networkx_shortest_paths(seed):
+    """v is an exclusive descendant of the root's neighbour c iff every shortest path
+    from v to the root (networkx) passes through c."""
+    from uuvnet.sim.dynamic import exclusive_descendants
+
+    g = nx.connected_watts_strogatz_graph(30, 4, 0.3, seed=seed)
+    pairs = np.array(sorted(tuple(sorted(e)) for e in g.edges()), dtype=np.intp)
+    root = 0
+    got = exclusive_descendants(30, pairs, root)
+    assert set(got) == set(g[root])
+    for c, below in got.items():
+        ref = {
+            v
+            for v in g
+            if v not in (root, c)
+            and v not in g[root]
+            and all(c in path for path in nx.all_shortest_paths(g, v, root))
+        }
+        assert below == ref
+
+
+def test_exclusive_descendants_diamond_negative_control():
+    """Two equal shortest paths: the node below the diamond belongs to neither side."""
+    from uuvnet.sim.dynamic import exclusive_descendants
+
+    pairs = np.array([[0, 1], [0, 2], [1, 3], [2, 3], [3, 4], [1, 5]], dtype=np.intp)
+    got = exclusive_descendants(6, pairs, 0)
+    assert got == {1: {5}, 2: set()}

@@ -7,9 +7,11 @@ positions and the scenario's own random stream, so that its event holds by const
 ``root_link``: the centre crosses the midpoint of a true link root - child (a G0
 neighbour of the root: hop 1, a child of the root in the first tree) at ``cross_at_s``,
 moving perpendicular to the link at ``speed_m_s`` along a path of ``travel_m`` centred on
-the link, at rest before and after. The root never moves, and the chosen child is the
-root's G0 neighbour with the most G0 neighbours (the likeliest to have descendants, and
-so to stand until they arrive). At t = 0 the sphere blocks no G0 link and holds no UUV.
+the link, at rest before and after. The root never moves. The child is chosen among
+the links the agents measure for sure (``SURE_LINK_DB`` above P_thres), with the most
+*exclusive* descendants (UUVs whose every shortest path to the root passes through it:
+its descendants in any BFS tree, so it stands until they arrive), the shorter first.
+At t = 0 the sphere blocks no G0 link and holds no UUV.
 
 ``hide``: UUV ``uuv`` (placed last by the walk, so that G0 of the others is connected
 without it) is moved to a point H behind the sphere, seen from an anchor UUV A: A, the
@@ -30,10 +32,14 @@ from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel, thresholds
 from uuvnet.sim.deployment import DeploymentError, neighbour_pairs
 
-__all__ = ["HIDE_GAP_M", "TRIES", "aimed_spheres", "segment_sphere_distance"]
+__all__ = ["TRIES", "aimed_spheres", "exclusive_descendants", "segment_sphere_distance"]
 
 #: random directions tried per anchor (root_link: per child) before the next one
 TRIES = 64
+#: a link the agents measure for sure: noise-free power this far above P_thres (the
+#: mean of the neighbour samples has a standard deviation near 0.2 dB; a link at the
+#: edge of the range, 10 m, is missed by the agents' discovery in some seeds)
+SURE_LINK_DB = 0.5
 #: directions tried around the root, the preferred anchor of a hidden UUV
 ROOT_TRIES = 1024
 
@@ -69,6 +75,32 @@ def _blocks_any(pos: NDArray, pairs: NDArray, c: NDArray, r: float) -> bool:
         return False
     cc = np.broadcast_to(c, (len(pairs), 3))
     return bool((segment_sphere_distance(pos[pairs[:, 0]], pos[pairs[:, 1]], cc) <= r).any())
+
+
+def exclusive_descendants(n: int, pairs: NDArray[np.intp], root: int) -> dict[int, set[int]]:
+    """For each G0 neighbour c of ``root``: the UUVs whose every shortest path to the root
+    passes through c. In any BFS tree (Algorithm 1, whatever its tie-breaks) they are
+    c's descendants, so c stands until they have arrived."""
+    adj: list[list[int]] = [[] for _ in range(n)]
+    for a, b in pairs.tolist():
+        adj[a].append(b)
+        adj[b].append(a)
+    hops = {root: 0}
+    order = [root]
+    for u in order:  # breadth first: ``order`` grows while it is read
+        for v in adj[u]:
+            if v not in hops:
+                hops[v] = hops[u] + 1
+                order.append(v)
+    gate: dict[int, frozenset[int]] = {c: frozenset([c]) for c in adj[root]}
+    for v in order:
+        if hops[v] >= 2:
+            gate[v] = frozenset().union(*(gate[u] for u in adj[v] if hops.get(u) == hops[v] - 1))
+    out: dict[int, set[int]] = {c: set() for c in adj[root]}
+    for v, g in gate.items():
+        if len(g) == 1 and v not in out:
+            out[next(iter(g))].add(v)
+    return out
 
 
 def _sweeps_any(pos: NDArray, c0: NDArray, c1: NDArray, keep: float) -> bool:
@@ -110,11 +142,10 @@ def _cut_root_link(scenario, spec: MovingSphereSpec, pos, field, signal, p_thres
     root = scenario.fleet.root_id
     n = len(pos)
     pairs = neighbour_pairs(pos, np.full(n, p0), field, signal, p_thres)
-    degree = np.bincount(pairs.ravel(), minlength=n)
-    nbrs = sorted(
-        {int(b) for a, b in pairs if a == root} | {int(a) for a, b in pairs if b == root},
-        key=lambda u: (-degree[u], u),
-    )
+    below = exclusive_descendants(n, pairs, root)
+    length = np.linalg.norm(pos - pos[root], axis=1)
+    sure = float(signal.range_for_power(p_thres + SURE_LINK_DB, p0))
+    nbrs = sorted(below, key=lambda u: (length[u] > sure, -len(below[u]), length[u], u))
     r, margin = spec.radius_m, scenario.motion.avoidance_margin_m
     keep = r + margin + scenario.fleet.obstacle_clearance_m
     half = spec.path_m / 2.0
