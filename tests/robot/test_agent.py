@@ -12,6 +12,8 @@ import pytest
 import simpy
 
 import uuvnet.robot.agent
+import uuvnet.robot.autopilot
+import uuvnet.robot.ports
 from uuvnet.acoustics.channel import AcousticChannel
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.modem import Modem, Outbox
@@ -117,23 +119,38 @@ FORBIDDEN_MODULES = {
 }
 
 
-def test_agent_module_imports_no_truth():
-    tree = ast.parse(Path(inspect.getfile(uuvnet.robot.agent)).read_text())
+def _imports(module) -> set[str]:
+    tree = ast.parse(Path(inspect.getfile(module)).read_text())
     imported = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module:
             imported.add(node.module)
         elif isinstance(node, ast.Import):
             imported.update(alias.name for alias in node.names)
+    return imported
+
+
+def test_agent_module_imports_no_truth():
+    imported = _imports(uuvnet.robot.agent)
     assert imported.isdisjoint(FORBIDDEN_MODULES), imported & FORBIDDEN_MODULES
     allowed_uuvnet = {
         "uuvnet.core.config",
         "uuvnet.physics.gradient",
         "uuvnet.acoustics.messages",
         "uuvnet.acoustics.modem",
+        "uuvnet.robot.autopilot",
         "uuvnet.robot.ports",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
+
+
+def test_autopilot_and_ports_import_only_onboard_math():
+    """The onboard autopilot is the UUV's own controller: eqs 10-17 and nothing of truth,
+    of the channel or of the simulation (the world imports it, never the reverse)."""
+    autopilot = _imports(uuvnet.robot.autopilot)
+    assert {m for m in autopilot if m.startswith("uuvnet")} == {"uuvnet.physics.gradient"}
+    ports = _imports(uuvnet.robot.ports)
+    assert {m for m in ports if m.startswith("uuvnet")} == {"uuvnet.robot.autopilot"}
 
 
 #: what no agent may reach: truth, and the simulation's side of the ports
@@ -152,7 +169,10 @@ def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
     """What of truth or of other UUVs the objects reachable from ``agent`` contain."""
     w = sim.world
     truth = {"positions": w.positions, "attitudes": w.attitudes, "rot": w.rot, "p0": w.p0}
-    truth["offsets"] = w.offsets
+    truth |= {"offsets": w.offsets, "speed": w.speed, "direction": w.direction}
+    truth |= {"target": w.target, "sensed_tick": w.sensed_tick}
+    aps = w._autopilots  # every UUV's autopilot row: its state lives on the truth side
+    truth |= {f"autopilot {k}": v for k, v in vars(aps).items() if isinstance(v, np.ndarray)}
     found = []
     for obj in objs:
         if isinstance(obj, TRUTH_TYPES):
@@ -174,21 +194,37 @@ def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
     return found
 
 
+def _array_roots(objs: list[object]) -> dict[int, np.ndarray]:
+    """The memory owners of every array among ``objs`` (a view's base chain, to its end)."""
+    roots = {}
+    for obj in objs:
+        if isinstance(obj, np.ndarray):
+            while isinstance(obj.base, np.ndarray):
+                obj = obj.base
+            roots[id(obj)] = obj
+    return roots
+
+
 def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[int, list[str]]]:
     """Run quick seed 0 and, at the first tick after ``at_s`` when most agents have events
-    queued (the fleet moving), walk from every agent; ``plant(sim)`` runs just before."""
+    queued or their autopilot engaged (the fleet moving), walk from every agent;
+    ``plant(sim)`` runs just before. Also flags an array two agents can both reach."""
     scenario, path = load_scenario_with_path("quick", {"run.t_max_s": at_s + 10.0})
     sim = Simulation(scenario, 0, base_dir=path.parent, record_trajectory=False)
     found: dict[int, list[str]] = {}
     queued: list[int] = []
+    engaged: list[int] = []
 
     def inspect_now(t: float) -> None:
-        if found or t < at_s or sum(bool(a.env._queue) for a in sim.agents) < sim.n // 2:
+        aps = sim.world._autopilots
+        busy = sum(bool(a.env._queue) or bool(aps.on[a.id]) for a in sim.agents)
+        if found or t < at_s or busy < sim.n // 2:
             return
         if plant is not None:
             plant(sim)
         # the walk is not blind: truth's own queue does lead to the world
         assert any(isinstance(o, World) for o in walk(sim.env))
+        owners: dict[int, set[int]] = {}
         for agent in sim.agents:
             objs = walk(agent)
             ids = {id(o) for o in objs}
@@ -199,18 +235,27 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
                 assert id(event) in ids
                 assert all(id(cb) in ids for cb in event.callbacks or ())
             assert id(agent.pilot._generator) in ids
+            if aps.on[agent.id]:  # asleep: the pilot waits on its autopilot's wake event
+                engaged.append(agent.id)
+                assert id(aps.events[agent.id]) in ids and agent.body.engaged
             found[agent.id] = leaks(agent, sim, objs)
+            for key in _array_roots(objs) if not found[agent.id] else ():  # (a leak reaches all)
+                owners.setdefault(key, set()).add(agent.id)
+        for who in owners.values():
+            for u in who if len(who) > 1 else ():
+                found[u].append("an array shared with " + ",".join(f"u{v}" for v in sorted(who)))
 
     sim.world.tick_hooks.append(inspect_now)
     sim.run()
     assert len(found) == sim.n
-    assert len(queued) >= sim.n // 2  # most agents had events scheduled when walked
+    assert len(queued) + len(engaged) >= sim.n // 2  # most agents were busy when walked
+    assert len(engaged) >= 3  # and several of them asleep under their autopilot
     return sim, found
 
 
 def test_no_agent_reaches_truth_or_another_uuv(walk):
     sim, found = walk_mid_run(walk)
-    assert sim.agents[0].pilot.is_alive and any(b.speed > 0 for b in sim.world.bodies)
+    assert sim.agents[0].pilot.is_alive and (sim.world.speed > 0).any()
     assert found == {a.id: [] for a in sim.agents}
     for agent in sim.agents:
         offsets = agent.params.sensor_offsets
@@ -241,21 +286,33 @@ def _plant_array_view(sim: Simulation) -> None:
     sim.agents[7].body.direction = sim.world.positions[7]  # a view, not a copy
 
 
+def _plant_autopilot_log_view(sim: Simulation) -> None:
+    sim.agents[8].body.latest[0] = sim.world._autopilots.log_dir[8, 0]  # a row, not a copy
+
+
+def _plant_shared_readings(sim: Simulation) -> None:
+    batch = np.zeros((2, 6))  # one sample batch, a row handed to each of two UUVs
+    sim.agents[9].body.latest[0] = batch[0]
+    sim.agents[10].body.latest[0] = batch[1]
+
+
 @pytest.mark.parametrize(
-    ("plant", "uuv", "expect"),
+    ("plant", "uuvs", "expect"),
     [
-        (_plant_in_port, 2, "World"),
-        (_plant_in_callback, 3, "World"),
-        (_plant_shared_environment, 4, "World"),
-        (_plant_other_modem, 5, "Modem of u6"),
-        (_plant_array_view, 7, "world positions array"),
+        (_plant_in_port, (2,), "World"),
+        (_plant_in_callback, (3,), "World"),
+        (_plant_shared_environment, (4,), "World"),
+        (_plant_other_modem, (5,), "Modem of u6"),
+        (_plant_array_view, (7,), "world positions array"),
+        (_plant_autopilot_log_view, (8,), "world autopilot log_dir array"),
+        (_plant_shared_readings, (9, 10), "an array shared with u9,u10"),
     ],
 )
-def test_walk_finds_a_planted_leak(walk, plant, uuv, expect):
-    """Negative controls: each planted leak is found, and only at the agent it was put in."""
+def test_walk_finds_a_planted_leak(walk, plant, uuvs, expect):
+    """Negative controls: each planted leak is found, and only at the agents it was put in."""
     _, found = walk_mid_run(walk, plant=plant)
-    assert expect in found[uuv]
-    assert all(not v for k, v in found.items() if k != uuv)
+    assert all(expect in found[u] for u in uuvs)
+    assert all(not v for k, v in found.items() if k not in uuvs)
 
 
 def _params(overrides: dict) -> list:

@@ -188,11 +188,20 @@ def test_speed_law_clips_act_in_a_run():
     p_e = sim.thresholds.p_e_db
     speeds, above = [], []
 
+    move = w._move
+
+    def moving():  # the speeds this tick moves with, the agents' or their autopilots'
+        speeds.append(w.speed.copy())
+        move()
+
+    w._move = moving
+
     def look(_t):  # after the tick's motion and sensing; the agents decide next
-        speeds.append([b.speed for b in w.bodies])
         row = [False] * sim.n
         for u, b in enumerate(w.bodies):
-            readings = None if b.target is None else b.reading(b.target)
+            readings = w.autopilot_reading(u)  # the target, sampled by the autopilot
+            if readings is None and b.target is not None and w.sensed_tick[u] == w.ticks:
+                readings = b.reading(b.target)  # or by the agent itself this tick
             row[u] = readings is not None and float(readings.mean()) > p_e  # eq 6
         above.append(row)
 

@@ -16,10 +16,12 @@ layout. For the Figure 3 layout it reduces to central differences,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["gradient_body", "heading_body", "pseudo_inverse", "speed"]
+__all__ = ["follow_rows", "gradient_body", "heading_body", "pseudo_inverse", "speed"]
 
 FloatArray = NDArray[np.float64]
 
@@ -68,6 +70,46 @@ def speed(p_mean: ArrayLike, p_e_db: ArrayLike, beta: float, s_max: float) -> fl
     return float(s) if np.ndim(s) == 0 else s
 
 
+def follow_rows(
+    readings: ArrayLike,
+    pinv: ArrayLike,
+    row_sums: ArrayLike,
+    p_e_db: ArrayLike,
+    beta: ArrayLike,
+    s_max: ArrayLike,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eqs 6 and 10-17 for k UUVs at once, row r from row r of every argument only.
+
+    ``readings`` (k, K); ``pinv`` (3, K) or per row (k, 3, K); ``row_sums`` its row sums
+    (3,) or (k, 3); ``p_e_db``, ``beta``, ``s_max`` scalars or (k,). Returns the unit
+    body-frame headings (k, 3), the eq 17 speeds (k,) and P(u_i) (k,). Every operation
+    is the one :meth:`GradientEstimator.step` does, in the same order, so each row is
+    bit-identical to that scalar path.
+    """
+    r = np.asarray(readings, dtype=float)
+    a = np.asarray(pinv, dtype=float)
+    sums = np.asarray(row_sums, dtype=float)
+    m = r.shape[1]
+    p_mean = r[:, 0].copy()
+    for c in range(1, m):  # left to right, as sum()
+        p_mean += r[:, c]
+    p_mean /= m
+    g = []
+    for i in range(3):
+        coef = a[..., i, :]  # (K,) or (k, K)
+        acc = coef[..., 0] * r[:, 0]
+        for c in range(1, m):
+            acc = acc + coef[..., c] * r[:, c]
+        g.append(acc - p_mean * sums[..., i])  # pinv @ (P_S - P(u_i)), eq 15 corrected
+    g0, g1, g2 = g
+    norm = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+    safe = np.where(norm > 0.0, norm, 1.0)
+    heading = np.where((norm > 0.0)[:, None], np.stack(g, axis=1) / safe[:, None], 0.0)
+    s = np.asarray(beta, dtype=float) * (np.asarray(p_e_db, dtype=float) - p_mean)
+    s = np.minimum(np.maximum(s, 0.0), np.asarray(s_max, dtype=float))  # eq 17, clipped at 0
+    return heading, s, p_mean
+
+
 class GradientEstimator:
     """Eqs 6 and 10-17 for one UUV's six readings at a time, with the pseudo-inverse
     precomputed: the per-tick cost of a moving agent, in plain floats (a 3x6 product is
@@ -96,7 +138,7 @@ class GradientEstimator:
             g0, g1, g2 = (sum(a * b for a, b in zip(row, r, strict=True)) for row in self._pinv)
         # pinv @ (P_S - P(u_i)), eq 15 corrected
         g0, g1, g2 = g0 - p_mean * s0, g1 - p_mean * s1, g2 - p_mean * s2
-        norm = (g0 * g0 + g1 * g1 + g2 * g2) ** 0.5
+        norm = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)  # correctly rounded, as np.sqrt
         heading = (g0 / norm, g1 / norm, g2 / norm) if norm > 0.0 else (0.0, 0.0, 0.0)
         s = self.beta * (p_e_db - p_mean)
         s = 0.0 if s < 0.0 else (self.s_max if s > self.s_max else s)

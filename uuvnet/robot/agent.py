@@ -37,6 +37,7 @@ from uuvnet.acoustics.messages import (
 from uuvnet.acoustics.modem import Modem
 from uuvnet.core.config import Scenario
 from uuvnet.physics.gradient import GradientEstimator
+from uuvnet.robot.autopilot import AutopilotLaw
 from uuvnet.robot.ports import Body, Telemetry
 
 INF = math.inf
@@ -453,21 +454,33 @@ class UUVAgent:
     def _visit(self, target: int):
         """Follow the gradient of ``target``'s signal until a confirmed encounter (4.4).
 
-        Lost target (model §4): when a target heard on this visit goes silent (behind an
-        obstacle), retrace this visit's commanded moves in reverse until it is heard again.
-        When it was never heard (a hand-over point in the shadow of an obstacle) or the
-        moves are used up, search locally: short out-and-back probes along body axes.
+        The onboard autopilot (:mod:`uuvnet.robot.autopilot`) follows it, eqs 10-17,
+        while the pilot sleeps; it wakes the pilot when the target's reading exceeds P_e
+        (ask for the encounter) or when the target is lost. Lost target (model §4): when a
+        target heard on this visit goes silent (behind an obstacle), retrace this visit's
+        commanded moves in reverse until it is heard again. When it was never heard (a
+        hand-over point in the shadow of an obstacle) or the moves are used up, search
+        locally: short out-and-back probes along body axes.
         """
         p = self.params
         self.body.target = target
-        moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=max(p.backtrack_memory, 1))
+        law = AutopilotLaw.from_offsets(p.sensor_offsets, p.beta, p.s_max_m_s, p.backtrack_memory)
+        moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=law.memory)
         wanted = (target,)
         step = self.gradient.step
         heard = False  # heard on this visit
         unanswered = 0  # encounter requests in a row with no reply
+        follow = True  # hand the autopilot control until its next wake
         while True:
-            yield self.body.sense(wanted)
-            readings = self.body.latest.get(target)
+            if follow:
+                wake = yield self.body.autopilot(target, self.p_e_for(target), law)
+                moves.extend(wake.moves)
+                heard = heard or wake.readings is not None
+                readings = None if wake.reason == "lost" else wake.readings
+                follow = False
+            else:
+                yield self.body.sense(wanted)
+                readings = self.body.latest.get(target)
             if readings is None:
                 if moves:
                     (dx, dy, dz), s = moves.pop()
@@ -506,9 +519,11 @@ class UUVAgent:
                     # its beacon is on but it does not answer: a static faulty UUV
                     self._fault_detected(target, "no_encounter_reply", beacon=True)
                     return
+                follow = True
                 continue
             self.body.command(direction, s)
             moves.append((direction, s))
+            follow = True
 
     def _probe_search(self, target: int):
         """Out-and-back probes of growing length along the six body axes until the target

@@ -1,11 +1,11 @@
 """An agent's only handles on the outside: its body (sensors, actuators) and its telemetry.
 
 Every handle belongs to one UUV and holds nothing shared with other UUVs or with the
-world. A :class:`Body` queues this UUV's own sense request for the world's next tick and
-exposes the latest commanded body-frame direction, speed and emission power; the world
-collects the requests by visiting the bodies it owns (an agent never sees another UUV's
-request) and rotates commands by the true attitude (eq 16). A :class:`Telemetry` handle
-only appends this UUV's events; the simulation reads them through a
+world. A :class:`Body` queues this UUV's own sense request for the world's next tick,
+exposes the latest commanded body-frame direction, speed and emission power, and takes
+this UUV's onboard autopilot; the world reads the bodies that changed (an agent never
+sees another UUV's request) and rotates commands by the true attitude (eq 16). A
+:class:`Telemetry` handle only appends this UUV's events; the simulation reads them through a
 :class:`TelemetryFeed` that no agent holds.
 """
 
@@ -13,9 +13,12 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Iterable
+from typing import NamedTuple
 
 import numpy as np
 import simpy
+
+from uuvnet.robot.autopilot import AutopilotLaw
 
 Readings = dict[int, np.ndarray]  # emitter id -> six sensor intensities (dB), body frame
 
@@ -30,10 +33,16 @@ class Body:
     :attr:`latest` holds the readings of the requested emitters that the UUV detected.
     ``None`` asks for every emitter it can detect (neighbour discovery). Requests made
     before one tick are merged and share that tick's sample.
+
+    ``autopilot`` hands the body this UUV's onboard autopilot (:mod:`uuvnet.robot.autopilot`)
+    and returns the event of its wake; a later ``command`` or ``halt`` takes control back.
+    Every change marks the body for the world's next look (:meth:`World.sync_body`), so
+    the world reads only bodies that changed.
     """
 
     __slots__ = (
-        "uuv_id", "_env", "_wanted", "_event", "direction", "speed", "p0_db", "target", "latest",
+        "uuv_id", "_env", "_wanted", "_event", "direction", "speed", "p0_db", "_target",
+        "latest", "engaged", "_engage", "changed",
     )  # fmt: skip
 
     def __init__(self, env: simpy.Environment, uuv_id: int, p0_db: float) -> None:
@@ -44,14 +53,28 @@ class Body:
         self.direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
         self.speed = 0.0
         self.p0_db = float(p0_db)
-        self.target: int | None = None  # telemetry only: what the pilot is tracking
+        self._target: int | None = None
         self.latest: Readings = {}
+        self.engaged = False  # the autopilot has control
+        self._engage: Engagement | None = None  # handed over, not yet taken by the world
+        self.changed = True  # something above changed since the world last looked
+
+    @property
+    def target(self) -> int | None:
+        """Telemetry only: what the pilot is tracking."""
+        return self._target
+
+    @target.setter
+    def target(self, value: int | None) -> None:
+        self._target = value
+        self.changed = True
 
     def sense(self, emitters: Iterable[int] | None = None) -> simpy.Event:
         """Ask for one sample of the six sensors for ``emitters`` at the next tick."""
         if self._event is None:
             self._event = self._env.event()
             self._wanted = set()
+            self.changed = True
         if emitters is None:
             self._wanted = None
         elif self._wanted is not None:
@@ -64,17 +87,38 @@ class Body:
 
     def command(self, direction_body, speed: float) -> None:
         """Move along a body-frame direction at ``speed`` m/s from the next tick on (eq 8)."""
-        self.direction = direction_body  # any 3-sequence; the world reads it each tick
+        self.direction = direction_body  # any 3-sequence; the world copies it
         self.speed = float(speed)
+        self.engaged = False
+        self._engage = None
+        self.changed = True
 
     def halt(self) -> None:
-        """Stand still."""
+        """Stand still (and take control back from the autopilot)."""
         self.speed = 0.0
+        self.engaged = False
+        self._engage = None
+        self.changed = True
+
+    def autopilot(
+        self, target: int, p_e_db: float, law: AutopilotLaw, budget: int | None = None
+    ) -> simpy.Event:
+        """From the next tick on, follow ``target``'s gradient with this UUV's ``law``
+        (eqs 10-17) until its mean reading exceeds ``p_e_db``, it is not detected in a
+        tick, or ``budget`` moves have been made; the event's value is the
+        :class:`~uuvnet.robot.autopilot.Wake`. The current command stays in force until
+        the first tick's sample."""
+        event = self._env.event()
+        self._engage = Engagement(int(target), float(p_e_db), law, budget, event)
+        self.engaged = True
+        self.changed = True
+        return event
 
     def set_power(self, p0_db: float) -> None:
         """Change the emission power P0 of this UUV's beacon (section 4.3); the world
         reads it as the emitter's physical state (``Medium.power_db``)."""
         self.p0_db = float(p0_db)
+        self.changed = True
 
     # ------------------------------------------------------------ world side
     def take_request(self) -> tuple[simpy.Event, set[int] | None] | None:
@@ -85,6 +129,21 @@ class Body:
             return None
         self._event = None
         return event, self._wanted
+
+    def take_engagement(self) -> Engagement | None:
+        """For the world: the autopilot handed over since it last looked, cleared."""
+        engage, self._engage = self._engage, None
+        return engage
+
+
+class Engagement(NamedTuple):
+    """What :meth:`Body.autopilot` hands the world: target, P_e, law, budget, wake event."""
+
+    target: int
+    p_e_db: float
+    law: AutopilotLaw
+    budget: int | None
+    event: simpy.Event
 
 
 class Telemetry:

@@ -107,6 +107,7 @@ class Simulation:
             wake=wake,
         )
         self.world.rot = np.array(self.deployed.rotations, dtype=float)  # a file's, exactly
+        self.world.tracked = True  # every body change is read in _after_agent_step
         self.channel = AcousticChannel(
             self.env,
             scenario.channel,
@@ -190,7 +191,9 @@ class Simulation:
         self.scheduler.wake(uuv + 1)
 
     def _after_agent_step(self, uuv: int) -> None:
-        """Right after UUV ``uuv``'s step: transmit what it sent, read what it reported."""
+        """Right after UUV ``uuv``'s step: the world reads its body if it changed; transmit
+        what it sent, read what it reported."""
+        self.world.sync_body(uuv)
         outbox = self.outboxes[uuv]
         records = self.telemetry.drain(uuv)
         if not outbox.items and not records:
@@ -286,6 +289,7 @@ class Simulation:
             self.faulty[u] = fault.kind
             self.world.break_uuv(u, fault.kind)
             self.agents[u].crash()
+            self.world.sync_body(u)
             self._wake_agent(u)
             self.channel.disable(u)
             self._emit(Event(self.env.now, "fault", u, {"kind": fault.kind}))
@@ -313,9 +317,7 @@ class Simulation:
         w = self.world
         # "while a UUV moves": from its first step towards p_1 until it meets the root,
         # pauses for encounter handshakes included (the pilot publishes its target)
-        targets = np.fromiter(
-            (-1 if b.target is None else b.target for b in w.bodies), np.int64, self.n
-        )
+        targets = w.target
         cut = self.t1_monitor.disconnected(
             w.positions, w.p0, w.emitting, (targets >= 0) & w.healthy, self.root, tree, targets
         )

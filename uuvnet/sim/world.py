@@ -4,7 +4,11 @@ Every ``dt`` the world moves each UUV along its commanded body-frame direction r
 its true attitude (eqs 8, 16), keeps it out of obstacles with a reactive push-out (section
 4.4) and answers every pending sense request in one vectorised pass (eq 5 per sensor,
 line-of-sight occlusion; an emitter is detected in a sample when the mean of its six
-noisy readings, eq 6, reaches the detection floor). It also implements the channel's
+noisy readings, eq 6, reaches the detection floor), and runs the onboard autopilot of
+every engaged UUV in one vectorised pass (:mod:`uuvnet.robot.autopilot`). It copies a
+body's commands, power and requests into its own arrays only when that body changed
+(:meth:`World.sync_body`, called after each step of the agent's environment), so a tick
+has no Python loop over the fleet. It also implements the channel's
 :class:`Medium` (who can hear whom, and each beacon's power). Agents reach it only
 through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of it.
 """
@@ -23,7 +27,8 @@ from uuvnet.physics.frames import drift_attitudes, rotation, sensor_offsets
 from uuvnet.physics.links import heard, heard_range
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel
-from uuvnet.robot.ports import Body
+from uuvnet.robot.autopilot import FOLLOW, LOST, REASONS, Wake, step_rows
+from uuvnet.robot.ports import Body, Engagement
 
 TickHook = Callable[[float], None]
 
@@ -80,6 +85,16 @@ class World:
         envs = [env] * self.n if agent_envs is None else list(agent_envs)
         self.bodies = [Body(envs[i], i, scenario.signal.p0_db) for i in range(self.n)]
         self._wake = wake
+        # the bodies' commands as the world last read them (sync_body)
+        self.speed = np.zeros(self.n)
+        self.direction = np.zeros((self.n, 3))
+        self.target = np.full(self.n, -1, dtype=np.int64)  # telemetry: the pilot's target
+        #: True when every body change is reported through sync_body (the simulation's
+        #: after-step hook); False: the world reads every body at each tick
+        self.tracked = False
+        self._asking: set[int] = set()  # bodies with a pending sense request
+        self.sensed_tick = np.full(self.n, -1, dtype=np.int64)  # last tick a body asked
+        self._autopilots = _Autopilots(self.n, len(self.offsets), scenario.motion.backtrack_memory)
         sample_sigma = float(signal.sigma_db) / np.sqrt(len(self.offsets))
         cull = DETECT_CULL_SIGMAS * sample_sigma + DETECT_CULL_SPREAD_DB
         self.cull_floor_db = self.detect_floor_db - cull
@@ -213,6 +228,12 @@ class World:
             ids, d = ids[clear], d[clear]
         return ids, d
 
+    def autopilot_reading(self, uuv: int) -> np.ndarray | None:
+        """Instrumentation: the target readings UUV ``uuv``'s autopilot used at this tick
+        (None if it did not sample one)."""
+        aps = self._autopilots
+        return aps.last[uuv].copy() if aps.last_tick[uuv] == self.ticks else None
+
     def status(self) -> np.ndarray:
         """UUVStatus per UUV from the world's point of view (no protocol knowledge)."""
         st = self.health.copy()
@@ -224,6 +245,7 @@ class World:
         """Inject a fault: ``dead`` (no beacon) or ``static_beacon`` (beacon stays on)."""
         self.health[uuv] = int(UUVStatus.DEAD if kind == "dead" else UUVStatus.BEACON)
         self.bodies[uuv].halt()
+        self.sync_body(uuv)
 
     # ----------------------------------------------------------------- the tick
     def run(self):
@@ -238,7 +260,9 @@ class World:
         t = self.env.now
         if self._moving_obstacles:
             self.obstacles.advance(t)
-        self._sync_power()
+        if not self.tracked:
+            for i in range(self.n):
+                self.sync_body(i)
         self._move()
         if self.drift_rad_s > 0:
             self.attitudes = drift_attitudes(self.attitudes, self.drift_rad_s, self.dt, self.rng)
@@ -247,10 +271,27 @@ class World:
         for hook in self.tick_hooks:
             hook(t)
 
-    def _sync_power(self) -> None:
-        for i, body in enumerate(self.bodies):
-            if body.p0_db != self.p0[i]:
-                self.p0[i] = body.p0_db
+    def sync_body(self, uuv: int) -> None:
+        """Read body ``uuv`` if it changed: command, power, target, sense request and a
+        handed-over or withdrawn autopilot (copies; the body holds nothing of the world)."""
+        body = self.bodies[uuv]
+        if not body.changed:
+            return
+        body.changed = False
+        self.p0[uuv] = body.p0_db
+        target = body.target
+        self.target[uuv] = -1 if target is None else target
+        if body._event is not None:
+            self._asking.add(uuv)
+        engage = body.take_engagement()
+        if engage is not None:  # its command stays in force until the first sample
+            self._autopilots.engage(uuv, engage)
+        elif body.engaged:
+            return  # the autopilot commands (a request or a power change only)
+        else:
+            self._autopilots.disengage(uuv)
+        self.speed[uuv] = body.speed
+        self.direction[uuv] = body.direction
 
     def _move(self) -> None:
         """Eq 8 with eq 16's rotation; reactive avoidance; box clip.
@@ -260,7 +301,7 @@ class World:
         bound exceeds its step plus the margin needs no avoidance or tunnelling test, and
         the bound is recomputed exactly only when it gets small (``CLEARANCE_REFRESH_M``).
         """
-        speeds = np.fromiter((b.speed for b in self.bodies), float, self.n)
+        speeds = self.speed
         movers = np.flatnonzero((speeds > 0) & self.healthy)
         self.moving[:] = False
         if movers.size == 0 and not self._moving_obstacles:
@@ -268,7 +309,7 @@ class World:
         bounded = self._use_clearance and not self._moving_obstacles
         if movers.size:
             self.moving[movers] = True
-            dirs = np.array([self.bodies[i].direction for i in movers], dtype=float)
+            dirs = self.direction[movers]
             norms = np.linalg.norm(dirs, axis=1, keepdims=True)
             dirs = np.divide(dirs, norms, out=np.zeros_like(dirs), where=norms > 0)
             world_dirs = np.einsum("nij,nj->ni", self.rot[movers], dirs)
@@ -310,18 +351,29 @@ class World:
         self._audience.clear()
 
     def _serve_requests(self) -> None:
-        """One vectorised measurement pass for every body that asked since the last tick,
-        then each asking UUV's own event fires.
+        """One vectorised measurement pass for every body that asked since the last tick
+        and every engaged autopilot (its target), then the autopilot pass, then each
+        asking or waking UUV's own event fires (in UUV order).
 
         Candidates are culled cheaply (emitting, decreasing-branch range at the cull floor,
         line of sight clear: occluded means not detected at all, model §2); each candidate
         is then sampled at the six rotated sensors (eq 5) and detected in this sample when
-        the mean of its six readings (eq 6) reaches the detection floor.
+        the mean of its six readings (eq 6) reaches the detection floor. A UUV that both
+        asked and follows its autopilot gets one sample of the target for both.
         """
+        aps = self._autopilots
+        engaged = aps.engaged()
+        if not self._asking and not engaged.size:
+            return
+        asking = sorted(self._asking)
+        self._asking.clear()
         asked: list[tuple[int, simpy.Event]] = []
         recv: list[int] = []
         emit: list[int] = []
-        for uuv, body in enumerate(self.bodies):
+        shared: dict[int, int] = {}  # engaged UUV that also asked -> its target's row
+        on = aps.on
+        for uuv in asking:
+            body = self.bodies[uuv]
             request = body.take_request()
             if request is None:
                 continue
@@ -331,38 +383,206 @@ class World:
             if wanted is None:
                 r = self.hearing_range(self.cull_floor_db, float(self.p0.max()))
                 wanted = self.kdtree().query_ball_point(self.positions[uuv], r)
-            for e in wanted:
-                recv.append(uuv)
-                emit.append(e)
-        if not asked:
-            return
-        if recv:
-            self._sample(recv, emit)
+            elif on[uuv]:
+                wanted = wanted | {int(aps.target[uuv])}
+            start = len(recv)
+            recv.extend([uuv] * len(wanted))
+            emit.extend(wanted)
+            if on[uuv]:
+                t = int(aps.target[uuv])
+                shared[uuv] = next((start + k for k, e in enumerate(wanted) if e == t), -1)
+        if asked:
+            self.sensed_tick[[uuv for uuv, _ in asked]] = self.ticks
+        solo = engaged
+        if shared:
+            solo = engaged[~np.isin(engaged, np.fromiter(shared, np.int64, len(shared)))]
+        n_asked = len(recv)
+        recv_a = np.concatenate([np.asarray(recv, dtype=np.int64), solo])
+        emit_a = np.concatenate([np.asarray(emit, dtype=np.int64), aps.target[solo]])
+        order = np.argsort(recv_a, kind="stable")  # UUV order, as one request each
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.size)
+        readings, detected = self._sample(recv_a[order], emit_a[order])
+        # the askers' own readings: each row its own copy (no view of the batch)
+        rows = np.flatnonzero(detected[rank[:n_asked]])
+        if rows.size:
+            bodies = self.bodies
+            got = readings[rank[rows]]
+            for k, row in enumerate(rows.tolist()):
+                bodies[recv[row]].latest[emit[row]] = got[k].copy()
+        woken: list[tuple[int, simpy.Event, Wake | None]] = []
+        if engaged.size:
+            where = np.empty(self.n, dtype=np.int64)
+            where[solo] = rank[n_asked + np.arange(solo.size)]
+            for uuv, row in shared.items():
+                where[uuv] = rank[row] if row >= 0 else -1
+            woken = aps.tick(self, engaged, where[engaged], readings, detected)
+        woken.extend((uuv, event, None) for uuv, event in asked)
+        woken.sort(key=lambda item: item[0])  # stable: a wake before that UUV's sense
         wake = self._wake
-        for uuv, event in asked:
-            event.succeed()
-            if wake is not None:
+        last = -1
+        for uuv, event, value in woken:
+            event.succeed(value)
+            if wake is not None and uuv != last:
                 wake(uuv)
+            last = uuv
 
-    def _sample(self, recv: list[int], emit: list[int]) -> None:
-        bodies = self.bodies
-        recv_a, emit_a = np.array(recv), np.array(emit)
+    def _sample(self, recv_a: np.ndarray, emit_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Readings (B, 6) and detection (B,) of the (receiver, emitter) pairs; rows culled
+        before sampling are not detected (their readings are zeros)."""
+        b = recv_a.size
+        readings = np.zeros((b, len(self.offsets)))
+        detected = np.zeros(b, dtype=bool)
+        if not b:
+            return readings, detected
         ok = (recv_a != emit_a) & self.emitting[emit_a]
         d = np.linalg.norm(self.positions[emit_a] - self.positions[recv_a], axis=1)
         p0 = self.p0[emit_a]
         ok &= d <= heard_range(self.signal, self.cull_floor_db, p0)
         ok &= self.signal.mean_power(d, p0) >= self.cull_floor_db
-        recv_a, emit_a = recv_a[ok], emit_a[ok]
-        if recv_a.size:
-            clear = ~self.los_blocked(recv_a, emit_a)
-            recv_a, emit_a = recv_a[clear], emit_a[clear]
-        if not recv_a.size:
-            return
-        sensors = self.positions[recv_a][:, None, :] + np.einsum(
-            "nij,sj->nsi", self.rot[recv_a], self.offsets
+        idx = np.flatnonzero(ok)
+        if idx.size:
+            clear = ~self.los_blocked(recv_a[idx], emit_a[idx])
+            idx = idx[clear]
+        if not idx.size:
+            return readings, detected
+        r, e = recv_a[idx], emit_a[idx]
+        sensors = self.positions[r][:, None, :] + np.einsum(
+            "nij,sj->nsi", self.rot[r], self.offsets
         )
-        ds = np.linalg.norm(sensors - self.positions[emit_a][:, None, :], axis=2)
-        readings = self.signal.sample(ds, self.p0[emit_a][:, None], self.rng)
-        detected = readings.mean(axis=1) >= self.detect_floor_db  # eq 6, per sample
-        for row in np.flatnonzero(detected).tolist():
-            bodies[int(recv_a[row])].latest[int(emit_a[row])] = readings[row]
+        ds = np.linalg.norm(sensors - self.positions[e][:, None, :], axis=2)
+        sample = self.signal.sample(ds, self.p0[e][:, None], self.rng)
+        readings[idx] = sample
+        detected[idx] = sample.mean(axis=1) >= self.detect_floor_db  # eq 6, per sample
+        return readings, detected
+
+
+class _Autopilots:
+    """Truth's copy of every engaged UUV's onboard autopilot, one row per UUV.
+
+    A row holds what that UUV handed its body (target, P_e, law, budget) and the
+    autopilot's own state (moves commanded since engaging, last readings); the tick runs
+    :func:`~uuvnet.robot.autopilot.step_rows` over the engaged rows at once. No body holds
+    any of these arrays: a wake hands back copies.
+    """
+
+    def __init__(self, n: int, k: int, memory: int) -> None:
+        self.on = np.zeros(n, dtype=bool)
+        self.target = np.zeros(n, dtype=np.int64)
+        self.p_e = np.zeros(n)
+        self.pinv = np.zeros((n, 3, k))
+        self.row_sums = np.zeros((n, 3))
+        self.beta = np.zeros(n)
+        self.s_max = np.zeros(n)
+        self.budget = np.full(n, -1, dtype=np.int64)  # moves left; -1 unlimited
+        self.memory = np.ones(n, dtype=np.int64)
+        self.ticks = np.zeros(n, dtype=np.int64)
+        self.last = np.zeros((n, k))
+        self.has_last = np.zeros(n, dtype=bool)
+        self.last_tick = np.full(n, -1, dtype=np.int64)  # tick of ``last`` (instrumentation)
+        self.size = max(int(memory), 1)  # ring length of the move logs
+        self.log_dir = np.zeros((n, self.size, 3))
+        self.log_speed = np.zeros((n, self.size))
+        self.log_count = np.zeros(n, dtype=np.int64)
+        self.log_head = np.zeros(n, dtype=np.int64)
+        self.events: list[simpy.Event | None] = [None] * n
+
+    def engaged(self) -> np.ndarray:
+        return np.flatnonzero(self.on)
+
+    def engage(self, uuv: int, e: Engagement) -> None:
+        law = e.law
+        if law.memory > self.size:
+            self._grow(law.memory)
+        self.on[uuv] = True
+        self.target[uuv] = e.target
+        self.p_e[uuv] = e.p_e_db
+        self.pinv[uuv] = law.pinv
+        self.row_sums[uuv] = law.row_sums
+        self.beta[uuv] = law.beta
+        self.s_max[uuv] = law.s_max
+        self.budget[uuv] = -1 if e.budget is None else max(int(e.budget), 0)
+        self.memory[uuv] = law.memory
+        self.ticks[uuv] = 0
+        self.has_last[uuv] = False
+        self.log_count[uuv] = 0
+        self.log_head[uuv] = 0
+        self.events[uuv] = e.event
+
+    def disengage(self, uuv: int) -> None:
+        if self.on[uuv]:
+            self.on[uuv] = False
+            self.events[uuv] = None
+
+    def _grow(self, size: int) -> None:
+        """Longer move logs: re-lay every log oldest first."""
+        n = len(self.on)
+        log_dir, log_speed = np.zeros((n, size, 3)), np.zeros((n, size))
+        for uuv in np.flatnonzero(self.log_count).tolist():
+            idx = self._log_index(uuv)
+            log_dir[uuv, : idx.size] = self.log_dir[uuv, idx]
+            log_speed[uuv, : idx.size] = self.log_speed[uuv, idx]
+            self.log_head[uuv] = idx.size % size
+        self.size, self.log_dir, self.log_speed = size, log_dir, log_speed
+
+    def _log_index(self, uuv: int) -> np.ndarray:
+        c = int(self.log_count[uuv])
+        return (int(self.log_head[uuv]) - c + np.arange(c)) % self.size
+
+    def tick(
+        self, world: World, rows: np.ndarray, at: np.ndarray, readings: np.ndarray,
+        detected: np.ndarray,
+    ) -> list[tuple[int, simpy.Event, Wake]]:  # fmt: skip
+        """One autopilot pass: ``rows`` engaged UUVs, ``at`` their target's sample row in
+        ``readings`` (-1: not sampled). Commands the followers, logs their moves, halts
+        the others and returns their (uuv, event, Wake)."""
+        seen = at >= 0
+        det = seen.copy()
+        det[seen] = detected[at[seen]]
+        r = np.zeros((rows.size, readings.shape[1]))
+        r[seen] = readings[at[seen]]
+        code, heading, s, _ = step_rows(
+            r, det, self.p_e[rows], self.pinv[rows], self.row_sums[rows], self.beta[rows],
+            self.s_max[rows], self.budget[rows],
+        )  # fmt: skip
+        self.last[rows[det]] = r[det]
+        self.has_last[rows[det]] = True
+        self.last_tick[rows[det]] = world.ticks
+        follow = code == FOLLOW
+        f = rows[follow]
+        world.direction[f] = heading[follow]
+        world.speed[f] = s[follow]
+        head = self.log_head[f]
+        self.log_dir[f, head] = heading[follow]
+        self.log_speed[f, head] = s[follow]
+        self.log_head[f] = (head + 1) % self.size
+        self.log_count[f] = np.minimum(self.log_count[f] + 1, self.memory[f])
+        self.ticks[f] += 1
+        self.budget[f] -= self.budget[f] > 0
+        out: list[tuple[int, simpy.Event, Wake]] = []
+        if follow.all():
+            return out
+        for k in np.flatnonzero(~follow).tolist():
+            uuv = int(rows[k])
+            idx = self._log_index(uuv)
+            moves = tuple(
+                (tuple(d), v)
+                for d, v in zip(
+                    self.log_dir[uuv, idx].tolist(), self.log_speed[uuv, idx].tolist(), strict=True
+                )
+            )
+            c = int(code[k])
+            last = r[k].copy() if c != LOST else (
+                self.last[uuv].copy() if self.has_last[uuv] else None
+            )  # fmt: skip
+            wake = Wake(REASONS[c], last, moves, int(self.ticks[uuv]))
+            event = self.events[uuv]
+            self.on[uuv] = False
+            self.events[uuv] = None
+            body = world.bodies[uuv]
+            body.speed = 0.0
+            body.engaged = False
+            world.speed[uuv] = 0.0
+            assert event is not None
+            out.append((uuv, event, wake))
+        return out
