@@ -42,7 +42,7 @@ class Body:
 
     __slots__ = (
         "uuv_id", "_env", "_wanted", "_event", "direction", "speed", "p0_db", "_target",
-        "latest", "engaged", "_engage", "changed",
+        "latest", "engaged", "_engage", "_following", "changed",
     )  # fmt: skip
 
     def __init__(self, env: simpy.Environment, uuv_id: int, p0_db: float) -> None:
@@ -57,6 +57,7 @@ class Body:
         self.latest: Readings = {}
         self.engaged = False  # the autopilot has control
         self._engage: Engagement | None = None  # handed over, not yet taken by the world
+        self._following: int | None = None  # the engaged autopilot's target
         self.changed = True  # something above changed since the world last looked
 
     @property
@@ -87,18 +88,26 @@ class Body:
 
     def command(self, direction_body, speed: float) -> None:
         """Move along a body-frame direction at ``speed`` m/s from the next tick on (eq 8)."""
+        self._take_back()
         self.direction = direction_body  # any 3-sequence; the world copies it
         self.speed = float(speed)
-        self.engaged = False
-        self._engage = None
         self.changed = True
 
     def halt(self) -> None:
         """Stand still (and take control back from the autopilot)."""
+        self._take_back()
         self.speed = 0.0
-        self.engaged = False
-        self._engage = None
         self.changed = True
+
+    def _take_back(self) -> None:
+        """Disengage the autopilot: the sample of its target it already asked for at the
+        next tick is still taken (as a sense request; nobody need read it)."""
+        if self.engaged:
+            self.engaged = False
+            self._engage = None
+            if self._following is not None:
+                self.sense((self._following,))
+        self._following = None
 
     def autopilot(
         self, target: int, p_e_db: float, law: AutopilotLaw, budget: int | None = None
@@ -111,6 +120,7 @@ class Body:
         event = self._env.event()
         self._engage = Engagement(int(target), float(p_e_db), law, budget, event)
         self.engaged = True
+        self._following = int(target)
         self.changed = True
         return event
 
@@ -129,6 +139,12 @@ class Body:
             return None
         self._event = None
         return event, self._wanted
+
+    def woken(self) -> None:
+        """For the world: the autopilot woke the agent and handed control back, halted."""
+        self.engaged = False
+        self._following = None
+        self.speed = 0.0
 
     def take_engagement(self) -> Engagement | None:
         """For the world: the autopilot handed over since it last looked, cleared."""

@@ -579,9 +579,7 @@ class _Autopilots:
             event = self.events[uuv]
             self.on[uuv] = False
             self.events[uuv] = None
-            body = world.bodies[uuv]
-            body.speed = 0.0
-            body.engaged = False
+            world.bodies[uuv].woken()
             world.speed[uuv] = 0.0
             assert event is not None
             out.append((uuv, event, wake))

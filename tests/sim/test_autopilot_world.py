@@ -1,0 +1,205 @@
+"""The world's autopilot pass: wake reasons by hand, and runs identical to the per-tick loop."""
+
+from __future__ import annotations
+
+from collections import Counter, deque
+
+import numpy as np
+import pytest
+from test_world import make_world
+
+import uuvnet.sim.simulation
+import uuvnet.sim.world
+from uuvnet.app.scenarios import load_scenario_with_path
+from uuvnet.physics.frames import sensor_offsets
+from uuvnet.robot.agent import UUVAgent
+from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.sim.simulation import Simulation
+
+
+def _law(memory: int = 4) -> AutopilotLaw:
+    return AutopilotLaw.from_offsets(sensor_offsets(1.0), beta=10.0, s_max=2.0, memory=memory)
+
+
+def _until_woken(world, event, ticks: int = 200) -> int:
+    for k in range(1, ticks + 1):
+        world.tick()
+        if event.triggered:
+            return k
+    raise AssertionError("the autopilot never woke")
+
+
+def test_reached_wakes_above_p_e_after_closing_in():
+    """A follower 10 m from a still emitter closes in and wakes when its mean reading
+    exceeds P_e (88 dB, about 4 m), halted, with that tick's readings and its last
+    ``memory`` moves, each down the gradient (+x)."""
+    pos = np.array([[40.0, 50.0, 50.0], [50.0, 50.0, 50.0]])
+    env, world, signal = make_world(pos, sigma=0.5)
+    event = world.bodies[0].autopilot(1, 88.0, _law(memory=3))
+    ticks = _until_woken(world, event)
+    wake = event.value
+    assert wake.reason == "reached" and float(wake.readings.mean()) > 88.0
+    assert wake.ticks == ticks - 1 >= 8 and len(wake.moves) == 3  # the last three moves
+    gap = float(np.linalg.norm(world.positions[1] - world.positions[0]))
+    assert 2.0 < gap < 6.0 and signal.mean_power(gap, 100.0) > 86.0
+    for direction, speed in wake.moves:
+        assert direction[0] > 0.9 and 0.0 < speed <= 2.0
+    assert world.speed[0] == 0.0 and world.bodies[0].speed == 0.0
+    assert not world.bodies[0].engaged
+    before = world.positions[0].copy()
+    world.tick()
+    np.testing.assert_array_equal(world.positions[0], before)  # it stays halted
+
+
+def test_lost_wakes_when_the_target_is_occluded():
+    """Behind a sphere the target is not detected (model §2): lost at the first tick,
+    with no readings and no moves."""
+    pos = np.array([[30.0, 50.0, 50.0], [70.0, 50.0, 50.0]])
+    env, world, signal = make_world(pos, spheres=[((50.0, 50.0, 50.0), 8.0)])
+    event = world.bodies[0].autopilot(1, 200.0, _law())
+    assert _until_woken(world, event) == 1
+    assert event.value.reason == "lost" and event.value.readings is None
+    assert event.value.moves == () and event.value.ticks == 0
+
+
+def test_budget_wakes_after_that_many_moves_and_a_command_takes_over():
+    pos = np.array([[40.0, 50.0, 50.0], [50.0, 50.0, 50.0]])
+    env, world, signal = make_world(pos, sigma=0.5)
+    event = world.bodies[0].autopilot(1, 200.0, _law(memory=8), budget=3)
+    assert _until_woken(world, event) == 4  # three moves, woken at the fourth sample
+    wake = event.value
+    assert wake.reason == "budget" and wake.ticks == 3 and len(wake.moves) == 3
+    assert wake.readings is not None
+    np.testing.assert_allclose(world.path_length[0], 3 * 2.0 * world.dt, rtol=1e-9)  # s_max
+    # withdrawn before it wakes: the command wins and the event never fires
+    event = world.bodies[0].autopilot(1, 200.0, _law())
+    world.bodies[0].command((0.0, 1.0, 0.0), 1.0)
+    start = world.positions[0].copy()
+    for _ in range(5):
+        world.tick()
+    assert not event.triggered
+    np.testing.assert_allclose(world.positions[0] - start, [0.0, 5 * world.dt, 0.0], atol=1e-9)
+
+
+class PerTickAgent(UUVAgent):
+    """The reference: the pilot resumes every tick and follows the gradient itself
+    (GradientEstimator.step, the scalar path), as before the autopilot existed."""
+
+    def _visit(self, target: int):
+        p = self.params
+        self.body.target = target
+        moves: deque = deque(maxlen=max(p.backtrack_memory, 1))
+        heard, unanswered = False, 0
+        while True:
+            yield self.body.sense((target,))
+            readings = self.body.latest.get(target)
+            if readings is None:
+                if moves:
+                    (dx, dy, dz), s = moves.pop()
+                    self.body.command((-dx, -dy, -dz), s)
+                    continue
+                self.body.halt()
+                if heard and p.detect_faults:
+                    readings = yield from self._listen(target, p.lost_signal_s)
+                    if readings is None:
+                        self._fault_detected(target, "lost_signal", beacon=False)
+                        return
+                else:
+                    readings = yield from self._probe_search(target)
+                    if readings is None:
+                        if p.detect_faults and self.probe_rounds >= 2:
+                            self._fault_detected(target, "lost_signal", beacon=False)
+                            return
+                        continue
+            heard = True
+            p_e = self.p_e_for(target)
+            direction, s, p_mean = self.gradient.step(readings, p_e)
+            if p_mean > p_e and target in self.waypoints:
+                self.body.halt()
+                self.met_waypoints = self.met_waypoints | {target}
+                self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
+                return
+            if p_mean > p_e:
+                self.body.halt()
+                confirmed = yield from self._request_encounter(target)
+                if confirmed:
+                    self.telemetry.emit("encounter", self.id, target=target)
+                    return
+                unanswered = unanswered + 1 if self._last_request_unanswered else 0
+                if p.detect_faults and unanswered >= p.missed_acks:
+                    self._fault_detected(target, "no_encounter_reply", beacon=True)
+                    return
+                continue
+            self.body.command(direction, s)
+            moves.append((direction, s))
+
+
+def _run(name: str, seed: int, agent_cls, monkeypatch, overrides=None, wakes=False):
+    """One run with ``agent_cls`` as every UUV's software; with the number of agent steps
+    (and, with ``wakes``, the autopilot wake reasons)."""
+    scenario, path = load_scenario_with_path(name, overrides or {})
+    steps = [0]
+    reasons: Counter[str] = Counter()
+    with monkeypatch.context() as m:
+        tick = uuvnet.sim.world._Autopilots.tick
+
+        def counted(self, *args):
+            out = tick(self, *args)
+            reasons.update(w.reason for _, _, w in out)
+            return out
+
+        m.setattr(uuvnet.sim.world._Autopilots, "tick", counted)
+        m.setattr(uuvnet.sim.simulation, "UUVAgent", agent_cls)
+        sim = Simulation(scenario, seed, base_dir=path.parent)
+        hook = sim._after_agent_step
+        m.setattr(sim, "_after_agent_step", lambda u: (steps.__setitem__(0, steps[0] + 1), hook(u)))
+        # the scheduler holds the bound hooks made at construction: rebind them
+        sim.scheduler.hooks[1:] = [(lambda u=u: sim._after_agent_step(u)) for u in range(sim.n)]
+        result = sim.run()
+    assert all(type(a) is agent_cls for a in sim.agents)
+    return (result, steps[0], reasons) if wakes else (result, steps[0])
+
+
+@pytest.mark.parametrize(
+    ("name", "seed", "overrides"),
+    [
+        ("quick", 0, None),
+        ("quick", 3, None),
+        ("paper", 0, None),
+        ("quick", 1, {"obstacles.n_spheres": 12}),
+        # a dead target: lost wakes, backtracking, listening, detection and a rebuild
+        ("quick", 1, {"faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}]}),
+        ("paper-discard", 0, None),
+        ("paper-waypoint", 0, None),  # waypoints: unanswered requests, static beacons
+    ],
+)
+def test_same_trajectory_as_the_per_tick_loop(name, seed, overrides, monkeypatch):
+    """Engaged autopilots reproduce the per-tick pilot exactly: same positions at every
+    tick, same events at the same times, while the agents are stepped far less often."""
+    ref, ref_steps = _run(name, seed, PerTickAgent, monkeypatch, overrides)
+    new, new_steps, reasons = _run(name, seed, UUVAgent, monkeypatch, overrides, wakes=True)
+    assert reasons["reached"] >= 10
+    if name == "paper-discard" or (overrides and "faults.schedule" in overrides):
+        assert reasons["lost"] >= 1  # the comparison covers the lost-signal branch
+    assert ref.summary["success"] and new.summary["success"]
+    np.testing.assert_array_equal(new.trajectory, ref.trajectory)
+    np.testing.assert_array_equal(new.status, ref.status)
+    assert [(e.t, e.kind, e.uuv) for e in new.events] == [(e.t, e.kind, e.uuv) for e in ref.events]
+    assert new.summary["rendezvous_time_s"] == ref.summary["rendezvous_time_s"]
+    assert new_steps < 0.9 * ref_steps  # asleep while moving
+
+
+def test_negative_control_a_different_law_changes_the_trajectory(monkeypatch):
+    """The comparison above can fail: a reference whose law differs in one gain (beta
+    +1 %) gives another trajectory."""
+
+    class Slower(PerTickAgent):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.gradient.beta *= 1.01
+
+    ref, _ = _run("quick", 0, Slower, monkeypatch)
+    new, _ = _run("quick", 0, UUVAgent, monkeypatch)
+    assert ref.trajectory.shape != new.trajectory.shape or not np.array_equal(
+        ref.trajectory, new.trajectory
+    )
