@@ -226,3 +226,32 @@ def test_moving_spheres_negative_control_ignoring_the_sweep_is_caught(monkeypatc
     )
     wrong = sum(got != want for seed in [1, 2, 4] for got, want in moving_churn(seed)[1])
     assert wrong > 0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_connected_at_raised_power_equals_every_pair_tested(seed):
+    """The root's component at raised powers (only links with an end outside the
+    current component tested) equals networkx on every pair at the raised powers; the
+    current component alone (no raising) is smaller in most worlds (the raise matters)."""
+    from uuvnet.sim.checks import connected_at_raised_power
+
+    rng = np.random.default_rng(seed)
+    n, box = 70, 45.0  # every distance below the 173.7 m turning point
+    positions = rng.uniform(0, box, (n, 3))
+    obstacles = ObstacleField([SphereSet(rng.uniform(5, 40, (6, 3)), rng.uniform(2, 5, 6))])
+    signal = SignalModel(SignalConfig())
+    p0 = rng.choice([93.0, 95.0, 97.0], n)
+    raised = np.maximum(p0, 101.0)
+    members = rng.random(n) > 0.1
+    root = int(np.flatnonzero(members)[0])
+    got = connected_at_raised_power(root, positions, p0, raised, members, obstacles, signal, 79.45)
+    g = reference_graph(positions, raised, members, obstacles, signal, 79.45)
+    want = np.zeros(n, dtype=bool)
+    want[list(nx.node_connected_component(g, root))] = True
+    np.testing.assert_array_equal(got, want)
+    current = nx.node_connected_component(
+        reference_graph(positions, p0, members, obstacles, signal, 79.45), root
+    )
+    assert len(current) < want.sum() / 4  # mostly joined through outside-outside links
+    with pytest.raises(ValueError):
+        connected_at_raised_power(root, positions, raised, p0, members, obstacles, signal, 79.45)

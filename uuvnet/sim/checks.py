@@ -77,6 +77,47 @@ def connected_to(root: int, n: int, pairs: np.ndarray) -> np.ndarray:
     return labels == labels[root]
 
 
+def connected_at_raised_power(
+    root: int,
+    positions: np.ndarray,
+    p0_db: np.ndarray,
+    raised_db: np.ndarray,
+    members: np.ndarray,
+    obstacles: ObstacleField,
+    signal: SignalModel,
+    p_link_db: float,
+    blocked: BlockedTest | None = None,
+) -> np.ndarray:
+    """Mask of members connected to ``root`` by true links at the powers ``raised_db``
+    (>= ``p0_db`` everywhere), found without testing every pair in the raised range.
+
+    Every link at ``p0_db`` is one at ``raised_db`` (a louder emitter is heard farther,
+    the line of sight is the same), so the root's component at ``p0_db`` stays in it;
+    only links with an end outside that component can add members, and only those are
+    tested at the raised range. Exact: the same mask as :func:`connected_to` on
+    :func:`link_pairs` at ``raised_db`` (tests/sim/test_checks.py).
+    """
+    if np.any(raised_db < p0_db):
+        raise ValueError("raised powers must not be below the current ones")
+    n = len(positions)
+    tree = cKDTree(positions)
+    blocked = blocked or segment_test(obstacles, positions)
+    base = link_pairs(positions, p0_db, members, obstacles, signal, p_link_db, tree, blocked)
+    mask = connected_to(root, n, base)
+    outside = np.flatnonzero(members & ~mask)
+    if outside.size == 0:
+        return mask
+    r = float(signal.range_for_power(p_link_db, float(raised_db.max())))
+    r = min(r, float(np.ptp(positions, axis=0).max()) * 2 + 1.0)
+    near = tree.query_ball_point(positions[outside], r)
+    i = np.repeat(outside, [len(v) for v in near])
+    j = np.fromiter(chain.from_iterable(near), np.int64, len(i))
+    keep = (i != j) & members[j] & ((i < j) | mask[j])  # each outside pair once
+    i, j = i[keep], j[keep]
+    extra = np.stack([i, j], axis=1)[linked(signal, positions, raised_db, i, j, p_link_db, blocked)]
+    return connected_to(root, n, np.concatenate([base.reshape(-1, 2), extra]))
+
+
 def discovered_graph(heard: dict[int, set[int] | dict], members: set[int]) -> nx.Graph:
     """The neighbour graph the UUVs measured: i~j iff each heard the other (section 3.3)."""
     import networkx as nx  # imported on the first tree, not at start-up

@@ -32,6 +32,7 @@ from uuvnet.robot.ports import TelemetryFeed
 from uuvnet.sim.checks import (
     Theorem1Monitor,
     bfs_check,
+    connected_at_raised_power,
     connected_to,
     discovered_graph,
     link_pairs,
@@ -265,11 +266,16 @@ class Simulation:
         # with power raising on, "connected" means connected at the maximum power
         p0 = w.p0
         if self.fault_handling:
-            p0 = np.maximum(w.p0, self.scenario.faults.power_max_db)
-        pairs = link_pairs(
-            w.positions, p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
-        )
-        linked = connected_to(root, self.n, pairs)
+            raised = np.maximum(w.p0, self.scenario.faults.power_max_db)
+            linked = connected_at_raised_power(
+                root, w.positions, p0, raised, w.healthy, self.obstacles, self.signal,
+                self.thresholds.p_thres_db, blocked=w.los_blocked,
+            )  # fmt: skip
+        else:
+            pairs = link_pairs(
+                w.positions, p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
+            )
+            linked = connected_to(root, self.n, pairs)
         self.must_arrive = {u for u in np.flatnonzero(linked & w.healthy).tolist() if u != root}
         self.tree_epoch = epoch
         tree = {"epoch": epoch, "root": root, "edges": edges, "depth": depth, **check}
