@@ -194,7 +194,7 @@ def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
     return found
 
 
-def _array_roots(objs: list[object]) -> dict[int, np.ndarray]:
+def _array_roots(objs) -> dict[int, np.ndarray]:
     """The memory owners of every array among ``objs`` (a view's base chain, to its end)."""
     roots = {}
     for obj in objs:
@@ -205,10 +205,21 @@ def _array_roots(objs: list[object]) -> dict[int, np.ndarray]:
     return roots
 
 
+def _own_arrays(agent: UUVAgent) -> list[np.ndarray]:
+    """The arrays one UUV's handles hold: its readings, command, offsets, autopilot law."""
+    body = agent.body
+    out = [*body.latest.values(), body.direction, agent.params.sensor_offsets]
+    if body._engage is not None:
+        out += [body._engage.law.pinv, body._engage.law.row_sums]
+    return [a for a in out if isinstance(a, np.ndarray)]
+
+
 def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[int, list[str]]]:
     """Run quick seed 0 and, at the first tick after ``at_s`` when most agents have events
     queued or their autopilot engaged (the fleet moving), walk from every agent;
-    ``plant(sim)`` runs just before. Also flags an array two agents can both reach."""
+    ``plant(sim)`` runs just before. Also flags an agent that reaches memory of another
+    UUV's handles (readings, command, offsets, autopilot law: a view's base is the whole
+    array)."""
     scenario, path = load_scenario_with_path("quick", {"run.t_max_s": at_s + 10.0})
     sim = Simulation(scenario, 0, base_dir=path.parent, record_trajectory=False)
     found: dict[int, list[str]] = {}
@@ -224,7 +235,7 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
             plant(sim)
         # the walk is not blind: truth's own queue does lead to the world
         assert any(isinstance(o, World) for o in walk(sim.env))
-        owners: dict[int, set[int]] = {}
+        reach: dict[int, set[int]] = {}
         for agent in sim.agents:
             objs = walk(agent)
             ids = {id(o) for o in objs}
@@ -239,11 +250,13 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
                 engaged.append(agent.id)
                 assert id(aps.events[agent.id]) in ids and agent.body.engaged
             found[agent.id] = leaks(agent, sim, objs)
-            for key in _array_roots(objs) if not found[agent.id] else ():  # (a leak reaches all)
-                owners.setdefault(key, set()).add(agent.id)
-        for who in owners.values():
-            for u in who if len(who) > 1 else ():
-                found[u].append("an array shared with " + ",".join(f"u{v}" for v in sorted(who)))
+            reach[agent.id] = set(_array_roots(objs)) if not found[agent.id] else set()
+        # memory that one UUV's handles hold and another agent reaches (a shared batch)
+        for other in sim.agents:
+            for key in _array_roots(_own_arrays(other)):
+                who = {u for u, keys in reach.items() if key in keys and u != other.id}
+                for u in sorted(who):
+                    found[u].append(f"an array of u{other.id}")
 
     sim.world.tick_hooks.append(inspect_now)
     sim.run()
@@ -305,14 +318,16 @@ def _plant_shared_readings(sim: Simulation) -> None:
         (_plant_other_modem, (5,), "Modem of u6"),
         (_plant_array_view, (7,), "world positions array"),
         (_plant_autopilot_log_view, (8,), "world autopilot log_dir array"),
-        (_plant_shared_readings, (9, 10), "an array shared with u9,u10"),
+        (_plant_shared_readings, (9,), "an array of u10"),
+        (_plant_shared_readings, (10,), "an array of u9"),
     ],
 )
 def test_walk_finds_a_planted_leak(walk, plant, uuvs, expect):
     """Negative controls: each planted leak is found, and only at the agents it was put in."""
     _, found = walk_mid_run(walk, plant=plant)
     assert all(expect in found[u] for u in uuvs)
-    assert all(not v for k, v in found.items() if k not in uuvs)
+    shared = (9, 10) if plant is _plant_shared_readings else uuvs
+    assert all(not v for k, v in found.items() if k not in shared)
 
 
 def _params(overrides: dict) -> list:

@@ -403,13 +403,20 @@ class World:
         rank = np.empty_like(order)
         rank[order] = np.arange(order.size)
         readings, detected = self._sample(recv_a[order], emit_a[order])
-        # the askers' own readings: each row its own copy (no view of the batch)
+        # the askers' own readings: one array per asker, its rows handed out as views of
+        # that array only (never of the batch, which holds other UUVs' readings)
         rows = np.flatnonzero(detected[rank[:n_asked]])
         if rows.size:
             bodies = self.bodies
             got = readings[rank[rows]]
-            for k, row in enumerate(rows.tolist()):
-                bodies[recv[row]].latest[emit[row]] = got[k].copy()
+            who = np.asarray(recv, dtype=np.int64)[rows]
+            cuts = np.flatnonzero(who[1:] != who[:-1]) + 1
+            emitters = np.asarray(emit, dtype=np.int64)[rows].tolist()
+            starts = [0, *cuts.tolist()]
+            ends = [*cuts.tolist(), rows.size]
+            for a, b in zip(starts, ends, strict=True):
+                own = got[a:b].copy()
+                bodies[int(who[a])].latest.update(zip(emitters[a:b], own, strict=True))
         woken: list[tuple[int, simpy.Event, Wake | None]] = []
         if engaged.size:
             where = np.empty(self.n, dtype=np.int64)
