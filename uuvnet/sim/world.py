@@ -205,7 +205,10 @@ class World:
             return None
         a, b = self.positions[sender].tolist(), self.positions[receiver].tolist()
         d = ((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2) ** 0.5
-        if not heard(self.signal, d, p0_db, self.detect_floor_db):
+        # physics.links.heard for one pair: the range (cached per power; no distance in
+        # the box exceeds the diagonal cap), then the noise-free power
+        floor = self.detect_floor_db
+        if d > self.hearing_range(floor, p0_db) or self.signal.mean_power(d, p0_db) < floor:
             return None
         if d <= max(self.clearance[sender], self.clearance[receiver]):
             return d  # the segment lies in an obstacle-free ball
@@ -372,17 +375,22 @@ class World:
         emit: list[int] = []
         shared: dict[int, int] = {}  # engaged UUV that also asked -> its target's row
         on = aps.on
-        for uuv in asking:
-            body = self.bodies[uuv]
-            request = body.take_request()
+        requests = [(uuv, self.bodies[uuv].take_request()) for uuv in asking]
+        # every discovery request of this tick in one k-d tree query
+        everyone = [uuv for uuv, req in requests if req is not None and req[1] is None]
+        if everyone:
+            r = self.hearing_range(self.cull_floor_db, float(self.p0.max()))
+            near = iter(
+                self.kdtree().query_ball_point(self.positions[everyone], r, return_sorted=False)
+            )  # unsorted, as a single-point query
+        for uuv, request in requests:
             if request is None:
                 continue
             event, wanted = request
             asked.append((uuv, event))
-            body.latest = {}
+            self.bodies[uuv].latest = {}
             if wanted is None:
-                r = self.hearing_range(self.cull_floor_db, float(self.p0.max()))
-                wanted = self.kdtree().query_ball_point(self.positions[uuv], r)
+                wanted = next(near)
             elif on[uuv]:
                 wanted = wanted | {int(aps.target[uuv])}
             start = len(recv)
