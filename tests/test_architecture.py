@@ -134,3 +134,30 @@ def test_negative_control_an_upward_import_is_found(tmp_path, monkeypatch):
     up = {m for m in graph().successors("uuvnet.physics.signal") if layer_of(m) > 1}
     assert up == {"uuvnet.sim.world"}
     assert list(nx.simple_cycles(graph()))  # world imports signal: a cycle now
+
+
+def onboard_violations() -> set[str]:
+    """What the onboard autopilot imports beyond physics maths: it is the UUV's own
+    controller (eqs 10-17), run by the world row by row, so it may know nothing of the
+    modem, the agent, the world or the simulation."""
+    return {m for m in graph().successors("uuvnet.robot.autopilot") if layer_of(m) != 1}
+
+
+def test_the_autopilot_imports_only_physics():
+    assert "uuvnet.physics.gradient" in set(graph().successors("uuvnet.robot.autopilot"))
+    assert not onboard_violations()
+    # the world runs it; the agent and its body hand it over; nothing else reaches in
+    users = {m for m in graph().predecessors("uuvnet.robot.autopilot")}
+    assert users == {"uuvnet.robot.agent", "uuvnet.robot.ports", "uuvnet.sim.world"}
+
+
+def test_negative_control_a_planted_autopilot_import_is_found(tmp_path, monkeypatch):
+    fake = tmp_path / "uuvnet"
+    for p in PKG.rglob("*.py"):
+        dst = fake / p.relative_to(PKG)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.write_text(p.read_text())
+    ap = fake / "robot" / "autopilot.py"
+    ap.write_text(ap.read_text() + "\nfrom uuvnet.acoustics.modem import Modem  # planted\n")
+    monkeypatch.setattr(__import__(__name__), "PKG", fake)
+    assert onboard_violations() == {"uuvnet.acoustics.modem"}
