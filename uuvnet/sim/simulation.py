@@ -32,6 +32,7 @@ from uuvnet.robot.ports import TelemetryFeed
 from uuvnet.sim.checks import (
     Theorem1Monitor,
     bfs_check,
+    connected_at_raised_power,
     connected_to,
     discovered_graph,
     healthy_connectable,
@@ -108,6 +109,7 @@ class Simulation:
             wake=wake,
         )
         self.world.rot = np.array(self.deployed.rotations, dtype=float)  # a file's, exactly
+        self.world.tracked = True  # every body change is read in _after_agent_step
         self.channel = AcousticChannel(
             self.env,
             scenario.channel,
@@ -195,7 +197,9 @@ class Simulation:
         self.scheduler.wake(uuv + 1)
 
     def _after_agent_step(self, uuv: int) -> None:
-        """Right after UUV ``uuv``'s step: transmit what it sent, read what it reported."""
+        """Right after UUV ``uuv``'s step: the world reads its body if it changed; transmit
+        what it sent, read what it reported."""
+        self.world.sync_body(uuv)
         outbox = self.outboxes[uuv]
         records = self.telemetry.drain(uuv)
         if not outbox.items and not records:
@@ -272,11 +276,16 @@ class Simulation:
         # with power raising on, "connected" means connected at the maximum power
         p0 = w.p0
         if self.fault_handling:
-            p0 = np.maximum(w.p0, self.scenario.faults.power_max_db)
-        pairs = link_pairs(
-            w.positions, p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
-        )
-        linked = connected_to(root, self.n, pairs)
+            raised = np.maximum(w.p0, self.scenario.faults.power_max_db)
+            linked = connected_at_raised_power(
+                root, w.positions, p0, raised, w.healthy, self.obstacles, self.signal,
+                self.thresholds.p_thres_db, blocked=w.los_blocked,
+            )  # fmt: skip
+        else:
+            pairs = link_pairs(
+                w.positions, p0, w.healthy, self.obstacles, self.signal, self.thresholds.p_thres_db
+            )
+            linked = connected_to(root, self.n, pairs)
         self.must_arrive = {u for u in np.flatnonzero(linked & w.healthy).tolist() if u != root}
         self.tree_epoch = epoch
         tree = {"epoch": epoch, "root": root, "edges": edges, "depth": depth, **check}
@@ -298,6 +307,7 @@ class Simulation:
             self.faulty[u] = fault.kind
             self.world.break_uuv(u, fault.kind)
             self.agents[u].crash()
+            self.world.sync_body(u)
             self._wake_agent(u)
             self.channel.disable(u)
             self.fault_log.append(
@@ -328,9 +338,7 @@ class Simulation:
         w = self.world
         # "while a UUV moves": from its first step towards p_1 until it meets the root,
         # pauses for encounter handshakes included (the pilot publishes its target)
-        targets = np.fromiter(
-            (-1 if b.target is None else b.target for b in w.bodies), np.int64, self.n
-        )
+        targets = w.target
         cut = self.t1_monitor.disconnected(
             w.positions, w.p0, w.emitting, (targets >= 0) & w.healthy, self.root, tree, targets
         )
