@@ -20,6 +20,7 @@ from uuvnet.acoustics.messages import (
     HEADER_BITS,
     ID_BITS,
     MESSAGE_KINDS,
+    Announce,
     EncounterReply,
     EncounterRequest,
     HopCount,
@@ -27,6 +28,7 @@ from uuvnet.acoustics.messages import (
     ParentAck,
     Ping,
     PingAck,
+    PingReq,
     Start,
     Stop,
     SubtreeReport,
@@ -466,11 +468,13 @@ EMPTY: dict[str, tuple[Message, tuple[str, ...]]] = {
     "parent_ack": (ParentAck(0, 0, 100.0), ()),
     "subtree_report": (SubtreeReport(0, 0, 100.0), ("descendants", "waypoints")),
     "start": (Start(0, 0, 100.0), ()),
-    "stop": (Stop(0, 0, 100.0), ("faulty", "waypoints")),
+    "stop": (Stop(0, 0, 100.0), ("waypoints",)),
     "encounter": (EncounterRequest(0, 0, 100.0), ("waypoints",)),
-    "encounter_reply": (EncounterReply(0, 0, 100.0), ()),
+    "encounter_reply": (EncounterReply(0, 0, 100.0), ("waypoints",)),
     "ping": (Ping(0, 0, 100.0), ()),
     "ping_ack": (PingAck(0, 0, 100.0), ()),
+    "ping_req": (PingReq(0, 0, 100.0), ()),
+    "announce": (Announce(0, 0, 100.0), ("waypoints",)),
 }
 
 
@@ -496,7 +500,10 @@ def test_message_size_table_in_docs_matches_the_messages() -> None:
     _check_size_table(text)
     # planted faults: a wrong size, a wrong field sum, a missing kind
     for old, new in [
-        ("| `ping` | header 64 + seq 16 | 80 |", "| `ping` | header 64 + seq 16 | 72 |"),
+        (
+            "| `ping` | header 64 + seq 16 + origin 16 + claims (32 per claim) | 96 |",
+            "| `ping` | header 64 + seq 16 + origin 16 + claims (32 per claim) | 80 |",
+        ),
         ("| `start` | header 64 | 64 |", "| `start` | header 64 + flag 1 | 64 |"),
         ("| `stop` |", "| `halt` |"),
     ]:

@@ -132,6 +132,7 @@ def test_agent_module_imports_no_truth():
         "uuvnet.acoustics.messages",
         "uuvnet.acoustics.modem",
         "uuvnet.robot.ports",
+        "uuvnet.robot.membership",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
@@ -278,3 +279,57 @@ def test_agent_behaviour_comes_from_its_protocol_settings_only():
     settings = _params({"faults.detection": False, "protocol.repeat_reports": True})
     assert all(not p.detect_faults and p.unreliable_channel for p in settings)
     assert all(p.detect_faults and not p.unreliable_channel for p in plain)
+
+
+def _fault_sim():
+    overrides = {
+        "faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}],
+        "channel.loss_probability": 0.2,
+    }
+    scenario, path = load_scenario_with_path("quick", overrides)
+    return Simulation(scenario, 1, base_dir=path.parent)
+
+
+def _told_of_fault(agent, sim, reachable) -> bool:
+    """Does anything reachable from the agent hold the fault schedule, its events, the
+    channel's loss model or the simulation's record of who broke?"""
+    schedule = sim.scenario.faults.schedule
+    forbidden = {id(schedule), id(sim.faulty), id(sim.scenario.channel)}
+    forbidden |= {id(ev) for ev in schedule}
+    for obj in reachable(agent):
+        if id(obj) in forbidden or type(obj).__name__ in ("FaultEvent", "ChannelConfig"):
+            return True
+    return False
+
+
+def test_agent_is_never_told_of_a_fault(walk):
+    """Protocol settings come from the agent's own params, not the fault schedule or the
+    channel: with a schedule and a lossy channel, same params as without them (except
+    nothing), and nothing reachable from an agent holds the schedule."""
+    sim = _fault_sim()
+    plain = build_tree("quick", 1)
+    for a, b in zip(sim.agents, plain.agents, strict=True):
+        assert a.params.detect_faults and not a.params.unreliable_channel
+        assert vars_equal(a.params, b.params)
+        assert not _told_of_fault(a, sim, walk)
+
+
+def test_told_of_fault_walk_would_catch_an_agent_given_the_schedule(walk):
+    """Negative control: an agent handed the schedule is caught."""
+    sim = _fault_sim()
+    agent = sim.agents[3]
+    agent.hint = sim.scenario.faults.schedule
+    assert _told_of_fault(agent, sim, walk)
+
+
+def vars_equal(p, q) -> bool:
+    import dataclasses
+
+    for f in dataclasses.fields(p):
+        x, y = getattr(p, f.name), getattr(q, f.name)
+        if isinstance(x, np.ndarray):
+            if not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True

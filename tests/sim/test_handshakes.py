@@ -105,8 +105,8 @@ def test_run_results_agree_with_the_channel_log(propagation):
 def test_without_delay_a_handshake_lasts_whole_sensing_ticks_and_delay_adds_to_it():
     """With no propagation delay a request and the confirming reply happen at sense ticks
     (multiples of dt = 0.3 s): every latency is a whole number of ticks. A slow medium
-    (c = 10 m/s, 0.1 s per metre each way) makes the tree slower and puts the messages'
-    flight times into the handshakes (latencies off the tick grid): a planted delay the
+    (c = 10 m/s, 0.1 s per metre each way) makes the tree slower and puts the reply's
+    flight time into every handshake (latencies off the tick grid): a planted delay the
     metrics must see."""
     dt = 0.3
     r, _ = _run({"channel.propagation": "none"})
@@ -117,10 +117,8 @@ def test_without_delay_a_handshake_lasts_whole_sensing_ticks_and_delay_adds_to_i
     slow = _run({"channel.sound_speed_m_s": 10.0})[0].summary
     assert slow["success"]
     assert slow["tree_ready_s"] > s["tree_ready_s"] + 5.0
-    off_grid = slow["encounter_latency_median_s"] / dt - round(
-        slow["encounter_latency_median_s"] / dt
-    )
-    assert abs(off_grid) * dt > 0.005  # the flights, d / c, on top of whole ticks
+    off_grid = slow["encounter_latency_max_s"] / dt - round(slow["encounter_latency_max_s"] / dt)
+    assert abs(off_grid) * dt > 0.005  # the reply's flight, d / c, on top of whole ticks
 
 
 def test_rebroadcasts_appear_when_a_lossy_channel_forces_reparenting():

@@ -181,12 +181,13 @@ def test_theorem1_violation_provoked_is_recorded_with_time_and_uuv():
 def test_speed_law_clips_act_in_a_run():
     """Eq 17 where it acts: no commanded speed above s_max, no tick longer than
     s_max * dt, and a UUV whose latest reading of its target is above P_e does not
-    move at the next tick (it stands for the encounter handshake)."""
+    move at the next tick while that target is still its target (it stands for the
+    encounter handshake; a handshake confirmed in that tick hands it the next target)."""
     sim = _quick(seed=1)
     w = sim.world
     s_max, dt = sim.scenario.motion.s_max_m_s, sim.scenario.motion.dt_s
     p_e = sim.thresholds.p_e_db
-    speeds, above = [], []
+    speeds, above, targets = [], [], []
 
     def look(_t):  # after the tick's motion and sensing; the agents decide next
         speeds.append([b.speed for b in w.bodies])
@@ -195,35 +196,38 @@ def test_speed_law_clips_act_in_a_run():
             readings = None if b.target is None else b.reading(b.target)
             row[u] = readings is not None and float(readings.mean()) > p_e  # eq 6
         above.append(row)
+        targets.append([-1 if b.target is None else b.target for b in w.bodies])
 
     w.tick_hooks.append(look)
     r = sim.run()
     assert r.success
-    speeds, above = np.asarray(speeds), np.asarray(above)
+    speeds, above, targets = np.asarray(speeds), np.asarray(above), np.asarray(targets)
     assert speeds.max() <= s_max and speeds.max() == pytest.approx(s_max)  # the cap binds
     step = np.linalg.norm(np.diff(r.trajectory, axis=0), axis=2)  # move of tick k + 1
     assert step.max() <= s_max * dt + 1e-9
     assert step.max() > 0.9 * s_max * dt
-    held = above[:-1]
+    held = above[:-1] & (targets[:-1] == targets[1:])
     assert held.sum() >= 11  # every encounter starts from such a reading
     assert np.all(speeds[1:][held] == 0.0)
     assert np.all(step[held] == 0.0)
 
 
-def test_the_target_turns_requests_down():
+def test_the_target_confirms_from_its_own_reading():
     """An encounter needs the target's own reading of the mover above P_e too (model
-    §3): with 1 dB noise that reading is an independent draw, so targets turn down many
-    requests; one that confirmed every request would turn down none."""
-    requests = encounters = 0
+    §3): the target watches the mover from the request on and confirms at its first
+    reading above P_e, an independent noisy draw, so some handshakes take several
+    sensing ticks. A target that confirmed without measuring would answer every request
+    after exactly one tick (negative control by hand: all latencies then equal dt)."""
+    dt = load_scenario_with_path("quick")[0].motion.dt_s
     for seed in (0, 1, 2):
         r = uuvnet.run("quick", seed=seed, record_trajectory=False)
+        s = r.summary
         assert r.success
-        sent = r.summary["messages_sent"]
+        sent = s["messages_sent"]
         assert sent["encounter_reply"] == sent["encounter"]  # lossless: each one answered
-        requests += sent["encounter"]
-        encounters += sum(1 for e in r.events if e.kind == "encounter")
-    assert encounters >= 33  # at least one per non-root UUV and run
-    assert requests - encounters >= encounters  # turned down: more than half the requests
+        assert s["encounters_confirmed"] >= 11  # one per non-root UUV at least
+        assert s["encounter_latency_max_s"] >= 2 * dt - 1e-6  # a target that waited
+        assert s["encounter_latency_median_s"] >= dt - 1e-6
 
 
 def test_failing_run_is_not_a_success():

@@ -15,6 +15,10 @@ from typing import ClassVar
 HEADER_BITS = 64  # kind, sender, addressee, epoch, power
 ID_BITS = 16
 
+#: membership claims carried by messages: (member, incarnation, status) with status
+#: 0 alive, 1 suspect, 2 faulty (see uuvnet.robot.membership)
+Claims = tuple[tuple[int, int, int], ...]
+
 
 @dataclass(frozen=True, slots=True)
 class Message:
@@ -72,9 +76,11 @@ class SubtreeReport(Message):
     kind: ClassVar[str] = "subtree_report"
     descendants: frozenset[int] = field(default_factory=frozenset)
     waypoints: frozenset[int] = field(default_factory=frozenset)  # static faulty, 4.3.2
+    edges: tuple[tuple[int, int], ...] = ()  # (descendant, its parent): the subtree's shape
 
     def payload_bits(self) -> int:
-        return ID_BITS * (1 + len(self.descendants) + len(self.waypoints))
+        n = 1 + len(self.descendants) + len(self.waypoints) + 2 * len(self.edges)
+        return ID_BITS * n
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,20 +94,28 @@ class Start(Message):
 class Stop(Message):
     """Flooded by the UUV that detected a fault or a broken link: stop and rebuild.
 
-    ``epoch`` is the new tree's epoch; ``faulty`` the UUVs to discard (discard approach);
+    ``epoch`` is the new tree's epoch; ``members`` the membership claims (UUVs confirmed
+    faulty are discarded; alive claims at a higher incarnation take a UUV back);
     ``root`` the root of the new tree (a faulty root is replaced by the detecting UUV);
-    ``power_db`` the emission power every UUV uses for the rebuild.
+    ``power_db`` the emission power every UUV uses for the rebuild; ``hops`` how many
+    forwards the flood has made (the rebuild's progress, for the isolation delay).
     """
 
     kind: ClassVar[str] = "stop"
     root: int = 0
-    faulty: frozenset[int] = field(default_factory=frozenset)
+    members: Claims = ()
     waypoints: frozenset[int] = field(default_factory=frozenset)
     power_db: float = 100.0
     reason: str = ""
+    hops: int = 0
+
+    @property
+    def faulty(self) -> frozenset[int]:
+        """UUVs the new tree leaves out (confirmed faulty)."""
+        return frozenset(m for m, _inc, status in self.members if status == 2)
 
     def payload_bits(self) -> int:
-        return ID_BITS * (1 + len(self.faulty) + len(self.waypoints)) + 16
+        return ID_BITS * (1 + 2 * len(self.members) + len(self.waypoints)) + 24
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,9 +128,10 @@ class EncounterRequest(Message):
 
     kind: ClassVar[str] = "encounter"
     waypoints: frozenset[int] = field(default_factory=frozenset)
+    claims: Claims = ()  # what the mover believes of the target (a suspicion to refute)
 
     def payload_bits(self) -> int:
-        return ID_BITS * len(self.waypoints)
+        return ID_BITS * (len(self.waypoints) + 2 * len(self.claims))
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,31 +140,68 @@ class EncounterReply(Message):
 
     kind: ClassVar[str] = "encounter_reply"
     confirmed: bool = False
+    waypoints: frozenset[int] = field(default_factory=frozenset)  # known static faulty
+    incarnation: int = 0  # the target's
 
     def payload_bits(self) -> int:
-        return 1
+        return 1 + ID_BITS * (1 + len(self.waypoints))
 
 
 @dataclass(frozen=True, slots=True)
 class Ping(Message):
-    """Fault detection between tree neighbours (section 4.3.1)."""
+    """A membership probe (section 4.3.1; SWIM's ping). ``origin`` is the UUV that asked
+    for it when the sender relays an indirect probe (-1: the sender's own); ``claims``
+    what the prober believes of the addressee, so a suspected UUV learns it and refutes.
+    """
 
     kind: ClassVar[str] = "ping"
     seq: int = 0
+    origin: int = -1
+    claims: Claims = ()
 
     def payload_bits(self) -> int:
-        return 16
+        return 32 + 2 * ID_BITS * len(self.claims)
 
 
 @dataclass(frozen=True, slots=True)
 class PingAck(Message):
-    """A healthy UUV acknowledges every ping addressed to it."""
+    """A healthy UUV acknowledges every ping addressed to it with its incarnation; a
+    helper forwards an indirect probe's acknowledgement to its ``origin``."""
 
     kind: ClassVar[str] = "ping_ack"
     seq: int = 0
+    origin: int = -1
+    subject: int = -1  # the UUV that acknowledged (the sender, or relayed by it)
+    incarnation: int = 0
 
     def payload_bits(self) -> int:
-        return 16
+        return 32 + 2 * ID_BITS
+
+
+@dataclass(frozen=True, slots=True)
+class PingReq(Message):
+    """SWIM's ping-req: "probe ``target`` for me" (an indirect probe)."""
+
+    kind: ClassVar[str] = "ping_req"
+    seq: int = 0
+    target: int = 0
+    claims: Claims = ()
+
+    def payload_bits(self) -> int:
+        return 16 + ID_BITS + 2 * ID_BITS * len(self.claims)
+
+
+@dataclass(frozen=True, slots=True)
+class Announce(Message):
+    """A broadcast membership update: a confirmed fault or waypoint, or an alive claim,
+    for the UUVs around (those that will pass there later need not rediscover it)."""
+
+    kind: ClassVar[str] = "announce"
+    claims: Claims = ()
+    waypoints: frozenset[int] = field(default_factory=frozenset)
+
+    def payload_bits(self) -> int:
+        return ID_BITS * (2 * len(self.claims) + len(self.waypoints))
 
 
 MESSAGE_KINDS: tuple[str, ...] = tuple(
@@ -164,5 +216,7 @@ MESSAGE_KINDS: tuple[str, ...] = tuple(
         EncounterReply,
         Ping,
         PingAck,
+        PingReq,
+        Announce,
     )
 )

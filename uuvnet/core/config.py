@@ -219,7 +219,8 @@ class FaultEvent(Section):
 
 
 class FaultsConfig(Section):
-    """Faults, detection and the dynamic-event responses (model §8)."""
+    """Faults (the schedule, read by the simulation only) and the fleet's own fault
+    handling protocol (read into every agent's params; model §8)."""
 
     schedule: list[FaultEvent] = []
     approach: Literal["discard", "waypoint"] = "discard"
@@ -231,14 +232,14 @@ class FaultsConfig(Section):
     )
     ping_interval_s: PositiveFloat = 2.0
     missed_acks: int = Field(2, ge=1, le=100)
+    indirect_probes: int = Field(3, ge=0, le=100)
+    suspicion_timeout_s: PositiveFloat = 4.0
     lost_signal_s: PositiveFloat = 3.0
-    waypoint_patience_s: PositiveFloat = Field(
-        60.0,
-        description="wait this long after the last arrival from a static faulty child's subtree",
-    )
     power_step_db: PositiveFloat = 10.0
     power_max_db: float = Field(120.0, ge=0, le=300)
-    bfs_timeout_s: PositiveFloat = 10.0
+    rebuild_hop_s: PositiveFloat = Field(
+        0.5, description="per-hop bound of a rebuild: no hop count by then raises P0"
+    )
 
 
 class ProtocolConfig(Section):

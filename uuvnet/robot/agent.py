@@ -23,6 +23,7 @@ import numpy as np
 import simpy
 
 from uuvnet.acoustics.messages import (
+    Announce,
     EncounterReply,
     EncounterRequest,
     HopCount,
@@ -30,6 +31,7 @@ from uuvnet.acoustics.messages import (
     ParentAck,
     Ping,
     PingAck,
+    PingReq,
     Start,
     Stop,
     SubtreeReport,
@@ -37,6 +39,7 @@ from uuvnet.acoustics.messages import (
 from uuvnet.acoustics.modem import Modem
 from uuvnet.core.config import Scenario
 from uuvnet.physics.gradient import GradientEstimator
+from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.ports import Body, Telemetry
 
 INF = math.inf
@@ -61,13 +64,14 @@ class AgentParams:
     max_retries: int
     backtrack_memory: int
     unreliable_channel: bool = False  # protocol.repeat_reports: repeat reports and floods
-    detect_faults: bool = False  # pings, missing encounter replies, lost signal (4.3)
+    detect_faults: bool = True  # the membership protocol (4.3): probes, suspicion, rebuilds
     approach: str = "discard"  # or "waypoint" (4.3.2)
     ping_interval_s: float = 2.0
     missed_acks: int = 2
+    indirect_probes: int = 3
+    suspicion_timeout_s: float = 4.0
     lost_signal_s: float = 3.0
-    waypoint_patience_s: float = 60.0
-    bfs_timeout_s: float = 10.0
+    rebuild_hop_s: float = 0.5
     power_step_db: float = 10.0
     power_max_db: float = 120.0
     dt_s: float = 0.3
@@ -81,6 +85,8 @@ class AgentParams:
         p_e_db: float,
         sensor_offsets: np.ndarray,
     ) -> AgentParams:
+        """The agent's a-priori knowledge and protocol settings: never the fault schedule
+        nor the channel's loss model (a UUV does not know what will break or be lost)."""
         m, c, f = scenario.motion, scenario.channel, scenario.faults
         offsets = np.array(sensor_offsets, dtype=float)  # this agent's own copy, read-only
         offsets.flags.writeable = False
@@ -104,9 +110,10 @@ class AgentParams:
             approach=f.approach,
             ping_interval_s=f.ping_interval_s,
             missed_acks=f.missed_acks,
+            indirect_probes=f.indirect_probes,
+            suspicion_timeout_s=f.suspicion_timeout_s,
             lost_signal_s=f.lost_signal_s,
-            waypoint_patience_s=f.waypoint_patience_s,
-            bfs_timeout_s=f.bfs_timeout_s,
+            rebuild_hop_s=f.rebuild_hop_s,
             power_step_db=f.power_step_db,
             power_max_db=f.power_max_db,
             dt_s=m.dt_s,
@@ -142,12 +149,22 @@ class UUVAgent:
         self.gradient = GradientEstimator(params.sensor_offsets, params.beta, params.s_max_m_s)
         self.bfs_broadcasts = 0
         self.encounter_retries = 0
-        self._last_request_unanswered = False
+        self.encounter_requests = 0  # requests sent (one per try of a handshake)
+        self.encounters = 0  # confirmed encounters of mine (as the mover)
         self.probe_rounds = 0
         self.alive = True
+        self.members = Membership(params.uuv_id, params.suspicion_timeout_s, params.indirect_probes)
+        self.last_stop: Stop | None = None
+        self.stop_hops = 0  # forwards the stop of this epoch had made when I heard it
+        self.prev_hops: float = INF  # my hop count in the previous tree
+        self._anti_entropy: set[tuple[int, int]] = set()
+        self._suspect_how: dict[int, str] = {}
+        self._carry = None  # next target's readings from the tick that confirmed the last
         self._reset_tree()
         self.receiver = env.process(self._receive())
         self.pilot = env.process(self._pilot())
+        if params.detect_faults:
+            env.process(self._membership_loop())
 
     # ------------------------------------------------------------ tree state
     def _reset_tree(self) -> None:
@@ -170,10 +187,11 @@ class UUVAgent:
         self.encountered: set[int] = set()  # descendants that have encountered me
         self._released = self.env.event()
         self._encounter_reply: simpy.Event | None = None
+        self._watching: set[int] = set()  # movers whose encounter I am confirming
         self.arrived = False
-        self._ping_missed: dict[int, int] = {}
-        self._ping_seq = 0
-        self.met_waypoints: frozenset[int] = frozenset()  # static faulty UUVs I passed
+        self.tree_parent: dict[int, int] = {}  # parent of each descendant (convergecast)
+        self.neighbour_heard: dict[int, frozenset[int]] = {}  # from their hop counts
+        self.met_waypoints: frozenset[int] = self.waypoints  # static faulty UUVs I know
 
     @property
     def is_root(self) -> bool:
@@ -185,8 +203,9 @@ class UUVAgent:
 
     @property
     def wait_list(self) -> frozenset[int]:
-        """Descendants that must encounter me before I move (waypoints excluded, 4.3.2)."""
-        return self.descendants - self.waypoints - self.faulty
+        """Descendants that must encounter me before I move (waypoints excluded, 4.3.2;
+        members confirmed faulty since the tree was built too)."""
+        return self.descendants - self.waypoints - self.faulty - self.members.faulty()
 
     def p_e_for(self, emitter: int) -> float:
         """Encounter threshold for an emitter at its current power (section 4.3)."""
@@ -212,13 +231,17 @@ class UUVAgent:
             EncounterReply: self._on_encounter_reply,
             Ping: self._on_ping,
             PingAck: self._on_ping_ack,
+            PingReq: self._on_ping_req,
+            Announce: self._on_announce,
         }
+        membership = (Ping, PingAck, PingReq, Announce, Stop)  # not tied to one tree
         while True:
             msg = yield self.modem.inbox.get()
             if not self.alive:
                 continue
             self.p0_of[msg.sender] = msg.p0_db
-            if msg.epoch < self.epoch and not isinstance(msg, Stop):
+            if msg.epoch < self.epoch and not isinstance(msg, membership):
+                self._resend_stop(msg.sender)
                 continue  # a message of an abandoned tree
             handlers[type(msg)](msg)
 
@@ -238,20 +261,20 @@ class UUVAgent:
     def _one_epoch(self):
         yield from self._discover()
         if self.params.detect_faults and not self.is_root:
-            timer = self.env.timeout(self.params.bfs_timeout_s)
+            timer = self.env.timeout(self._isolation_delay())
             epoch = self.epoch
             timer.callbacks.append(lambda _ev: self._check_isolated(epoch))
         yield self.started
-        if self.params.detect_faults:
-            self.env.process(self._ping_children(self.epoch))
         if not self.wait_list <= self.encountered:
             yield self._released
         if self.is_root:
             self.telemetry.emit("rendezvous", self.id, epoch=self.epoch)
             return
         epoch = self.epoch
-        for target in self.path:
-            yield from self._visit(target)
+        path = self.path
+        for k, target in enumerate(path):
+            after = path[k + 1] if k + 1 < len(path) else None
+            yield from self._visit(target, after)
             if self.epoch != epoch:
                 return  # I flooded a stop myself: start over
         self.arrived = True
@@ -276,6 +299,7 @@ class UUVAgent:
             if counts[e] >= need
             and sums[e] / counts[e] > self.params.p_thres_db
             and e not in self.faulty
+            and self.members.status(e) != Status.FAULTY
         }
         self.discovered = True
         if self.is_root:
@@ -322,6 +346,7 @@ class UUVAgent:
             self.buffer.append(msg)
             return
         n = msg.sender
+        self.neighbour_heard[n] = msg.heard
         mutual = n in self.heard and self.id in msg.heard
         if not mutual:
             if self.id in msg.heard:
@@ -362,6 +387,8 @@ class UUVAgent:
             return
         self.children.add(msg.sender)
         self.reports[msg.sender] = msg.descendants
+        self.tree_parent.update(msg.edges)
+        self.tree_parent[msg.sender] = self.id
         if not msg.waypoints <= self.waypoints:  # a static faulty descendant (4.3.2)
             self._add_waypoints(msg.waypoints)
         self._check_complete()
@@ -369,16 +396,21 @@ class UUVAgent:
     def _add_waypoints(self, waypoints: frozenset[int]) -> None:
         """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
         that no one above waits for a UUV that cannot move (4.3.2)."""
-        new_children = (waypoints - self.waypoints) & self.children
+        waypoints = frozenset(waypoints)
+        if waypoints <= self.waypoints:
+            return
         self.waypoints = self.waypoints | waypoints
-        for child in sorted(new_children):
-            self._watch_waypoint_subtree(child, self.epoch)
-        if self.parent is not None and self.started.triggered:
+        self.met_waypoints = self.met_waypoints | waypoints
+        if self.parent is not None and self.started.triggered and not self._released.triggered:
             self._send(
                 SubtreeReport, to=self.parent, descendants=self.descendants,
-                waypoints=self.waypoints,
+                waypoints=self.waypoints, edges=self._edges(),
             )  # fmt: skip
         self._maybe_release()
+
+    def _edges(self) -> tuple[tuple[int, int], ...]:
+        """The shape of my subtree, (descendant, its parent), for my parent's records."""
+        return tuple(sorted(self.tree_parent.items()))
 
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
@@ -412,7 +444,10 @@ class UUVAgent:
     def _send_report(self, retries_left: int | None = None) -> None:
         """Subtree report to the parent; on an unreliable channel, repeated every
         ack_timeout until the start flood shows the root has the tree."""
-        self._send(SubtreeReport, to=self.parent, descendants=self.descendants)
+        self._send(
+            SubtreeReport, to=self.parent, descendants=self.descendants,
+            waypoints=self.waypoints, edges=self._edges(),
+        )  # fmt: skip
         left = self.params.max_retries if retries_left is None else retries_left
         if self.params.unreliable_channel and left > 0:
             epoch, parent = self.epoch, self.parent
@@ -450,65 +485,97 @@ class UUVAgent:
         if ready and not self._released.triggered:
             self._released.succeed()
 
-    def _visit(self, target: int):
+    def _visit(self, target: int, after: int | None = None):
         """Follow the gradient of ``target``'s signal until a confirmed encounter (4.4).
+
+        One exchange per encounter: when the mover measures ``P > P_e`` it sends one
+        request and keeps applying the gradient law (eq 17 gives zero speed above
+        ``P_e``); the target watches the mover and confirms as soon as its own reading
+        exceeds ``P_e`` (the mutual test). While waiting the mover also senses the next
+        ancestor ``after``, so it steers towards it as soon as the reply arrives.
 
         Lost target (model §4): when a target heard on this visit goes silent (behind an
         obstacle), retrace this visit's commanded moves in reverse until it is heard again.
         When it was never heard (a hand-over point in the shadow of an obstacle) or the
         moves are used up, search locally: short out-and-back probes along body axes.
+        Silence is never proof of a fault: a target still silent is probed (docs/model.md
+        §8) while the search goes on.
         """
         p = self.params
         self.body.target = target
         moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=max(p.backtrack_memory, 1))
-        wanted = (target,)
+        wanted = (target,) if after is None else (target, after)
         step = self.gradient.step
         heard = False  # heard on this visit
         unanswered = 0  # encounter requests in a row with no reply
+        reply: simpy.Event | None = None
+        asked_at = 0.0
+        carried, self._carry = self._carry, None
         while True:
-            yield self.body.sense(wanted)
-            readings = self.body.latest.get(target)
+            if carried is not None and target in carried:
+                readings, carried = carried[target], None
+            else:
+                tick = self.body.sense(wanted)
+                yield tick if reply is None or reply.triggered else (tick | reply)
+                if reply is not None and reply.triggered:
+                    if reply.value:  # confirmed: my readings of `after` are one tick old
+                        got = self.body.latest.get(after) if after is not None else None
+                        self._carry = None if got is None else {after: got}
+                        self.body.halt()  # the next visit commands from the carried reading
+                        self.encounters += 1
+                        self.telemetry.emit("encounter", self.id, target=target)
+                        return
+                    reply = None  # not yet confirmed: approach further, ask again
+                    if not tick.triggered:
+                        continue
+                if reply is not None and self.env.now - asked_at >= p.encounter_timeout_s:
+                    reply = None  # no reply at all
+                    self._encounter_reply = None
+                    self.encounter_retries += 1
+                    unanswered += 1
+                    if p.detect_faults and unanswered >= p.missed_acks:
+                        self._raise_suspicion(target, "encounter")
+                readings = self.body.latest.get(target)
+            if readings is None and target in self.waypoints:
+                self.body.halt()  # a known static faulty UUV I cannot hear: go on (4.3.2)
+                return
             if readings is None:
                 if moves:
                     (dx, dy, dz), s = moves.pop()
                     self.body.command((-dx, -dy, -dz), s)
                     continue
                 self.body.halt()
-                if heard and p.detect_faults:
-                    # back where it was last heard: silent for lost_signal_s means dead
+                if heard:
+                    # back where it was last heard: silent for lost_signal_s, probe it
                     readings = yield from self._listen(target, p.lost_signal_s)
                     if readings is None:
-                        self._fault_detected(target, "lost_signal", beacon=False)
-                        return
+                        if p.detect_faults:
+                            self._raise_suspicion(target, "lost_signal", probe=True)
+                        heard = False
+                        continue
                 else:
                     readings = yield from self._probe_search(target)
                     if readings is None:
-                        if p.detect_faults and self.probe_rounds >= 2:
-                            self._fault_detected(target, "lost_signal", beacon=False)
-                            return
+                        if p.detect_faults:
+                            self._raise_suspicion(target, "lost_signal", probe=True)
                         continue
             heard = True
             p_e = self.p_e_for(target)
             direction, s, p_mean = step(readings, p_e)  # eqs 6, 10-17
             if p_mean > p_e and target in self.waypoints:
                 self.body.halt()  # a static faulty UUV: reached as a waypoint (4.3.2)
+                # one request, no wait: a UUV wrongly named a waypoint still counts me
+                self._request_encounter(target)
+                self._encounter_reply = None
                 self.met_waypoints = self.met_waypoints | {target}
                 self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
                 return
-            if p_mean > p_e:
-                self.body.halt()
-                confirmed = yield from self._request_encounter(target)
-                if confirmed:
-                    self.telemetry.emit("encounter", self.id, target=target)
-                    return
-                unanswered = unanswered + 1 if self._last_request_unanswered else 0
-                if p.detect_faults and unanswered >= p.missed_acks:
-                    # its beacon is on but it does not answer: a static faulty UUV
-                    self._fault_detected(target, "no_encounter_reply", beacon=True)
-                    return
-                continue
+            if p_mean > p_e and reply is None:
+                reply = self._request_encounter(target)
+                asked_at = self.env.now
             self.body.command(direction, s)
-            moves.append((direction, s))
+            if s > 0:
+                moves.append((direction, s))
 
     def _probe_search(self, target: int):
         """Out-and-back probes of growing length along the six body axes until the target
@@ -527,22 +594,22 @@ class UUVAgent:
                         if readings is not None:
                             self.body.halt()
                             return readings
+                        if target in self.waypoints:
+                            self.body.halt()
+                            return None
         self.body.halt()
         self.probe_rounds += 1
         return None
 
-    def _request_encounter(self, target: int):
-        """Ask the target to confirm the encounter (both sides above P_e)."""
+    def _request_encounter(self, target: int) -> simpy.Event:
+        """One request "I measure you above P_e"; the event fires with the reply."""
         self._encounter_reply = reply = self.env.event()
-        self._send(EncounterRequest, to=target, waypoints=self.met_waypoints)
-        timeout = self.env.timeout(self.params.encounter_timeout_s)
-        yield reply | timeout
-        self._encounter_reply = None
-        self._last_request_unanswered = not reply.triggered
-        if reply.triggered:
-            return bool(reply.value)
-        self.encounter_retries += 1
-        return False
+        self.encounter_requests += 1
+        self._send(
+            EncounterRequest, to=target, waypoints=self.met_waypoints,
+            claims=self._claims_about(target),
+        )  # fmt: skip
+        return reply
 
     def _listen(self, target: int, seconds: float):
         """Stand still and sense ``target`` for ``seconds``; its readings or None."""
@@ -553,74 +620,242 @@ class UUVAgent:
                 return readings
         return None
 
-    # ------------------------------------------------------------ fault detection
-    def _ping_children(self, epoch: int):
-        """Ping the descendants I still wait for (children, and others I can hear);
-        ``missed_acks`` pings in a row without an acknowledgement mean faulty (4.3.1)."""
+    def _on_encounter_request(self, msg: EncounterRequest) -> None:
+        if msg.to != self.id:
+            return
+        mover = msg.sender
+        self._merge_claims(msg.claims)
+        news = msg.waypoints - self.waypoints - {self.id}
+        if news and self.params.detect_faults:
+            self._add_waypoints(frozenset(news))
+        if mover not in self._watching:
+            self._watching.add(mover)
+            self.env.process(self._watch_encounter(mover, self.epoch))
+
+    def _watch_encounter(self, mover: int, epoch: int):
+        """Measure the mover every tick until my reading exceeds P_e (then confirm at once)
+        or most of an encounter timeout has passed (then say "not yet")."""
         p = self.params
-        while self.epoch == epoch and self.alive and not self._released.triggered:
-            # my children, and any descendant I still wait for whose beacon I hear (one
-            # that broke after it passed a UUV below me sits where it broke)
-            yield self.body.sense(None)
-            if self.epoch != epoch:
+        ok = False
+        for _ in range(max(1, int(0.75 * p.encounter_timeout_s / p.dt_s))):
+            yield self.body.sense((mover,))
+            if not self.alive or epoch != self.epoch:
+                break
+            readings = self.body.latest.get(mover)
+            if readings is not None and float(readings.mean()) > self.p_e_for(mover):
+                ok = True
+                break
+        self._watching.discard(mover)
+        if not self.alive or epoch != self.epoch:
+            return
+        self._send(
+            EncounterReply, to=mover, confirmed=ok, waypoints=self.waypoints,
+            incarnation=self.members.incarnation,
+        )  # fmt: skip
+        if ok:
+            self.encountered.add(mover)
+            self._maybe_release()
+
+    def _on_encounter_reply(self, msg: EncounterReply) -> None:
+        if msg.to != self.id:
+            return
+        self.members.alive(msg.sender, msg.incarnation, self.env.now)
+        self._local_evidence(msg.sender)
+        news = msg.waypoints - self.waypoints - {self.id}
+        if news and self.params.detect_faults:
+            self._add_waypoints(frozenset(news))
+        reply = self._encounter_reply
+        if reply is not None and not reply.triggered:
+            reply.succeed(msg.confirmed)
+
+    # ------------------------------------------------------------ membership (SWIM)
+    def _claims_about(self, member: int) -> tuple[tuple[int, int, int], ...]:
+        u = self.members.view.get(member)
+        return () if u is None else ((u.member, u.incarnation, int(u.status)),)
+
+    def _merge_claims(self, claims) -> None:
+        """Merge claims carried by a message; a claim against me is refuted at once. A
+        suspicion of another UUV is not taken over (only its raiser confirms it)."""
+        ups = (Update(m, i, Status(st)) for m, i, st in claims)
+        ups = [u for u in ups if u.member == self.id or u.status != Status.SUSPECT]
+        for c in self.members.merge(ups, self.env.now):
+            if c.member == self.id:
+                self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
+                self._announce((c,))
+            elif c.status == Status.ALIVE:
+                self._suspect_how.pop(c.member, None)
+
+    def _local_evidence(self, member: int) -> None:
+        """A direct answer from ``member`` clears a suspicion I raised myself."""
+        if self.members.status(member) == Status.SUSPECT and member in self._suspect_how:
+            inc = self.members.incarnation_of(member)
+            self.members.view[member] = Update(member, inc, Status.ALIVE)
+            self.members.suspected_at.pop(member, None)
+            self.members.cleared += 1
+            self._suspect_how.pop(member, None)
+            self.telemetry.emit("suspicion_refuted", self.id, member=member)
+
+    def _raise_suspicion(self, member: int, how: str, probe: bool = False) -> None:
+        """Suspect ``member`` (a missing encounter reply), or first probe it (a lost
+        signal: silence alone is never proof)."""
+        if member in self.waypoints or member in self.faulty:
+            return
+        if probe:
+            if self.members.status(member) == Status.ALIVE and not self.members.probing(member):
+                self._suspect_how.setdefault(member, how)
+                self._probe(member, self._helpers(member))
+            return
+        if self.members.suspect(member, self.env.now) is not None:
+            self._suspect_how[member] = how
+            self.telemetry.emit("suspected", self.id, member=member, how=how)
+
+    def _helpers(self, member: int) -> list[int]:
+        """Indirect probe paths to ``member``: neighbours that heard it at their discovery
+        (their hop counts said so), then the UUVs I heard last, loudest first."""
+        latest = self.body.latest
+        heard = sorted(latest, key=lambda e: -float(latest[e].mean()))
+        near = [n for n, h in sorted(self.neighbour_heard.items()) if member in h]
+        out = list(dict.fromkeys(near + heard))
+        ok = [e for e in out if self.members.status(e) == Status.ALIVE and e != member]
+        return [e for e in ok if e not in self.waypoints and e not in self.faulty]
+
+    def _probe(self, member: int, helpers: list[int]) -> None:
+        """SWIM: a direct ping; after a round trip (twice ack_timeout), ping-req through
+        helpers (two round trips)."""
+        pr = self.members.probe(member, self.env.now)
+        self._send(Ping, to=member, seq=pr.seq, claims=self._claims_about(member))
+        timer = self.env.timeout(2 * self.params.ack_timeout_s)
+        timer.callbacks.append(lambda _ev: self._probe_timeout(pr.seq, member, helpers))
+
+    def _probe_timeout(self, seq: int, member: int, helpers: list[int]) -> None:
+        if not self.alive:
+            return
+        res = self.members.timed_out(seq, helpers, self.env.now)
+        if res is None:
+            return  # acknowledged
+        kind, value = res
+        if kind == "indirect":
+            claims = self._claims_about(member)
+            for h in value:
+                self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
+            timer = self.env.timeout(4 * self.params.ack_timeout_s)
+            timer.callbacks.append(lambda _ev: self._probe_timeout(seq, member, helpers))
+        elif value is not None:
+            how = self._suspect_how.setdefault(member, "probe")
+            self.telemetry.emit("suspected", self.id, member=member, how=how)
+
+    def _on_ping(self, msg: Ping) -> None:
+        if msg.to != self.id:
+            return
+        self._merge_claims(msg.claims)
+        self._send(
+            PingAck, to=msg.sender, seq=msg.seq, origin=msg.origin, subject=self.id,
+            incarnation=self.members.incarnation,
+        )  # fmt: skip
+
+    def _on_ping_req(self, msg: PingReq) -> None:
+        if msg.to == self.id and msg.target != self.id:
+            self._send(Ping, to=msg.target, seq=msg.seq, origin=msg.sender, claims=msg.claims)
+
+    def _on_ping_ack(self, msg: PingAck) -> None:
+        if msg.to != self.id:
+            return
+        if msg.origin >= 0 and msg.origin != self.id:  # relay an indirect probe's answer
+            self._send(
+                PingAck, to=msg.origin, seq=msg.seq, subject=msg.subject,
+                incarnation=msg.incarnation,
+            )  # fmt: skip
+            return
+        probe = self.members.probes.get(msg.seq)
+        if probe is None or probe.member != msg.subject:
+            self.members.alive(msg.subject, msg.incarnation, self.env.now)
+            return
+        self.members.acked(msg.seq, msg.incarnation, self.env.now)
+        self._local_evidence(msg.subject)
+
+    def _announce(self, claims, waypoints: frozenset[int] = frozenset()) -> None:
+        """Tell the UUVs around of a membership change (refutation, fault, waypoint)."""
+        rows = tuple((u.member, u.incarnation, int(u.status)) for u in claims)
+        self._send(Announce, claims=rows, waypoints=waypoints)
+
+    def _on_announce(self, msg: Announce) -> None:
+        self._merge_claims(msg.claims)
+        news = msg.waypoints - self.waypoints - {self.id}
+        if news:
+            self._add_waypoints(frozenset(news))
+
+    def _membership_loop(self):
+        """Every ``ping_interval_s``: confirm suspicions that timed out, and, while I wait
+        for descendants (Algorithm 2, line 8), probe those nobody else watches."""
+        p = self.params
+        n = len(p.fleet)
+        # staggered phases: probes of neighbours at the same instant would collide
+        yield self.env.timeout(p.ping_interval_s * (self.id % n) / n)
+        while self.alive:
+            yield self.env.timeout(p.ping_interval_s)
+            if not self.alive:
                 return
+            epoch = self.epoch
+            for m in self.members.expired(self.env.now):
+                yield self.body.sense((m,))  # is its beacon still on?
+                if not self.alive:
+                    return
+                beacon = m in self.body.latest
+                how = self._suspect_how.pop(m, "probe")
+                self.members.suspected_at.pop(m, None)
+                if not beacon and self._is_far_orphan(m):
+                    # out of my range below a faulty UUV: whatever its fault, nobody
+                    # waits for it; a healthy UUV that needs it as a waypoint will probe it
+                    self.telemetry.emit("fault_detected", self.id, faulty=m, how=how, waypoint=True)
+                    self._add_waypoints(frozenset({m}))
+                    continue
+                self._fault_detected(m, how, beacon=beacon)
+            if self.epoch != epoch or not self.started.triggered or self._released.triggered:
+                continue
+            yield self.body.sense(None)
+            if self.epoch != epoch or not self.alive:
+                continue
             # heard above P_thres: a detection near the floor may be noise (model §2),
             # not a UUV the modem can reach
             p_thres = self.params.p_thres_db
             heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
-            pending = self.wait_list - self.encountered
-            waiting = sorted((pending & self.children) | (pending & heard))
-            for c in waiting:
-                missed = self._ping_missed.get(c, -1) + 1  # -1: nothing outstanding yet
-                self._ping_missed[c] = missed
-                if missed >= p.missed_acks:
-                    yield self.body.sense((c,))  # is its beacon still on?
-                    if self.epoch != epoch:
-                        return
-                    beacon = c in self.body.latest
-                    self._fault_detected(c, "missed_ping_acks", beacon=beacon)
-                    if self.epoch != epoch:
-                        return
-                    continue
-                self._ping_seq += 1
-                self._send(Ping, to=c, seq=self._ping_seq)
-            yield self.env.timeout(p.ping_interval_s)
+            for m in sorted(self._watched(heard)):
+                if not self.members.probing(m) and self.members.status(m) != Status.FAULTY:
+                    self._probe(m, self._helpers(m))
+                    self.probe_rounds += 1
 
-    def _on_ping_ack(self, msg: PingAck) -> None:
-        if msg.to == self.id:
-            self._ping_missed[msg.sender] = -1
+    def _watched(self, heard: set[int]) -> set[int]:
+        """Members of my wait list I probe: my waiting children; descendants whose parent
+        is faulty, a waypoint or already came to me (nobody below watches them); those I
+        hear. Probing a UUV nobody can reach would only raise false suspicions."""
+        pending = self.wait_list - self.encountered
+        gone = self.waypoints | self.faulty | self.members.faulty() | self.encountered
+        orphans = {m for m in pending if self.tree_parent.get(m) in gone}
+        # a far orphan is probed only through a neighbour that heard it (a real path)
+        reach = {m for m in orphans if any(m in h for h in self.neighbour_heard.values())}
+        return (pending & self.children) | (orphans & (reach | heard)) | (pending & heard)
 
-    def _watch_waypoint_subtree(self, child: int, epoch: int):
-        """Decision (the paper is silent): the healthy UUVs below a static faulty child
-        come through it, but a faulty UUV below it whose own parent is faulty is detected
-        by no one. Wait for the child's subtree while its members keep arriving; after
-        ``waypoint_patience_s`` without an arrival from it, stop waiting for the rest."""
-        members = set(self.reports.get(child, frozenset()))
-        patience = self.params.waypoint_patience_s
+    def _is_far_orphan(self, m: int) -> bool:
+        return (
+            self.params.approach == "waypoint"
+            and m in self.descendants
+            and m not in self.children
+            and m not in self.heard
+        )
 
-        def watch():
-            seen = len(members & self.encountered)
-            while self.epoch == epoch and not self._released.triggered:
-                yield self.env.timeout(patience)
-                now = len(members & self.encountered)
-                if self.epoch != epoch or self._released.triggered:
-                    return
-                if now == seen:  # no one from that subtree for patience seconds
-                    missing = frozenset(members - self.encountered - self.waypoints)
-                    if missing:
-                        self.telemetry.emit(
-                            "fault_detected", self.id, faulty=sorted(missing), how="patience"
-                        )
-                        self._add_waypoints(missing)
-                    return
-                seen = now
-
-        self.env.process(watch())
+    def _isolation_delay(self) -> float:
+        """How long to wait for a hop count after discovery (model §8): none if I heard
+        nobody; else a per-hop bound times the rebuild's hops (stop to me, me to the
+        old root, and back)."""
+        if not self.heard:
+            return 0.0
+        hops = self.prev_hops if self.prev_hops < INF else len(self.params.fleet)
+        return self.params.rebuild_hop_s * (2 * (hops + self.stop_hops) + 4)
 
     def _check_isolated(self, epoch: int) -> None:
-        """No hop count within ``bfs_timeout_s`` of discovery: I am not in the tree. Raise
-        my power one step and flood a stop at that power, so the whole fleet rebuilds
-        with a longer range (section 4.3; the merge keeps the highest power)."""
+        """No hop count within the isolation delay of discovery: I am not in the tree.
+        Raise my power one step and flood a stop at that power, so the whole fleet
+        rebuilds with a longer range (section 4.3; the merge keeps the highest power)."""
         if epoch != self.epoch or self.hops < INF or not self.alive:
             return
         p = self.params
@@ -633,38 +868,17 @@ class UUVAgent:
     def _fault_detected(self, faulty: int, how: str, beacon: bool) -> None:
         """Local detection (4.3): use a static faulty UUV as a waypoint (4.3.2), or
         discard it and rebuild the tree without it (4.3.1)."""
-        if faulty in self.faulty or faulty in self.waypoints:
+        if faulty in self.faulty or faulty in self.waypoints or faulty == self.id:
             return
-        self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
         if self.params.approach == "waypoint" and beacon and faulty != self.root:
-            self.met_waypoints = self.met_waypoints | {faulty}
+            self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how, waypoint=True)
+            self._announce((), waypoints=frozenset({faulty}))
             self._add_waypoints(frozenset({faulty}))
             return
+        self.members.confirm(faulty, self.env.now)
+        self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
         new_root = self.id if faulty == self.root else None
-        self.initiate_stop(f"{how} of u{faulty}", faulty=frozenset({faulty}), root=new_root)
-
-    def _on_encounter_request(self, msg: EncounterRequest) -> None:
-        if msg.to == self.id:  # measure the mover at the next tick, then answer
-            mover = msg.sender
-            news = msg.waypoints - self.waypoints - {self.id}
-            if news and self.params.detect_faults:
-                self._add_waypoints(frozenset(news))
-            self.body.sense((mover,)).callbacks.append(lambda _ev: self._confirm_encounter(mover))
-
-    def _confirm_encounter(self, mover: int) -> None:
-        if not self.alive:
-            return
-        readings = self.body.latest.get(mover)
-        ok = readings is not None and float(readings.mean()) > self.p_e_for(mover)
-        self._send(EncounterReply, to=mover, confirmed=ok)
-        if ok:
-            self.encountered.add(mover)
-            self._maybe_release()
-
-    def _on_encounter_reply(self, msg: EncounterReply) -> None:
-        reply = self._encounter_reply
-        if msg.to == self.id and reply is not None and not reply.triggered:
-            reply.succeed(msg.confirmed)
+        self.initiate_stop(f"{how} of u{faulty}", root=new_root)
 
     # ------------------------------------------------------------ rebuild and faults
     def initiate_stop(
@@ -675,60 +889,84 @@ class UUVAgent:
         power_db: float | None = None,
     ) -> None:
         """Flood stop and rebuild the tree (section 4.3): a new epoch begins here."""
+        for f in sorted(faulty):
+            self.members.confirm(f, self.env.now)
         stop = Stop(
             sender=self.id,
             epoch=self.epoch + 1,
             p0_db=self.p0_db,
             root=self.root if root is None else root,
-            faulty=self.faulty | faulty,
+            members=self._table(),
             waypoints=self.waypoints,
             power_db=self.p0_db if power_db is None else power_db,
             reason=reason,
         )
+        if stop.root in stop.faulty:
+            stop = replace(stop, root=self.id)
         self.telemetry.emit("stop", self.id, epoch=stop.epoch, reason=reason)
         self._adopt(stop)
 
+    def _table(self) -> tuple[tuple[int, int, int], ...]:
+        return tuple((u.member, u.incarnation, int(u.status)) for u in self.members.table())
+
     def _on_stop(self, msg: Stop) -> None:
         """Adopt a newer stop; merge one that knows something I do not (two UUVs may flood
-        stops at once): union of faulty UUVs and waypoints, the higher power, the lowest
-        proposed healthy root, under a new epoch. Merging only grows, so it converges."""
-        faulty = self.faulty | msg.faulty
+        stops at once): the larger membership claim per UUV, union of waypoints, the
+        higher power, the lowest proposed healthy root, under a new epoch. A stop that
+        names me faulty is refuted (a higher incarnation) and so takes me back. Merging
+        only grows, so it converges."""
+        before = (self._table(), self.waypoints, self.p0_db, self.root)
+        self._merge_claims(msg.members)
+        table = self._table()
+        faulty = frozenset(m for m, _i, st in table if st == int(Status.FAULTY))
         waypoints = self.waypoints | msg.waypoints
         power = max(self.p0_db, msg.power_db)
         roots = [r for r in (self.root, msg.root) if r not in faulty]
-        root = min(roots) if roots else min(msg.root, self.root)
-        merged = (faulty, waypoints, power, root)
-        if merged == (msg.faulty, msg.waypoints, msg.power_db, msg.root):
+        root = min(roots) if roots else self.id
+        merged = (table, waypoints, power, root)
+        if merged == (tuple(sorted(msg.members)), msg.waypoints, msg.power_db, msg.root):
             if msg.epoch > self.epoch:
                 self._adopt(msg)  # newer, and nothing of mine is missing from it
             return
-        mine = (self.faulty, self.waypoints, self.p0_db, self.root)
-        if merged == mine and msg.epoch <= self.epoch:
-            return  # old news: its sender will get mine from my own flood
+        if merged == before and msg.epoch <= self.epoch:
+            if msg.epoch < self.epoch:
+                self._resend_stop(msg.sender)  # its sender is behind: it gets mine
+            return  # old news
         epoch = max(self.epoch, msg.epoch) + 1
-        self._adopt(replace(msg, epoch=epoch, root=root, faulty=faulty, waypoints=waypoints,
-                            power_db=power))  # fmt: skip
+        self.telemetry.emit("stop", self.id, epoch=epoch, reason="merge")
+        self._adopt(replace(msg, epoch=epoch, root=root, members=table, waypoints=waypoints,
+                            power_db=power, hops=0))  # fmt: skip
+
+    def _resend_stop(self, to: int) -> None:
+        """Anti-entropy: a UUV still in an older epoch (it missed a stop flood while
+        occluded) gets my current stop, once per epoch."""
+        if self.last_stop is None or (to, self.epoch) in self._anti_entropy or not self.alive:
+            return
+        self._anti_entropy.add((to, self.epoch))
+        self.modem.send(replace(self.last_stop, sender=self.id, p0_db=self.p0_db, to=to))
 
     def _adopt(self, stop: Stop) -> None:
         """Join the new epoch: forward the stop, halt, and restart Algorithm 1."""
+        self.prev_hops = self.hops if self.hops < INF else self.prev_hops
         self.epoch = stop.epoch
         self.root = stop.root
-        self.faulty = stop.faulty
-        self.waypoints = stop.waypoints
+        self.faulty = stop.faulty - {self.id}
+        self.waypoints = stop.waypoints  # may name me (wrongly): kept, so merges converge
+        self.stop_hops = stop.hops
+        self._merge_claims(stop.members)
         if stop.power_db != self.p0_db:
             self.p0_db = stop.power_db
             self.body.set_power(stop.power_db)
+        self.last_stop = replace(stop, to=None, hops=stop.hops + 1)
         if self.alive:  # forward the flood as my own message
-            self.modem.send(replace(stop, sender=self.id, p0_db=self.p0_db))
+            self.modem.send(replace(self.last_stop, sender=self.id, p0_db=self.p0_db))
         self.body.halt()
         self.body.target = None
+        self.members.forget_probes()
+        self._carry = None
         self._reset_tree()
         if self.pilot.is_alive and self.pilot is not self.env.active_process:
             self.pilot.interrupt("rebuild")
-
-    def _on_ping(self, msg: Ping) -> None:
-        if msg.to == self.id:
-            self._send(PingAck, to=msg.sender, seq=msg.seq)
 
     def crash(self) -> None:
         """Hardware failure: the software stops (no motion, no messages, no replies)."""

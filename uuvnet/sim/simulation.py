@@ -364,6 +364,40 @@ class Simulation:
             obs.on_finish(result)
         return result
 
+    def _fault_report(self) -> dict:
+        """What happened to each fault (who detected it, how, how late), suspicions
+        raised and refuted, healthy UUVs left out, Theorem 1 before/after detection."""
+        broke = {e.uuv: e.t for e in self.events if e.kind == "fault"}
+        detections: dict[int, dict] = {}
+        for e in self.events:
+            if e.kind == "fault_detected" and e.data["faulty"] not in detections:
+                f = e.data["faulty"]
+                detections[f] = {
+                    "by": e.uuv,
+                    "how": e.data["how"],
+                    "waypoint": bool(e.data.get("waypoint", False)),
+                    "latency_s": None if f not in broke else round(e.t - broke[f], 3),
+                    "healthy": f not in self.faulty,
+                }
+        first = min((broke[f] + d["latency_s"] for f, d in detections.items()
+                     if d["latency_s"] is not None), default=None)  # fmt: skip
+        t1 = [e.t for e in self.events if e.kind == "theorem1_violation"]
+        return {
+            "detections": detections,
+            "false_detections": sum(1 for d in detections.values() if d["healthy"]),
+            "faults_undetected": sorted(set(broke) - set(detections)),
+            "suspicions_raised": sum(1 for e in self.events if e.kind == "suspected"),
+            "suspicions_refuted": sum(1 for e in self.events if e.kind == "suspicion_refuted")
+            + sum(1 for e in self.events if e.kind == "refuted"),
+            "healthy_left_out": len(self._required() - self._arrived_now()),
+            "theorem1_events_before_detection": sum(1 for t in t1 if first is None or t < first),
+            "theorem1_events_after_detection": sum(
+                1 for t in t1 if first is not None and t >= first
+            ),
+            "encounter_requests": sum(a.encounter_requests for a in self.agents),
+            "encounters_confirmed": sum(a.encounters for a in self.agents),
+        }
+
     def _result(self, setup: RunSetup) -> RunResult:
         w = self.world
         stats = self.channel.stats()
@@ -419,6 +453,7 @@ class Simulation:
                 else None
             ),
             "faulty": {u: k for u, k in sorted(self.faulty.items())},
+            **self._fault_report(),
             "thresholds": {
                 "p_thres_db": self.thresholds.p_thres_db,
                 "p_e_db": self.thresholds.p_e_db,

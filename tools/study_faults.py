@@ -1,0 +1,54 @@
+"""Fault-tolerance study (docs/findings.md): success and rendezvous time over many seeds.
+
+    .venv/bin/python tools/study_faults.py --seeds 100 --out /tmp/study
+
+Runs paper, paper-discard, paper-waypoint and paper on a lossy channel with
+``uuvnet.app.batch.run_batch`` on 2 workers and prints one line per scenario: success,
+median rendezvous time, healthy UUVs left out, suspicions raised and refuted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from statistics import median
+
+from uuvnet.app.batch import read_records, run_batch
+
+LOSSY = {"channel.loss_probability": 0.1, "channel.collisions": True, "channel.half_duplex": True,
+         "channel.bitrate_bps": 2000.0, "channel.mac_backoff_s": 0.5}  # fmt: skip
+STUDIES = {
+    "paper": ("paper", {}),
+    "paper-discard": ("paper-discard", {}),
+    "paper-waypoint": ("paper-waypoint", {}),
+    "paper-lossy": ("paper", LOSSY),
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seeds", type=int, default=30)
+    ap.add_argument("--first", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=Path("study"))
+    ap.add_argument("--only", nargs="*", default=list(STUDIES))
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    seeds = range(args.first, args.first + args.seeds)
+    for name in args.only:
+        scenario, overrides = STUDIES[name]
+        out = args.out / f"{name}.jsonl"
+        run_batch(scenario, seeds, out, workers=2, overrides=overrides, progress=False)
+        recs = [r for r in read_records(out) if r.get("seed") in seeds]
+        ok = [r for r in recs if r.get("success")]
+        times = [r["rendezvous_time_s"] for r in ok]
+        left = sum(r.get("healthy_left_out", 0) or 0 for r in recs)
+        print(json.dumps({
+            "study": name, "runs": len(recs), "success": len(ok),
+            "median_rendezvous_s": round(median(times), 1) if times else None,
+            "healthy_left_out": left,
+        }))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
