@@ -466,15 +466,15 @@ def _table_rows(text: str) -> dict[str, list[str]]:
 EMPTY: dict[str, tuple[Message, tuple[str, ...]]] = {
     "hop_count": (HopCount(0, 0, 100.0), ("path", "heard")),
     "parent_ack": (ParentAck(0, 0, 100.0), ()),
-    "subtree_report": (SubtreeReport(0, 0, 100.0), ("descendants", "waypoints")),
+    "subtree_report": (SubtreeReport(0, 0, 100.0), ("descendants",)),
     "start": (Start(0, 0, 100.0), ()),
-    "stop": (Stop(0, 0, 100.0), ("waypoints",)),
-    "encounter": (EncounterRequest(0, 0, 100.0), ("waypoints",)),
-    "encounter_reply": (EncounterReply(0, 0, 100.0), ("waypoints",)),
+    "stop": (Stop(0, 0, 100.0), ()),
+    "encounter": (EncounterRequest(0, 0, 100.0), ()),
+    "encounter_reply": (EncounterReply(0, 0, 100.0), ()),
     "ping": (Ping(0, 0, 100.0), ()),
     "ping_ack": (PingAck(0, 0, 100.0), ()),
     "ping_req": (PingReq(0, 0, 100.0), ()),
-    "announce": (Announce(0, 0, 100.0), ("waypoints",)),
+    "announce": (Announce(0, 0, 100.0), ()),
 }
 
 
@@ -490,6 +490,10 @@ def _check_size_table(text: str) -> None:
         for f in id_fields:  # each listed id costs ID_BITS
             bigger = type(msg)(0, 0, 100.0, **{f: (frozenset if f != "path" else tuple)((1, 2))})
             assert bigger.bits == msg.bits + 2 * ID_BITS, (kind, f)
+        if "waypoints" in type(msg).__dataclass_fields__:  # (member, incarnation) each
+            one = type(msg)(0, 0, 100.0, waypoints=frozenset({(1, 0)}))
+            assert one.bits == msg.bits + 2 * ID_BITS, kind
+            assert "waypoints (32 per waypoint)" in fields, kind
         assert fields.startswith(f"header {HEADER_BITS}"), kind
         # the field sizes outside parentheses add up to the message's bits
         assert sum(int(n) for n in re.findall(r"(\d+)(?![^(]*\))", fields)) == msg.bits, kind

@@ -46,14 +46,19 @@ def test_waypoint_approach_uses_the_static_beacon_and_never_rebuilds():
     assert all(s["arrival_time_s"][u] is not None for u in range(12) if u not in (BROKEN, 11))
     detected = kinds(r, "fault_detected")
     assert {e.data["faulty"] for e in detected} == {BROKEN}
-    # its parent, by probes: direct, indirect, then the suspicion timeout
-    assert s["detections"][BROKEN]["by"] == 6 and s["detections"][BROKEN]["how"] == "probe"
-    assert s["detections"][BROKEN]["latency_s"] >= sim.scenario.faults.suspicion_timeout_s
+    # detected once, from evidence: by a child whose requests it heard at encounter
+    # range and never answered, or by its parent's probes (direct, indirect, suspicion)
+    d = s["detections"][BROKEN]
+    assert len(detected) == 1 and d["waypoint"]
+    assert (d["by"], d["how"]) in {(8, "encounter"), (9, "encounter"), (10, "encounter"),
+                                   (6, "probe")}  # fmt: skip
+    assert (
+        d["latency_s"] >= sim.scenario.faults.missed_acks * sim.scenario.motion.encounter_timeout_s
+    )
     # the parent dropped u7 from its wait list and told the root (4.3.2)
     assert BROKEN in sim.agents[6].waypoints and BROKEN in sim.agents[11].waypoints
-    # a waypoint learnt once is known to the movers that follow: the children of u7
-    # never rediscover it, and encountered u6 after its detection
-    assert not {e.uuv for e in detected} & {8, 9, 10}
+    # a waypoint learnt once is known to the movers that follow: the other children of
+    # u7 never rediscover it, and all encountered u6 after its detection
     t_detect = min(e.t for e in detected)
     met_u6 = {e.uuv: e.t for e in kinds(r, "encounter") if e.data["target"] == 6}
     assert all(met_u6[u] > t_detect for u in (8, 9, 10))
@@ -207,11 +212,6 @@ def test_discard_with_a_split_fleet_raises_power_until_every_healthy_uuv_arrives
     assert not members & dead and len(members) == 25
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known regression (docs/findings.md): paper-waypoint succeeds in 4 of 19 seeds "
-    "with the membership protocol; healthy UUVs wrongly named waypoints are left waiting",
-)
 def test_paper_waypoint_seed_0_reaches_rendezvous_through_the_static_beacons():
     r = uuvnet.run("paper-waypoint", seed=0, record_trajectory=False)
     s = r.summary
@@ -220,3 +220,78 @@ def test_paper_waypoint_seed_0_reaches_rendezvous_through_the_static_beacons():
     assert len(beacons) == 25
     detected = {e.data["faulty"] for e in r.events if e.kind == "fault_detected"}
     assert detected and s["healthy_left_out"] == 0
+
+
+def _occlude(sim, pair, t0, t1):
+    """Plant an occlusion in the world's truth: the line of sight between ``pair`` is
+    blocked from t0 to t1 (sensing and messages both read it)."""
+    los = sim.world.los_blocked
+    a, b = pair
+
+    def blocked(i, j):
+        out = los(i, j)
+        if t0 <= sim.env.now < t1:
+            i, j = np.asarray(i), np.asarray(j)
+            out = out | (((i == a) & (j == b)) | ((i == b) & (j == a)))
+        return out
+
+    reach = sim.world.reach
+
+    def reaches(sender, receiver, p0_db):  # the unicast fast path
+        if t0 <= sim.env.now < t1 and {sender, receiver} == {a, b}:
+            return None
+        return reach(sender, receiver, p0_db)
+
+    sim.world.los_blocked = blocked
+    sim.world.reach = reaches
+    sim.channel._reach = reaches  # the channel's unicast shortcut, bound at construction
+
+
+@pytest.mark.parametrize("indirect", [3, 0])
+def test_a_uuv_occluded_for_several_probe_periods_is_not_declared_faulty(indirect):
+    """u6 and its child u7 lose their line of sight for 12 s (six probe periods) while
+    u7 waits for its children: u6's direct probes fail, the indirect probes through a
+    neighbour that hears u7 succeed, so no fault is declared. The negative control
+    (indirect_probes = 0) shows the test can fail: u7 is then declared faulty."""
+    scenario, path = load_scenario_with_path("quick", {"faults.indirect_probes": indirect})
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    _occlude(sim, (6, BROKEN), 1.6, 13.6)
+    r = sim.run()
+    declared = {e.data["faulty"] for e in kinds(r, "fault_detected")}
+    if indirect:
+        assert not declared and r.summary["rebuilds"] == 0 and r.success
+        assert r.summary["messages_sent"]["ping_req"] > 0  # the indirect path was used
+    else:
+        assert BROKEN in declared
+
+
+@pytest.mark.parametrize("refute", [True, False])
+def test_a_healthy_uuv_named_a_waypoint_refutes_and_is_taken_back(refute):
+    """u9 (healthy) names its healthy parent u7 a waypoint as if u7 had not answered:
+    u7 hears the announcement, claims alive at a higher incarnation, and every UUV drops
+    the claim; u7's descendants are waited for and it reaches the root. Negative control:
+    a u7 that cannot refute stays a waypoint for the UUVs that heard the claim."""
+    overrides = {"faults.approach": "waypoint"}
+    scenario, path = load_scenario_with_path("quick", overrides)
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    if not refute:
+
+        class NoRefutation(Membership):
+            def apply(self, update, now):
+                return None if update.member == self.me else Membership.apply(self, update, now)
+
+        sim.agents[BROKEN].members = NoRefutation(me=BROKEN)
+
+    def trigger():
+        yield sim.env.timeout(2.5)
+        sim.agents[9]._fault_detected(BROKEN, "encounter", beacon=True)
+
+    sim.env.process(trigger())
+    r = sim.run()
+    holders = [a.id for a in sim.agents if BROKEN in a.waypoints]
+    if refute:
+        assert any(e.kind == "refuted" and e.uuv == BROKEN for e in r.events)
+        assert holders == [] and r.success
+        assert r.summary["arrival_time_s"][BROKEN] is not None
+    else:
+        assert 9 in holders

@@ -18,6 +18,9 @@ ID_BITS = 16
 #: membership claims carried by messages: (member, incarnation, status) with status
 #: 0 alive, 1 suspect, 2 faulty (see uuvnet.robot.membership)
 Claims = tuple[tuple[int, int, int], ...]
+#: waypoint claims (4.3.2): (member, its incarnation when named); an alive claim at a
+#: higher incarnation refutes one (a healthy UUV wrongly named is taken back)
+Waypoints = frozenset[tuple[int, int]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,11 +78,11 @@ class SubtreeReport(Message):
 
     kind: ClassVar[str] = "subtree_report"
     descendants: frozenset[int] = field(default_factory=frozenset)
-    waypoints: frozenset[int] = field(default_factory=frozenset)  # static faulty, 4.3.2
+    waypoints: Waypoints = field(default_factory=frozenset)  # static faulty, 4.3.2
     edges: tuple[tuple[int, int], ...] = ()  # (descendant, its parent): the subtree's shape
 
     def payload_bits(self) -> int:
-        n = 1 + len(self.descendants) + len(self.waypoints) + 2 * len(self.edges)
+        n = 1 + len(self.descendants) + 2 * len(self.waypoints) + 2 * len(self.edges)
         return ID_BITS * n
 
 
@@ -104,7 +107,7 @@ class Stop(Message):
     kind: ClassVar[str] = "stop"
     root: int = 0
     members: Claims = ()
-    waypoints: frozenset[int] = field(default_factory=frozenset)
+    waypoints: Waypoints = field(default_factory=frozenset)
     power_db: float = 100.0
     reason: str = ""
     hops: int = 0
@@ -115,7 +118,7 @@ class Stop(Message):
         return frozenset(m for m, _inc, status in self.members if status == 2)
 
     def payload_bits(self) -> int:
-        return ID_BITS * (1 + 2 * len(self.members) + len(self.waypoints)) + 24
+        return ID_BITS * (1 + 2 * len(self.members) + 2 * len(self.waypoints)) + 24
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,11 +130,11 @@ class EncounterRequest(Message):
     """
 
     kind: ClassVar[str] = "encounter"
-    waypoints: frozenset[int] = field(default_factory=frozenset)
+    waypoints: Waypoints = field(default_factory=frozenset)
     claims: Claims = ()  # what the mover believes of the target (a suspicion to refute)
 
     def payload_bits(self) -> int:
-        return ID_BITS * (len(self.waypoints) + 2 * len(self.claims))
+        return ID_BITS * (2 * len(self.waypoints) + 2 * len(self.claims))
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,11 +143,11 @@ class EncounterReply(Message):
 
     kind: ClassVar[str] = "encounter_reply"
     confirmed: bool = False
-    waypoints: frozenset[int] = field(default_factory=frozenset)  # known static faulty
+    waypoints: Waypoints = field(default_factory=frozenset)  # known static faulty
     incarnation: int = 0  # the target's
 
     def payload_bits(self) -> int:
-        return 1 + ID_BITS * (1 + len(self.waypoints))
+        return 1 + ID_BITS * (1 + 2 * len(self.waypoints))
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,10 +201,10 @@ class Announce(Message):
 
     kind: ClassVar[str] = "announce"
     claims: Claims = ()
-    waypoints: frozenset[int] = field(default_factory=frozenset)
+    waypoints: Waypoints = field(default_factory=frozenset)
 
     def payload_bits(self) -> int:
-        return ID_BITS * (2 * len(self.claims) + len(self.waypoints))
+        return ID_BITS * (2 * len(self.claims) + 2 * len(self.waypoints))
 
 
 MESSAGE_KINDS: tuple[str, ...] = tuple(

@@ -144,7 +144,9 @@ class UUVAgent:
         self.root = params.root
         self.p0_db = params.p0_db
         self.faulty: frozenset[int] = frozenset()
-        self.waypoints: frozenset[int] = frozenset()
+        # waypoint claims (4.3.2): member -> its incarnation when named; a higher alive
+        # claim refutes one (see the waypoints property)
+        self.wp: dict[int, int] = {}
         self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
         self.gradient = GradientEstimator(params.sensor_offsets, params.beta, params.s_max_m_s)
         self.bfs_broadcasts = 0
@@ -158,6 +160,9 @@ class UUVAgent:
         self.stop_hops = 0  # forwards the stop of this epoch had made when I heard it
         self.prev_hops: float = INF  # my hop count in the previous tree
         self._anti_entropy: set[tuple[int, int]] = set()
+        self._relays: dict[tuple[int, int], int] = {}  # (seq, target) -> whom to answer
+        self._failed_heard: set[int] = set()  # heard above P_thres when its probe failed
+        self._probe_heard: set[int] = set()  # probes (seq) sent while I heard the member
         self._suspect_how: dict[int, str] = {}
         self._carry = None  # next target's readings from the tick that confirmed the last
         self._reset_tree()
@@ -192,6 +197,7 @@ class UUVAgent:
         self.tree_parent: dict[int, int] = {}  # parent of each descendant (convergecast)
         self.neighbour_heard: dict[int, frozenset[int]] = {}  # from their hop counts
         self.met_waypoints: frozenset[int] = self.waypoints  # static faulty UUVs I know
+        self.reported_faulty: frozenset[int] = frozenset()  # descendants probes confirmed
 
     @property
     def is_root(self) -> bool:
@@ -200,6 +206,49 @@ class UUVAgent:
     @property
     def is_leaf(self) -> bool:
         return not self.children
+
+    @property
+    def waypoints(self) -> frozenset[int]:
+        """Static faulty UUVs as I believe them (4.3.2): named by evidence (a beacon heard
+        at encounter range that never answers), minus those refuted since (an alive claim
+        at a higher incarnation than the one they were named at)."""
+        return frozenset(m for m, inc in self.wp.items() if not self._wp_refuted(m, inc))
+
+    def _wp_refuted(self, member: int, inc: int) -> bool:
+        u = self.members.view.get(member)
+        return u is not None and u.status == Status.ALIVE and u.incarnation > inc
+
+    def _wp_claims(self, members) -> frozenset[tuple[int, int]]:
+        """Waypoint claims for a message: (member, incarnation named at)."""
+        wp = self.wp
+        return frozenset((m, wp[m]) for m in members if m in wp and not self._wp_refuted(m, wp[m]))
+
+    def _name_waypoints(self, members) -> None:
+        """I name these waypoints myself, from evidence, at their current incarnation."""
+        for m in members:
+            self.wp[m] = max(self.wp.get(m, -1), self.members.incarnation_of(m))
+        self._add_waypoints(frozenset(members))
+
+    def _learn_waypoints(self, claims, notify: bool = True) -> None:
+        """Waypoint claims carried by a message. One naming me is refuted at once (a
+        higher incarnation, announced); the others are merged (the higher incarnation)."""
+        if not self.params.detect_faults:
+            return
+        new = set()
+        for m, inc in claims:
+            if m == self.id:
+                c = self.members.apply(Update(m, inc, Status.FAULTY), self.env.now)
+                if c is not None:
+                    self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
+                    self._announce((c,))
+                continue
+            if inc > self.wp.get(m, -1):
+                was = m in self.waypoints
+                self.wp[m] = inc
+                if not was and m in self.waypoints:
+                    new.add(m)
+        if new and notify:
+            self._add_waypoints(frozenset(new))
 
     @property
     def wait_list(self) -> frozenset[int]:
@@ -389,22 +438,20 @@ class UUVAgent:
         self.reports[msg.sender] = msg.descendants
         self.tree_parent.update(msg.edges)
         self.tree_parent[msg.sender] = self.id
-        if not msg.waypoints <= self.waypoints:  # a static faulty descendant (4.3.2)
-            self._add_waypoints(msg.waypoints)
+        self._learn_waypoints(msg.waypoints)  # a static faulty descendant (4.3.2)
         self._check_complete()
 
     def _add_waypoints(self, waypoints: frozenset[int]) -> None:
         """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
         that no one above waits for a UUV that cannot move (4.3.2)."""
-        waypoints = frozenset(waypoints)
-        if waypoints <= self.waypoints:
+        waypoints = frozenset(waypoints) & self.waypoints
+        if waypoints <= self.met_waypoints:
             return
-        self.waypoints = self.waypoints | waypoints
         self.met_waypoints = self.met_waypoints | waypoints
         if self.parent is not None and self.started.triggered and not self._released.triggered:
             self._send(
                 SubtreeReport, to=self.parent, descendants=self.descendants,
-                waypoints=self.waypoints, edges=self._edges(),
+                waypoints=self._wp_claims(self.wp), edges=self._edges(),
             )  # fmt: skip
         self._maybe_release()
 
@@ -446,7 +493,7 @@ class UUVAgent:
         ack_timeout until the start flood shows the root has the tree."""
         self._send(
             SubtreeReport, to=self.parent, descendants=self.descendants,
-            waypoints=self.waypoints, edges=self._edges(),
+            waypoints=self._wp_claims(self.wp), edges=self._edges(),
         )  # fmt: skip
         left = self.params.max_retries if retries_left is None else retries_left
         if self.params.unreliable_channel and left > 0:
@@ -534,7 +581,11 @@ class UUVAgent:
                     self.encounter_retries += 1
                     unanswered += 1
                     if p.detect_faults and unanswered >= p.missed_acks:
-                        self._raise_suspicion(target, "encounter")
+                        if p.approach == "waypoint" and target != self.root:
+                            # the evidence itself: heard above P_e, never answers (4.3.2)
+                            self._fault_detected(target, "encounter", beacon=True)
+                        else:
+                            self._raise_suspicion(target, "encounter")
                 readings = self.body.latest.get(target)
             if readings is None and target in self.waypoints:
                 self.body.halt()  # a known static faulty UUV I cannot hear: go on (4.3.2)
@@ -606,8 +657,8 @@ class UUVAgent:
         self._encounter_reply = reply = self.env.event()
         self.encounter_requests += 1
         self._send(
-            EncounterRequest, to=target, waypoints=self.met_waypoints,
-            claims=self._claims_about(target),
+            EncounterRequest, to=target, waypoints=self._wp_claims(self.met_waypoints),
+            claims=self._claims_about(target) + self._own_claims(),
         )  # fmt: skip
         return reply
 
@@ -625,9 +676,8 @@ class UUVAgent:
             return
         mover = msg.sender
         self._merge_claims(msg.claims)
-        news = msg.waypoints - self.waypoints - {self.id}
-        if news and self.params.detect_faults:
-            self._add_waypoints(frozenset(news))
+        self._learn_waypoints(msg.waypoints)
+        self._heard_from(mover)
         if mover not in self._watching:
             self._watching.add(mover)
             self.env.process(self._watch_encounter(mover, self.epoch))
@@ -649,7 +699,7 @@ class UUVAgent:
         if not self.alive or epoch != self.epoch:
             return
         self._send(
-            EncounterReply, to=mover, confirmed=ok, waypoints=self.waypoints,
+            EncounterReply, to=mover, confirmed=ok, waypoints=self._wp_claims(self.wp),
             incarnation=self.members.incarnation,
         )  # fmt: skip
         if ok:
@@ -661,9 +711,7 @@ class UUVAgent:
             return
         self.members.alive(msg.sender, msg.incarnation, self.env.now)
         self._local_evidence(msg.sender)
-        news = msg.waypoints - self.waypoints - {self.id}
-        if news and self.params.detect_faults:
-            self._add_waypoints(frozenset(news))
+        self._learn_waypoints(msg.waypoints)
         reply = self._encounter_reply
         if reply is not None and not reply.triggered:
             reply.succeed(msg.confirmed)
@@ -672,6 +720,32 @@ class UUVAgent:
     def _claims_about(self, member: int) -> tuple[tuple[int, int, int], ...]:
         u = self.members.view.get(member)
         return () if u is None else ((u.member, u.incarnation, int(u.status)),)
+
+    def _own_claims(self) -> tuple[tuple[int, int, int], ...]:
+        """Piggybacked on my encounter requests: my alive claim once I refuted something,
+        and the descendants of mine that probes confirmed faulty (so the UUVs above me
+        stop waiting for them: "named in an arriving UUV's report")."""
+        rows = [
+            (m, self.members.incarnation_of(m), int(Status.FAULTY))
+            for m in sorted(self.reported_faulty)
+            if self.members.status(m) == Status.FAULTY
+        ]
+        if self.members.incarnation > 0:
+            rows.append((self.id, self.members.incarnation, int(Status.ALIVE)))
+        return tuple(rows)  # fmt: skip
+
+    def _heard_from(self, member: int) -> None:
+        """A message from ``member`` itself: it is alive, whatever I was told. If I hold it
+        faulty or a waypoint, tell it (a ping carrying the claim), so that it refutes."""
+        if not self.params.detect_faults:
+            return
+        claim = None
+        if self.members.status(member) == Status.FAULTY:
+            claim = self._claims_about(member)
+        elif member in self.waypoints:
+            claim = ((member, self.wp[member], int(Status.FAULTY)),)
+        if claim:
+            self._send(Ping, to=member, seq=0, claims=claim)
 
     def _merge_claims(self, claims) -> None:
         """Merge claims carried by a message; a claim against me is refuted at once. A
@@ -706,23 +780,44 @@ class UUVAgent:
                 self._probe(member, self._helpers(member))
             return
         if self.members.suspect(member, self.env.now) is not None:
+            self._failed_heard.add(member)  # heard above P_e, my requests unanswered
             self._suspect_how[member] = how
             self.telemetry.emit("suspected", self.id, member=member, how=how)
 
+    def _route_child(self, member: int) -> int | None:
+        """My child whose subtree holds ``member`` (from the convergecast's edges)."""
+        a, seen = member, 0
+        while a is not None and seen <= len(self.params.fleet):
+            up = self.tree_parent.get(a)
+            if up == self.id:
+                return a
+            a, seen = up, seen + 1
+        return None
+
     def _helpers(self, member: int) -> list[int]:
-        """Indirect probe paths to ``member``: neighbours that heard it at their discovery
-        (their hop counts said so), then the UUVs I heard last, loudest first."""
+        """Indirect probe paths to ``member``: for a descendant, down the tree (my child
+        on its branch relays hop by hop: they stand and wait for it); then neighbours
+        that heard it at their discovery (their hop counts said so), then the UUVs I
+        heard last, loudest first."""
         latest = self.body.latest
         heard = sorted(latest, key=lambda e: -float(latest[e].mean()))
         near = [n for n, h in sorted(self.neighbour_heard.items()) if member in h]
-        out = list(dict.fromkeys(near + heard))
+        route = self._route_child(member)
+        down = [] if route is None or route == member else [route]
+        out = list(dict.fromkeys(down + near + heard))
         ok = [e for e in out if self.members.status(e) == Status.ALIVE and e != member]
         return [e for e in ok if e not in self.waypoints and e not in self.faulty]
 
-    def _probe(self, member: int, helpers: list[int]) -> None:
+    def _probe(
+        self, member: int, helpers: list[int], timeout_s: float | None = None, heard: bool = False
+    ) -> None:
         """SWIM: a direct ping; after a round trip (twice ack_timeout), ping-req through
-        helpers (two round trips)."""
-        pr = self.members.probe(member, self.env.now)
+        helpers (two round trips). ``heard``: I hear it above P_thres as I probe (if it
+        fails, that is evidence of a beacon that does not answer)."""
+        pr = self.members.probe(member, self.env.now, timeout_s)
+        self._failed_heard.discard(member)
+        if heard:
+            self._probe_heard.add(pr.seq)
         self._send(Ping, to=member, seq=pr.seq, claims=self._claims_about(member))
         timer = self.env.timeout(2 * self.params.ack_timeout_s)
         timer.callbacks.append(lambda _ev: self._probe_timeout(pr.seq, member, helpers))
@@ -740,9 +835,14 @@ class UUVAgent:
                 self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
             timer = self.env.timeout(4 * self.params.ack_timeout_s)
             timer.callbacks.append(lambda _ev: self._probe_timeout(seq, member, helpers))
-        elif value is not None:
-            how = self._suspect_how.setdefault(member, "probe")
-            self.telemetry.emit("suspected", self.id, member=member, how=how)
+        else:
+            if seq in self._probe_heard:
+                self._failed_heard.add(member)
+            if value is not None:
+                how = self._suspect_how.setdefault(member, "probe")
+                self.telemetry.emit("suspected", self.id, member=member, how=how)
+        if kind != "indirect":
+            self._probe_heard.discard(seq)
 
     def _on_ping(self, msg: Ping) -> None:
         if msg.to != self.id:
@@ -754,8 +854,16 @@ class UUVAgent:
         )  # fmt: skip
 
     def _on_ping_req(self, msg: PingReq) -> None:
-        if msg.to == self.id and msg.target != self.id:
-            self._send(Ping, to=msg.target, seq=msg.seq, origin=msg.sender, claims=msg.claims)
+        """Probe ``target`` for the sender: directly, or (a descendant I did not hear at
+        discovery) one hop further down the tree, remembering whom to answer."""
+        if msg.to != self.id or msg.target == self.id:
+            return
+        down = self._route_child(msg.target)
+        if down is not None and down != msg.target and msg.target not in self.heard:
+            self._relays[(msg.seq, msg.target)] = msg.sender
+            self._send(PingReq, to=down, seq=msg.seq, target=msg.target, claims=msg.claims)
+            return
+        self._send(Ping, to=msg.target, seq=msg.seq, origin=msg.sender, claims=msg.claims)
 
     def _on_ping_ack(self, msg: PingAck) -> None:
         if msg.to != self.id:
@@ -765,6 +873,12 @@ class UUVAgent:
                 PingAck, to=msg.origin, seq=msg.seq, subject=msg.subject,
                 incarnation=msg.incarnation,
             )  # fmt: skip
+            return
+        up = self._relays.pop((msg.seq, msg.subject), None)
+        if up is not None:  # a tree-routed indirect probe: one hop back up
+            self._send(
+                PingAck, to=up, seq=msg.seq, subject=msg.subject, incarnation=msg.incarnation
+            )
             return
         probe = self.members.probes.get(msg.seq)
         if probe is None or probe.member != msg.subject:
@@ -776,13 +890,11 @@ class UUVAgent:
     def _announce(self, claims, waypoints: frozenset[int] = frozenset()) -> None:
         """Tell the UUVs around of a membership change (refutation, fault, waypoint)."""
         rows = tuple((u.member, u.incarnation, int(u.status)) for u in claims)
-        self._send(Announce, claims=rows, waypoints=waypoints)
+        self._send(Announce, claims=rows, waypoints=self._wp_claims(waypoints))
 
     def _on_announce(self, msg: Announce) -> None:
         self._merge_claims(msg.claims)
-        news = msg.waypoints - self.waypoints - {self.id}
-        if news:
-            self._add_waypoints(frozenset(news))
+        self._learn_waypoints(msg.waypoints)
 
     def _membership_loop(self):
         """Every ``ping_interval_s``: confirm suspicions that timed out, and, while I wait
@@ -800,14 +912,29 @@ class UUVAgent:
                 yield self.body.sense((m,))  # is its beacon still on?
                 if not self.alive:
                     return
-                beacon = m in self.body.latest
+                got = self.body.latest.get(m)
+                heard_now = got is not None and float(got.mean()) > self.params.p_thres_db
+                # a beacon heard at the modem's range that answered no probe while heard
+                beacon = heard_now and m in self._failed_heard
                 how = self._suspect_how.pop(m, "probe")
                 self.members.suspected_at.pop(m, None)
-                if not beacon and self._is_far_orphan(m):
-                    # out of my range below a faulty UUV: whatever its fault, nobody
-                    # waits for it; a healthy UUV that needs it as a waypoint will probe it
-                    self.telemetry.emit("fault_detected", self.id, faulty=m, how=how, waypoint=True)
-                    self._add_waypoints(frozenset({m}))
+                self.members.timeouts.pop(m, None)
+                if heard_now and not beacon:
+                    # it failed out of my range and is heard now: probe it afresh
+                    self.members.view[m] = Update(m, self.members.incarnation_of(m), Status.ALIVE)
+                    self._probe(m, self._helpers(m), None, heard=True)
+                    continue
+                if not beacon and self._is_far_descendant(m):
+                    # no answer on any probe path, and out of my range below a faulty UUV:
+                    # confirmed faulty here (off my wait list, told to the UUVs above me
+                    # when I reach them); no rebuild (it cannot bring a static UUV nearer),
+                    # no waypoint (nobody met it); a message from it takes it back
+                    self.members.confirm(m, self.env.now)
+                    self.reported_faulty = self.reported_faulty | {m}
+                    self.telemetry.emit(
+                        "fault_detected", self.id, faulty=m, how=how, waypoint=False
+                    )
+                    self._maybe_release()
                     continue
                 self._fault_detected(m, how, beacon=beacon)
             if self.epoch != epoch or not self.started.triggered or self._released.triggered:
@@ -820,22 +947,37 @@ class UUVAgent:
             p_thres = self.params.p_thres_db
             heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
             for m in sorted(self._watched(heard)):
-                if not self.members.probing(m) and self.members.status(m) != Status.FAULTY:
-                    self._probe(m, self._helpers(m))
+                if not self.members.probing(m) and self.members.status(m) == Status.ALIVE:
+                    timeout = self._suspicion_timeout(m, heard)
+                    self._probe(m, self._helpers(m), timeout, heard=m in heard)
                     self.probe_rounds += 1
 
     def _watched(self, heard: set[int]) -> set[int]:
-        """Members of my wait list I probe: my waiting children; descendants whose parent
-        is faulty, a waypoint or already came to me (nobody below watches them); those I
-        hear. Probing a UUV nobody can reach would only raise false suspicions."""
+        """Members of my wait list I probe: my waiting children, those I hear, and the
+        deepest pending descendants (none of their own descendants still pending): a
+        member with a pending descendant is vouched for by that descendant's trip, which
+        will meet it, or name it a waypoint."""
         pending = self.wait_list - self.encountered
-        gone = self.waypoints | self.faulty | self.members.faulty() | self.encountered
-        orphans = {m for m in pending if self.tree_parent.get(m) in gone}
-        # a far orphan is probed only through a neighbour that heard it (a real path)
-        reach = {m for m in orphans if any(m in h for h in self.neighbour_heard.values())}
-        return (pending & self.children) | (orphans & (reach | heard)) | (pending & heard)
+        covered = set()  # ancestors (below me) of a pending member
+        for m in pending:
+            a = self.tree_parent.get(m)
+            while a is not None and a != self.id and a not in covered:
+                covered.add(a)
+                a = self.tree_parent.get(a)
+        return (pending & self.children) | (pending - covered) | (pending & heard)
 
-    def _is_far_orphan(self, m: int) -> bool:
+    def _suspicion_timeout(self, m: int, heard: set[int]) -> float | None:
+        """Lifeguard: a member I cannot hear, k tree hops below me, has longer probe paths
+        and may still be on its way: k suspicion timeouts before confirmation."""
+        if m in heard or m in self.children:
+            return None
+        k, a = 1, self.tree_parent.get(m)
+        while a is not None and a != self.id and k < len(self.params.fleet):
+            k, a = k + 1, self.tree_parent.get(a)
+        return k * self.params.suspicion_timeout_s
+
+    def _is_far_descendant(self, m: int) -> bool:
+        """Waypoint approach: a descendant below my children that I cannot hear."""
         return (
             self.params.approach == "waypoint"
             and m in self.descendants
@@ -872,8 +1014,9 @@ class UUVAgent:
             return
         if self.params.approach == "waypoint" and beacon and faulty != self.root:
             self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how, waypoint=True)
+            self.wp[faulty] = max(self.wp.get(faulty, -1), self.members.incarnation_of(faulty))
             self._announce((), waypoints=frozenset({faulty}))
-            self._add_waypoints(frozenset({faulty}))
+            self._name_waypoints((faulty,))
             return
         self.members.confirm(faulty, self.env.now)
         self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
@@ -897,7 +1040,7 @@ class UUVAgent:
             p0_db=self.p0_db,
             root=self.root if root is None else root,
             members=self._table(),
-            waypoints=self.waypoints,
+            waypoints=self._wp_claims(self.wp),
             power_db=self.p0_db if power_db is None else power_db,
             reason=reason,
         )
@@ -915,11 +1058,12 @@ class UUVAgent:
         higher power, the lowest proposed healthy root, under a new epoch. A stop that
         names me faulty is refuted (a higher incarnation) and so takes me back. Merging
         only grows, so it converges."""
-        before = (self._table(), self.waypoints, self.p0_db, self.root)
+        before = (self._table(), self._wp_claims(self.wp), self.p0_db, self.root)
         self._merge_claims(msg.members)
+        self._learn_waypoints(msg.waypoints)
         table = self._table()
         faulty = frozenset(m for m, _i, st in table if st == int(Status.FAULTY))
-        waypoints = self.waypoints | msg.waypoints
+        waypoints = self._wp_claims(self.wp)
         power = max(self.p0_db, msg.power_db)
         roots = [r for r in (self.root, msg.root) if r not in faulty]
         root = min(roots) if roots else self.id
@@ -951,9 +1095,9 @@ class UUVAgent:
         self.epoch = stop.epoch
         self.root = stop.root
         self.faulty = stop.faulty - {self.id}
-        self.waypoints = stop.waypoints  # may name me (wrongly): kept, so merges converge
         self.stop_hops = stop.hops
         self._merge_claims(stop.members)
+        self._learn_waypoints(stop.waypoints, notify=False)  # naming me (wrongly): refuted
         if stop.power_db != self.p0_db:
             self.p0_db = stop.power_db
             self.body.set_power(stop.power_db)
@@ -963,6 +1107,8 @@ class UUVAgent:
         self.body.halt()
         self.body.target = None
         self.members.forget_probes()
+        self._relays.clear()
+        self._probe_heard.clear()
         self._carry = None
         self._reset_tree()
         if self.pilot.is_alive and self.pilot is not self.env.active_process:

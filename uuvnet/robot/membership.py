@@ -52,6 +52,7 @@ class Probe:
     started_s: float
     indirect: bool = False
     helpers: tuple[int, ...] = ()
+    timeout_s: float | None = None  # suspicion timeout if it fails (None: the default)
 
 
 @dataclass(slots=True)
@@ -64,6 +65,7 @@ class Membership:
     incarnation: int = 0
     view: dict[int, Update] = field(default_factory=dict)
     suspected_at: dict[int, float] = field(default_factory=dict)
+    timeouts: dict[int, float] = field(default_factory=dict)  # longer ones (Lifeguard)
     probes: dict[int, Probe] = field(default_factory=dict)  # seq -> probe
     _seq: int = 0
     refuted: int = 0  # suspicions of me I answered with a higher incarnation
@@ -120,6 +122,7 @@ class Membership:
             self.suspected_at.setdefault(update.member, now)  # only my own: see suspect()
         else:
             cleared = self.suspected_at.pop(update.member, None) is not None
+            self.timeouts.pop(update.member, None)
             if cleared and update.status == Status.ALIVE:
                 self.cleared += 1
         return update
@@ -132,13 +135,17 @@ class Membership:
         """Direct evidence (an acknowledgement, any message from it) at its incarnation."""
         return self.apply(Update(member, incarnation, Status.ALIVE), now)
 
-    def suspect(self, member: int, now: float) -> Update | None:
-        """No answer on any probe path: suspect it at its current incarnation."""
+    def suspect(self, member: int, now: float, timeout_s: float | None = None) -> Update | None:
+        """No answer on any probe path: suspect it at its current incarnation. A member
+        whose probe paths are longer (far below me in the tree) may get a longer
+        ``timeout_s`` before confirmation (Lifeguard's dynamic suspicion timeout)."""
         if self.status(member) != Status.ALIVE:
             return None
         u = self.apply(Update(member, self.incarnation_of(member), Status.SUSPECT), now)
         if u is not None:
             self.raised += 1
+            if timeout_s is not None:
+                self.timeouts[member] = timeout_s
         return u
 
     def confirm(self, member: int, now: float) -> Update | None:
@@ -151,13 +158,17 @@ class Membership:
     def expired(self, now: float) -> list[int]:
         """Suspicions older than the suspicion timeout (to be confirmed by the caller)."""
         t = self.suspicion_timeout_s
-        return sorted(m for m, since in self.suspected_at.items() if now - since >= t - 1e-9)
+        return sorted(
+            m
+            for m, since in self.suspected_at.items()
+            if now - since >= self.timeouts.get(m, t) - 1e-9
+        )
 
     # ------------------------------------------------------------ probes
-    def probe(self, member: int, now: float) -> Probe:
+    def probe(self, member: int, now: float, timeout_s: float | None = None) -> Probe:
         """Start a direct probe of ``member`` (the shell sends a ping with this seq)."""
         self._seq += 1
-        p = Probe(member, self._seq, now)
+        p = Probe(member, self._seq, now, timeout_s=timeout_s)
         self.probes[p.seq] = p
         return p
 
@@ -185,7 +196,7 @@ class Membership:
             p.helpers = helpers
             return ("indirect", helpers)
         del self.probes[seq]
-        return ("suspect", self.suspect(p.member, now))
+        return ("suspect", self.suspect(p.member, now, p.timeout_s))
 
     def forget_probes(self) -> None:
         """A rebuild: outstanding probes belong to the old tree."""
