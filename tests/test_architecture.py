@@ -134,3 +134,32 @@ def test_negative_control_an_upward_import_is_found(tmp_path, monkeypatch):
     up = {m for m in graph().successors("uuvnet.physics.signal") if layer_of(m) > 1}
     assert up == {"uuvnet.sim.world"}
     assert list(nx.simple_cycles(graph()))  # world imports signal: a cycle now
+
+
+#: The agent's parts, each runtime-free (docs/architecture.md, "robot"): they import no
+#: SimPy and no other part's shell; the agent (uuvnet.robot.agent) wires them together.
+RUNTIME_FREE = ("uuvnet.robot.tree", "uuvnet.robot.pilot", "uuvnet.robot.membership")
+
+
+def _third_party(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = {
+        a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }
+    out |= {n.module.split(".")[0] for n in ast.walk(tree)
+            if isinstance(n, ast.ImportFrom) and n.module and not n.level}  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize("name", RUNTIME_FREE)
+def test_the_agents_parts_are_runtime_free(name):
+    path = modules()[name]
+    assert "simpy" not in _third_party(path)
+    robot = {m for m in graph().successors(name) if m.startswith("uuvnet.robot")}
+    assert not robot, f"{name} imports {sorted(robot)}"
+
+
+def test_negative_control_a_part_importing_simpy_is_found(tmp_path):
+    planted = tmp_path / "tree.py"
+    planted.write_text(modules()["uuvnet.robot.tree"].read_text() + "\nimport simpy\n")
+    assert "simpy" in _third_party(planted)

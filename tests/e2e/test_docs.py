@@ -227,7 +227,7 @@ def test_negative_control_planted_faults_are_each_found(tree_copy: Path):
     doc = tree_copy / "docs/protocol.md"
     doc.write_text(
         doc.read_text()
-        + "\nSee `uuvnet/robot/pilot.py`, `uuvnet.physics.signal.NoSuchModel`,\n"
+        + "\nSee `uuvnet/robot/no_such_part.py`, `uuvnet.physics.signal.NoSuchModel`,\n"
         + "`uuvnet.sim.nowhere`, `tests/robot/test_agent.py::test_never_written`\n"
         + f"and the {FORBIDDEN} notes.\n"
     )
@@ -235,7 +235,7 @@ def test_negative_control_planted_faults_are_each_found(tree_copy: Path):
     assert len(found) == 6, "\n".join(found)
     joined = "\n".join(found)
     assert "uuvnet/physics/links.py" in joined and "model §11" in joined
-    for planted in ("uuvnet/robot/pilot.py", "NoSuchModel", "uuvnet.sim.nowhere",
+    for planted in ("uuvnet/robot/no_such_part.py", "NoSuchModel", "uuvnet.sim.nowhere",
                     "test_never_written", FORBIDDEN):  # fmt: skip
         assert planted in joined
 

@@ -117,8 +117,12 @@ FORBIDDEN_MODULES = {
 }
 
 
-def test_agent_module_imports_no_truth():
-    tree = ast.parse(Path(inspect.getfile(uuvnet.robot.agent)).read_text())
+@pytest.mark.parametrize("module", ["agent", "tree", "pilot", "membership"])
+def test_agent_module_imports_no_truth(module):
+    """The agent and its parts import only messages, modem, ports, physics math, core
+    and each other: never the channel, the world or sim."""
+    folder = Path(inspect.getfile(uuvnet.robot.agent)).parent
+    tree = ast.parse((folder / f"{module}.py").read_text())
     imported = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module:
@@ -133,6 +137,8 @@ def test_agent_module_imports_no_truth():
         "uuvnet.acoustics.modem",
         "uuvnet.robot.ports",
         "uuvnet.robot.membership",
+        "uuvnet.robot.tree",
+        "uuvnet.robot.pilot",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 

@@ -65,19 +65,29 @@ def test_waypoint_approach_uses_the_static_beacon_and_never_rebuilds():
     assert s["healthy_left_out"] == 0 and s["false_detections"] == 0
 
 
-def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer():
-    """u7 and its leaf child u8 both static: u6 completes its wait list from probes
-    (u8 is an orphan reached through a neighbour that heard it), no timer, no rebuild."""
+@pytest.mark.parametrize("deepest_first", [True, False])
+def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_first):
+    """u7 and its leaf child u8 both static: nobody will ever meet u8, so u6 completes
+    its wait list from probes of its deepest pending descendant (direct, then down the
+    tree, then the suspicion), no timer, no rebuild. Negative control: a u6 that probes
+    only its children and the UUVs it hears waits for u8 until t_max."""
     overrides = {
         "faults.approach": "waypoint",
         "faults.schedule": [{"time_s": 2.0, "kind": "static_beacon", "uuvs": [BROKEN, 8]}],
+        "run.t_max_s": 300.0,
     }
     scenario, path = load_scenario_with_path("quick", overrides)
     sim = Simulation(scenario, 1, base_dir=path.parent)
+    if not deepest_first:
+        a = sim.agents[6]
+        a._watched = lambda heard: (a.wait_list - a.encountered) & (a.children | heard)
     s = sim.run().summary
-    assert s["success"] and s["rebuilds"] == 0
-    assert set(s["detections"]) == {BROKEN, 8} and s["detections"][8]["by"] == 6
-    assert "waypoint_patience_s" not in type(scenario.faults).model_fields
+    if deepest_first:
+        assert s["success"] and s["rebuilds"] == 0
+        assert set(s["detections"]) == {BROKEN, 8} and s["detections"][8]["by"] == 6
+        assert "waypoint_patience_s" not in type(scenario.faults).model_fields
+    else:
+        assert not s["success"] and 6 in s["not_arrived"]
 
 
 @pytest.mark.parametrize("kind", ["dead", "static_beacon"])

@@ -16,7 +16,6 @@ discovery at the current position, possibly with another root and another power.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,9 +37,10 @@ from uuvnet.acoustics.messages import (
 )
 from uuvnet.acoustics.modem import Modem
 from uuvnet.core.config import Scenario
-from uuvnet.physics.gradient import GradientEstimator
 from uuvnet.robot.membership import Membership, Status, Update
+from uuvnet.robot.pilot import Backtrack, Pilot
 from uuvnet.robot.ports import Body, Telemetry
+from uuvnet.robot.tree import Offer, TreeState
 
 INF = math.inf
 
@@ -120,6 +120,15 @@ class AgentParams:
         )
 
 
+def _tree_field(name: str) -> property:
+    """An agent attribute that is a field of its :class:`TreeState`."""
+    return property(
+        lambda self: getattr(self.tree, name),
+        lambda self, value: setattr(self.tree, name, value),
+        doc=f"Algorithm 1 state: ``tree.{name}``.",
+    )
+
+
 class UUVAgent:
     """A UUV's onboard software (Algorithms 1 and 2 of the paper)."""
 
@@ -148,7 +157,7 @@ class UUVAgent:
         # claim refutes one (see the waypoints property)
         self.wp: dict[int, int] = {}
         self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
-        self.gradient = GradientEstimator(params.sensor_offsets, params.beta, params.s_max_m_s)
+        self.steering = Pilot(params.sensor_offsets, params.beta, params.s_max_m_s)  # Alg. 2
         self.bfs_broadcasts = 0
         self.encounter_retries = 0
         self.encounter_requests = 0  # requests sent (one per try of a handshake)
@@ -174,16 +183,9 @@ class UUVAgent:
     # ------------------------------------------------------------ tree state
     def _reset_tree(self) -> None:
         """Forget the tree of the previous epoch (Algorithm 1 starts over)."""
-        self.heard: dict[int, float] = {}  # neighbour candidates: mean P above P_thres
+        self.tree = TreeState(self.id, self.is_root)  # Algorithm 1 (robot/tree.py)
         self.discovered = False
         self.buffer: list[Message] = []  # messages that arrived during discovery
-        self.hops: float = 0 if self.is_root else INF
-        self.parent: int | None = None
-        self.path: tuple[int, ...] = ()  # ancestors from the parent up to the root
-        self.children: set[int] = set()
-        self.pending: set[int] = set()  # neighbours yet to answer my hop count
-        self.reports: dict[int, frozenset[int]] = {}
-        self.descendants: frozenset[int] = frozenset()
         self._reported: frozenset[int] | None = None
         self._broadcast_version = 0
         self._retries_left = 0
@@ -194,10 +196,20 @@ class UUVAgent:
         self._encounter_reply: simpy.Event | None = None
         self._watching: set[int] = set()  # movers whose encounter I am confirming
         self.arrived = False
-        self.tree_parent: dict[int, int] = {}  # parent of each descendant (convergecast)
-        self.neighbour_heard: dict[int, frozenset[int]] = {}  # from their hop counts
         self.met_waypoints: frozenset[int] = self.waypoints  # static faulty UUVs I know
         self.reported_faulty: frozenset[int] = frozenset()  # descendants probes confirmed
+
+    # Algorithm 1's state lives in self.tree; these read (and set) it by the paper's names
+    heard = _tree_field("heard")
+    hops = _tree_field("hops")
+    parent = _tree_field("parent")
+    path = _tree_field("path")
+    children = _tree_field("children")
+    pending = _tree_field("pending")
+    reports = _tree_field("reports")
+    descendants = _tree_field("descendants")
+    tree_parent = _tree_field("tree_parent")
+    neighbour_heard = _tree_field("neighbour_heard")
 
     @property
     def is_root(self) -> bool:
@@ -395,49 +407,32 @@ class UUVAgent:
             self.buffer.append(msg)
             return
         n = msg.sender
-        self.neighbour_heard[n] = msg.heard
-        mutual = n in self.heard and self.id in msg.heard
-        if not mutual:
-            if self.id in msg.heard:
-                self._send(ParentAck, to=n, accept=False)  # n waits for my answer
+        offer, old = self.tree.offer(n, msg.hops, msg.path, msg.heard)
+        if offer is Offer.IGNORE:
+            return  # a stranger, or my child's own flood (its acknowledgement answered)
+        if offer is Offer.DECLINE_STRANGER:
+            self._send(ParentAck, to=n, accept=False)  # n heard me: it waits for my answer
             return
-        if msg.path and msg.path[0] == self.id:
-            return  # my child's own flood: its parent acknowledgement already answered
-        if msg.hops + 1 < self.hops:  # eq 9 improves: n becomes my parent
-            old = self.parent
-            self.hops = msg.hops + 1
-            self.parent = n
-            self.path = (n, *msg.path)
-            if old is not None and old != n:
+        if offer is Offer.ADOPT:  # eq 9 improves: n becomes my parent
+            if old is not None:
                 self._send(ParentAck, to=old, accept=False)  # leave the old parent
             self._send(ParentAck, to=n, accept=True)
             self._reported = None
             self._broadcast_hops()
-        elif n == self.parent:
-            self._send(ParentAck, to=n, accept=True)  # a repeated flood from my parent
-        else:
-            self._send(ParentAck, to=n, accept=False)
+        else:  # my parent's repeated flood (confirm again), or a path no better than mine
+            self._send(ParentAck, to=n, accept=offer is Offer.CONFIRM)
         self._check_complete()
 
     def _on_parent_ack(self, msg: ParentAck) -> None:
         if msg.to != self.id:
             return
-        n = msg.sender
-        self.pending.discard(n)
-        if msg.accept:
-            self.children.add(n)
-        else:
-            self.children.discard(n)
-            self.reports.pop(n, None)
+        self.tree.acked(msg.sender, msg.accept)
         self._check_complete()
 
     def _on_subtree_report(self, msg: SubtreeReport) -> None:
         if msg.to != self.id:
             return
-        self.children.add(msg.sender)
-        self.reports[msg.sender] = msg.descendants
-        self.tree_parent.update(msg.edges)
-        self.tree_parent[msg.sender] = self.id
+        self.tree.reported(msg.sender, msg.descendants, msg.edges)
         self._learn_waypoints(msg.waypoints)  # a static faulty descendant (4.3.2)
         self._check_complete()
 
@@ -456,20 +451,13 @@ class UUVAgent:
         self._maybe_release()
 
     def _edges(self) -> tuple[tuple[int, int], ...]:
-        """The shape of my subtree, (descendant, its parent), for my parent's records."""
-        return tuple(sorted(self.tree_parent.items()))
+        return self.tree.edges()
 
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
-        if not self.discovered or self.hops == INF or self.pending:
+        if self.tree.convergecast(self.discovered) is None:
             return
-        if any(c not in self.reports for c in self.children):
-            return
-        desc = set(self.children)
-        for sub in self.reports.values():
-            desc |= sub
-        self.descendants = frozenset(desc)
         if self.is_root:
             if not self.tree_complete:
                 self.tree_complete = True
@@ -550,9 +538,8 @@ class UUVAgent:
         """
         p = self.params
         self.body.target = target
-        moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=max(p.backtrack_memory, 1))
+        moves = Backtrack(p.backtrack_memory)
         wanted = (target,) if after is None else (target, after)
-        step = self.gradient.step
         heard = False  # heard on this visit
         unanswered = 0  # encounter requests in a row with no reply
         reply: simpy.Event | None = None
@@ -561,6 +548,9 @@ class UUVAgent:
         while True:
             if carried is not None and target in carried:
                 readings, carried = carried[target], None
+            elif reply is None:
+                readings, seen = yield from self._follow(target, wanted, moves)
+                heard = heard or seen
             else:
                 tick = self.body.sense(wanted)
                 yield tick if reply is None or reply.triggered else (tick | reply)
@@ -591,9 +581,9 @@ class UUVAgent:
                 self.body.halt()  # a known static faulty UUV I cannot hear: go on (4.3.2)
                 return
             if readings is None:
-                if moves:
-                    (dx, dy, dz), s = moves.pop()
-                    self.body.command((-dx, -dy, -dz), s)
+                back = moves.undo()
+                if back is not None:
+                    self.body.command(*back)
                     continue
                 self.body.halt()
                 if heard:
@@ -611,9 +601,8 @@ class UUVAgent:
                             self._raise_suspicion(target, "lost_signal", probe=True)
                         continue
             heard = True
-            p_e = self.p_e_for(target)
-            direction, s, p_mean = step(readings, p_e)  # eqs 6, 10-17
-            if p_mean > p_e and target in self.waypoints:
+            st = self.steering.steer(readings, self.p_e_for(target))  # eqs 6, 10-17
+            if st.above and target in self.waypoints:
                 self.body.halt()  # a static faulty UUV: reached as a waypoint (4.3.2)
                 # one request, no wait: a UUV wrongly named a waypoint still counts me
                 self._request_encounter(target)
@@ -621,33 +610,43 @@ class UUVAgent:
                 self.met_waypoints = self.met_waypoints | {target}
                 self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
                 return
-            if p_mean > p_e and reply is None:
+            if st.above and reply is None:
                 reply = self._request_encounter(target)
                 asked_at = self.env.now
-            self.body.command(direction, s)
-            if s > 0:
-                moves.append((direction, s))
+            self.body.command(st.direction, st.speed)
+            moves.record(st.direction, st.speed)
+
+    def _follow(self, target: int, wanted: tuple[int, ...], moves: Backtrack):
+        """One step of Algorithm 2: follow ``target``'s gradient, tick by tick, until its
+        reading exceeds P_e or its signal is lost. Returns (the last readings or None,
+        whether it was heard at all). The per-tick loop an onboard autopilot can run."""
+        seen = False
+        while True:
+            yield self.body.sense(wanted)
+            readings = self.body.latest.get(target)
+            if readings is None:
+                return None, seen
+            seen = True
+            st = self.steering.steer(readings, self.p_e_for(target))  # eqs 6, 10-17
+            if st.above:
+                return readings, seen
+            self.body.command(st.direction, st.speed)
+            moves.record(st.direction, st.speed)
 
     def _probe_search(self, target: int):
         """Out-and-back probes of growing length along the six body axes until the target
         is heard; returns its readings, or None after one full round (then try again)."""
-        offsets = self.params.sensor_offsets
-        axes = offsets / np.linalg.norm(offsets, axis=1, keepdims=True)
-        probe_speed = 0.5 * self.params.s_max_m_s
-        for ticks in (2, 4, 8):
-            for axis in axes.tolist():
-                back = tuple(-x for x in axis)
-                for direction in (tuple(axis), back):  # out, then back to where we were
-                    self.body.command(direction, probe_speed)
-                    for _ in range(ticks):
-                        yield self.body.sense((target,))
-                        readings = self.body.latest.get(target)
-                        if readings is not None:
-                            self.body.halt()
-                            return readings
-                        if target in self.waypoints:
-                            self.body.halt()
-                            return None
+        for direction, speed, ticks in self.steering.plan:  # out, then back
+            self.body.command(direction, speed)
+            for _ in range(ticks):
+                yield self.body.sense((target,))
+                readings = self.body.latest.get(target)
+                if readings is not None:
+                    self.body.halt()
+                    return readings
+                if target in self.waypoints:
+                    self.body.halt()
+                    return None
         self.body.halt()
         self.probe_rounds += 1
         return None
@@ -785,14 +784,7 @@ class UUVAgent:
             self.telemetry.emit("suspected", self.id, member=member, how=how)
 
     def _route_child(self, member: int) -> int | None:
-        """My child whose subtree holds ``member`` (from the convergecast's edges)."""
-        a, seen = member, 0
-        while a is not None and seen <= len(self.params.fleet):
-            up = self.tree_parent.get(a)
-            if up == self.id:
-                return a
-            a, seen = up, seen + 1
-        return None
+        return self.tree.route_child(member)
 
     def _helpers(self, member: int) -> list[int]:
         """Indirect probe paths to ``member``: for a descendant, down the tree (my child
@@ -958,12 +950,7 @@ class UUVAgent:
         member with a pending descendant is vouched for by that descendant's trip, which
         will meet it, or name it a waypoint."""
         pending = self.wait_list - self.encountered
-        covered = set()  # ancestors (below me) of a pending member
-        for m in pending:
-            a = self.tree_parent.get(m)
-            while a is not None and a != self.id and a not in covered:
-                covered.add(a)
-                a = self.tree_parent.get(a)
+        covered = self.tree.covered(pending)  # ancestors (below me) of a pending member
         return (pending & self.children) | (pending - covered) | (pending & heard)
 
     def _suspicion_timeout(self, m: int, heard: set[int]) -> float | None:
@@ -971,10 +958,7 @@ class UUVAgent:
         and may still be on its way: k suspicion timeouts before confirmation."""
         if m in heard or m in self.children:
             return None
-        k, a = 1, self.tree_parent.get(m)
-        while a is not None and a != self.id and k < len(self.params.fleet):
-            k, a = k + 1, self.tree_parent.get(a)
-        return k * self.params.suspicion_timeout_s
+        return self.tree.depth_below(m) * self.params.suspicion_timeout_s
 
     def _is_far_descendant(self, m: int) -> bool:
         """Waypoint approach: a descendant below my children that I cannot hear."""

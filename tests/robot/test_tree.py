@@ -1,0 +1,135 @@
+"""Algorithm 1's state (uuvnet/robot/tree.py) without SimPy: a message-queue driver over
+networkx graphs; hop counts and parents against networkx's BFS, subtrees against
+networkx's descendants."""
+
+from __future__ import annotations
+
+import random
+from collections import deque
+
+import networkx as nx
+import pytest
+
+from uuvnet.robot.tree import Offer, TreeState
+
+
+def run_bfs(g: nx.Graph, root: int, order: str = "fifo", cls=TreeState, seed: int = 0):
+    """Deliver hop counts, acknowledgements and subtree reports between TreeStates:
+    in sending order (fifo) or from a random link each time (per link in order, as an
+    acoustic link delivers); returns every UUV's final state."""
+    rng = random.Random(seed)
+    states = {u: cls(u, u == root) for u in g}
+    for u in g:
+        states[u].heard = {v: 0.0 for v in g[u]}
+    links: dict[tuple[int, int], deque] = {}
+    sent: deque = deque()  # links in the order their messages were sent (fifo)
+    reported: dict[int, frozenset[int]] = {}
+
+    def send(kind, u, v, data):
+        links.setdefault((u, v), deque()).append((kind, data))
+        sent.append((u, v))
+
+    def broadcast(u):
+        st = states[u]
+        st.pending = set(st.heard) - {st.parent}
+        for v in st.heard:
+            send("hop", u, v, (int(st.hops), st.path, frozenset(st.heard)))
+
+    broadcast(root)
+    while sent:
+        if order == "random":
+            busy = sorted(k for k, q in links.items() if q)
+            u, v = busy[rng.randrange(len(busy))]
+            sent.remove((u, v))
+        else:
+            u, v = sent.popleft()
+        kind, data = links[(u, v)].popleft()
+        st = states[v]
+        if kind == "hop":
+            offer, old = st.offer(u, *data)
+            if offer is Offer.ADOPT:
+                if old is not None:
+                    send("ack", v, old, False)
+                send("ack", v, u, True)
+                reported.pop(v, None)
+                broadcast(v)
+            elif offer in (Offer.CONFIRM, Offer.DECLINE, Offer.DECLINE_STRANGER):
+                send("ack", v, u, offer is Offer.CONFIRM)
+        elif kind == "ack":
+            st.acked(u, data)
+        else:
+            st.reported(u, *data)
+        desc = st.convergecast()
+        if desc is not None and not st.is_root and reported.get(v) != desc:
+            reported[v] = desc
+            send("report", v, st.parent, (desc, st.edges()))
+    return states
+
+
+def _graph(n: int, seed: int) -> nx.Graph:
+    for k in range(100):
+        g = nx.random_geometric_graph(n, 0.3, seed=seed * 100 + k)
+        if nx.is_connected(g):
+            return g
+    raise AssertionError("no connected graph")
+
+
+@pytest.mark.parametrize("order", ["fifo", "random"])
+@pytest.mark.parametrize("seed", range(4))
+def test_hop_counts_parents_and_subtrees_match_networkx(order, seed):
+    g = _graph(30, seed)
+    root = seed % 30
+    states = run_bfs(g, root, order, seed=seed)
+    ref = nx.single_source_shortest_path_length(g, root)
+    assert {u: st.hops for u, st in states.items()} == ref  # eq 9
+    tree = nx.DiGraph()
+    for u, st in states.items():
+        if u == root:
+            assert st.parent is None
+            continue
+        assert g.has_edge(u, st.parent) and ref[st.parent] == ref[u] - 1
+        assert st.path[0] == st.parent and st.path[-1] == root
+        tree.add_edge(st.parent, u)
+    for u, st in states.items():  # the convergecast: every UUV knows its subtree
+        want = nx.descendants(tree, u) if u in tree else set()
+        assert st.descendants == frozenset(want), u
+        assert st.children == set(tree.successors(u)) if u in tree else not st.children
+    assert states[root].descendants == frozenset(g) - {root}
+
+
+def test_a_convergecast_that_skips_reports_is_caught():
+    """Negative control: a tree state that reports before its children did."""
+
+    class Hasty(TreeState):
+        def convergecast(self, discovered=True):
+            if self.pending or self.hops == float("inf"):
+                return None
+            self.descendants = frozenset(self.children)
+            return self.descendants
+
+    g = _graph(30, 1)
+    states = run_bfs(g, 0, cls=Hasty)
+    assert states[0].descendants != frozenset(g) - {0}
+
+
+def test_subtree_queries_on_a_hand_built_tree():
+    """Me (0) -> 1 -> 2 -> {3, 4}; 1 -> 5."""
+    st = TreeState(0, True)
+    st.tree_parent = {1: 0, 2: 1, 3: 2, 4: 2, 5: 1}
+    assert st.route_child(4) == 1 and st.route_child(1) == 1 and st.route_child(9) is None
+    assert [st.depth_below(m) for m in (1, 2, 3, 5)] == [1, 2, 3, 2]
+    assert st.covered({3}) == {2, 1} and st.covered({5}) == {1} and st.covered(set()) == set()
+    assert st.edges() == ((1, 0), (2, 1), (3, 2), (4, 2), (5, 1))
+
+
+def test_offers_follow_eq_9():
+    st = TreeState(5, False)
+    st.heard = {1: 0.0, 2: 0.0, 3: 0.0}
+    assert st.offer(9, 0, (), frozenset({5}))[0] is Offer.DECLINE_STRANGER  # I did not hear 9
+    assert st.offer(1, 2, (7, 0), frozenset({4}))[0] is Offer.IGNORE  # 1 did not hear me
+    assert st.offer(1, 2, (7, 0), frozenset({5})) == (Offer.ADOPT, None)
+    assert (st.hops, st.parent, st.path) == (3, 1, (1, 7, 0))
+    assert st.offer(2, 1, (0,), frozenset({5})) == (Offer.ADOPT, 1)  # leave 1 for 2
+    assert st.offer(2, 1, (0,), frozenset({5}))[0] is Offer.CONFIRM
+    assert st.offer(3, 1, (0,), frozenset({5}))[0] is Offer.DECLINE  # no better
+    assert st.offer(3, 3, (5, 0), frozenset({5}))[0] is Offer.IGNORE  # my child's flood

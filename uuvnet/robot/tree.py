@@ -1,0 +1,132 @@
+"""Algorithm 1's state and decisions for one UUV: hop count, parent, children, the
+convergecast of descendants (section 4.2, eq 9; docs/model.md §6).
+
+Runtime-free: no SimPy, no clock, no messages. The agent's shell (:mod:`uuvnet.robot.agent`)
+feeds it what arrives (hop counts, parent acknowledgements, subtree reports) and sends
+what its decisions ask for. A fresh :class:`TreeState` is made for every epoch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+INF = math.inf
+
+
+class Offer(Enum):
+    """What a hop count from a neighbour means to me (Algorithm 1, lines 6-10)."""
+
+    IGNORE = "ignore"  # not a mutual neighbour (and it does not wait for me), or my child
+    DECLINE_STRANGER = "decline_stranger"  # not mutual, but it heard me: it waits for me
+    ADOPT = "adopt"  # eq 9 improves: the sender becomes my parent, I broadcast again
+    CONFIRM = "confirm"  # my parent's repeated flood: acknowledge again
+    DECLINE = "decline"  # a neighbour whose path does not improve mine
+
+
+@dataclass(slots=True)
+class TreeState:
+    """One UUV's view of the tree of one epoch."""
+
+    me: int
+    is_root: bool
+    heard: dict[int, float] = field(default_factory=dict)  # neighbours: mean P > P_thres
+    hops: float = INF
+    parent: int | None = None
+    path: tuple[int, ...] = ()  # ancestors from the parent up to the root
+    children: set[int] = field(default_factory=set)
+    pending: set[int] = field(default_factory=set)  # neighbours yet to answer my hop count
+    reports: dict[int, frozenset[int]] = field(default_factory=dict)
+    descendants: frozenset[int] = frozenset()
+    tree_parent: dict[int, int] = field(default_factory=dict)  # each descendant's parent
+    neighbour_heard: dict[int, frozenset[int]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.is_root:
+            self.hops = 0
+
+    # ------------------------------------------------------------ hop counts (eq 9)
+    def offer(self, sender: int, hops: int, path: tuple[int, ...], heard: frozenset[int]):
+        """A hop count from ``sender`` (its hops, path and the UUVs it heard). Returns the
+        decision and, for ADOPT, the old parent to leave (or None)."""
+        self.neighbour_heard[sender] = heard
+        mutual = sender in self.heard and self.me in heard
+        if not mutual:
+            return (Offer.DECLINE_STRANGER if self.me in heard else Offer.IGNORE), None
+        if path and path[0] == self.me:
+            return Offer.IGNORE, None  # my child's own flood
+        if hops + 1 < self.hops:
+            old = self.parent
+            self.hops = hops + 1
+            self.parent = sender
+            self.path = (sender, *path)
+            return Offer.ADOPT, (old if old is not None and old != sender else None)
+        if sender == self.parent:
+            return Offer.CONFIRM, None
+        return Offer.DECLINE, None
+
+    def acked(self, sender: int, accept: bool) -> None:
+        """A neighbour answered my hop count: my child, or not."""
+        self.pending.discard(sender)
+        if accept:
+            self.children.add(sender)
+        else:
+            self.children.discard(sender)
+            self.reports.pop(sender, None)
+
+    def reported(
+        self, child: int, descendants: frozenset[int], edges: tuple[tuple[int, int], ...]
+    ) -> None:
+        """A child's subtree report (its descendants and their parents)."""
+        self.children.add(child)
+        self.reports[child] = descendants
+        self.tree_parent.update(edges)
+        self.tree_parent[child] = self.me
+
+    # ------------------------------------------------------------ convergecast
+    def convergecast(self, discovered: bool = True) -> frozenset[int] | None:
+        """My descendants once every neighbour answered and every child reported (then I
+        report them to my parent, or, as the root, start Algorithm 2); else None."""
+        if not discovered or self.hops == INF or self.pending:
+            return None
+        if any(c not in self.reports for c in self.children):
+            return None
+        desc = set(self.children)
+        for sub in self.reports.values():
+            desc |= sub
+        self.descendants = frozenset(desc)
+        return self.descendants
+
+    def edges(self) -> tuple[tuple[int, int], ...]:
+        """The shape of my subtree, (descendant, its parent), for my parent's records."""
+        return tuple(sorted(self.tree_parent.items()))
+
+    # ------------------------------------------------------------ subtree queries
+    def route_child(self, member: int) -> int | None:
+        """My child whose subtree holds ``member`` (None if it is not my descendant)."""
+        a, steps = member, 0
+        while a is not None and steps <= len(self.tree_parent):
+            up = self.tree_parent.get(a)
+            if up == self.me:
+                return a
+            a, steps = up, steps + 1
+        return None
+
+    def depth_below(self, member: int) -> int:
+        """Tree hops from me down to ``member`` (1 for a child)."""
+        k, a = 1, self.tree_parent.get(member)
+        while a is not None and a != self.me and k <= len(self.tree_parent):
+            k, a = k + 1, self.tree_parent.get(a)
+        return k
+
+    def covered(self, pending: set[int] | frozenset[int]) -> set[int]:
+        """UUVs (below me) with a pending member in their subtree: that member's trip
+        will meet them, or name them waypoints."""
+        out: set[int] = set()
+        for m in pending:
+            a = self.tree_parent.get(m)
+            while a is not None and a != self.me and a not in out:
+                out.add(a)
+                a = self.tree_parent.get(a)
+        return out
