@@ -133,3 +133,14 @@ def test_offers_follow_eq_9():
     assert st.offer(2, 1, (0,), frozenset({5}))[0] is Offer.CONFIRM
     assert st.offer(3, 1, (0,), frozenset({5}))[0] is Offer.DECLINE  # no better
     assert st.offer(3, 3, (5, 0), frozenset({5}))[0] is Offer.IGNORE  # my child's flood
+
+
+def test_the_isolation_delay_follows_the_rebuild_not_a_fixed_time():
+    from uuvnet.robot.tree import isolation_delay
+
+    assert isolation_delay(False, 3, 5, 50, 0.5) == 0.0  # heard nobody: raise at once
+    assert isolation_delay(True, 3, 5, 50, 0.5) == 0.5 * (2 * (3 + 5) + 4)  # 10 s
+    assert isolation_delay(True, 1, 0, 50, 0.5) == 3.0  # near the root, a fresh stop
+    assert isolation_delay(True, float("inf"), 2, 50, 0.5) == 0.5 * (2 * 52 + 4)
+    # grows with the stop's progress: a far UUV waits longer than a near one
+    assert isolation_delay(True, 2, 9, 50, 0.5) > isolation_delay(True, 2, 1, 50, 0.5)

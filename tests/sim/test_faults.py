@@ -261,16 +261,24 @@ def _occlude(sim, pair, t0, t1):
 def test_a_uuv_occluded_for_several_probe_periods_is_not_declared_faulty(indirect):
     """u6 and its child u7 lose their line of sight for 12 s (six probe periods) while
     u7 waits for its children: u6's direct probes fail, the indirect probes through a
-    neighbour that hears u7 succeed, so no fault is declared. The negative control
-    (indirect_probes = 0) shows the test can fail: u7 is then declared faulty."""
+    neighbour that hears u7 succeed, so nobody is declared faulty; the tree link is lost
+    while both stand (Algorithm 2, lines 13-18): u6 stops the fleet and the rebuilt tree
+    goes around the occlusion. The negative control (indirect_probes = 0) shows the test
+    can fail: u7 is then declared faulty."""
     scenario, path = load_scenario_with_path("quick", {"faults.indirect_probes": indirect})
     sim = Simulation(scenario, 1, base_dir=path.parent)
     _occlude(sim, (6, BROKEN), 1.6, 13.6)
     r = sim.run()
     declared = {e.data["faulty"] for e in kinds(r, "fault_detected")}
     if indirect:
-        assert not declared and r.summary["rebuilds"] == 0 and r.success
+        assert not declared and r.success and r.summary["healthy_left_out"] == 0
         assert r.summary["messages_sent"]["ping_req"] > 0  # the indirect path was used
+        lost = kinds(r, "link_lost")
+        assert [(e.uuv, e.data["peer"]) for e in lost] == [(6, BROKEN)]
+        stop = next(e for e in kinds(r, "stop") if e.uuv == 6)
+        assert stop.data["reason"] == f"lost_link u{BROKEN}" and stop.t < 13.6
+        rebuilt = next(t for t in sim.trees if t["epoch"] >= 1)
+        assert (BROKEN, 6) not in {tuple(e) for e in rebuilt["edges"]}
     else:
         assert BROKEN in declared
 

@@ -176,9 +176,10 @@ class PingAck(Message):
     origin: int = -1
     subject: int = -1  # the UUV that acknowledged (the sender, or relayed by it)
     incarnation: int = 0
+    standing: bool = False  # the subject stands still (waiting for its descendants)
 
     def payload_bits(self) -> int:
-        return 32 + 2 * ID_BITS
+        return 32 + 2 * ID_BITS + 1
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,7 +40,7 @@ from uuvnet.core.config import Scenario
 from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.pilot import Backtrack, Pilot
 from uuvnet.robot.ports import Body, Telemetry
-from uuvnet.robot.tree import Offer, TreeState
+from uuvnet.robot.tree import Offer, TreeState, isolation_delay
 
 INF = math.inf
 
@@ -170,6 +170,7 @@ class UUVAgent:
         self.prev_hops: float = INF  # my hop count in the previous tree
         self._anti_entropy: set[tuple[int, int]] = set()
         self._relays: dict[tuple[int, int], int] = {}  # (seq, target) -> whom to answer
+        self._cut: dict[int, int] = {}  # child -> probes in a row answered only indirectly
         self._failed_heard: set[int] = set()  # heard above P_thres when its probe failed
         self._probe_heard: set[int] = set()  # probes (seq) sent while I heard the member
         self._suspect_how: dict[int, str] = {}
@@ -196,6 +197,7 @@ class UUVAgent:
         self._encounter_reply: simpy.Event | None = None
         self._watching: set[int] = set()  # movers whose encounter I am confirming
         self.arrived = False
+        self._outside: frozenset[int] | None = None  # not in the tree: whom I heard then
         self.met_waypoints: frozenset[int] = self.waypoints  # static faulty UUVs I know
         self.reported_faulty: frozenset[int] = frozenset()  # descendants probes confirmed
 
@@ -595,10 +597,10 @@ class UUVAgent:
                         heard = False
                         continue
                 else:
+                    if p.detect_faults:  # never heard on this visit: probe it as I search
+                        self._raise_suspicion(target, "lost_signal", probe=True)
                     readings = yield from self._probe_search(target)
                     if readings is None:
-                        if p.detect_faults:
-                            self._raise_suspicion(target, "lost_signal", probe=True)
                         continue
             heard = True
             st = self.steering.steer(readings, self.p_e_for(target))  # eqs 6, 10-17
@@ -842,7 +844,7 @@ class UUVAgent:
         self._merge_claims(msg.claims)
         self._send(
             PingAck, to=msg.sender, seq=msg.seq, origin=msg.origin, subject=self.id,
-            incarnation=self.members.incarnation,
+            incarnation=self.members.incarnation, standing=not self._released.triggered,
         )  # fmt: skip
 
     def _on_ping_req(self, msg: PingReq) -> None:
@@ -863,21 +865,39 @@ class UUVAgent:
         if msg.origin >= 0 and msg.origin != self.id:  # relay an indirect probe's answer
             self._send(
                 PingAck, to=msg.origin, seq=msg.seq, subject=msg.subject,
-                incarnation=msg.incarnation,
+                incarnation=msg.incarnation, standing=msg.standing,
             )  # fmt: skip
             return
         up = self._relays.pop((msg.seq, msg.subject), None)
         if up is not None:  # a tree-routed indirect probe: one hop back up
             self._send(
-                PingAck, to=up, seq=msg.seq, subject=msg.subject, incarnation=msg.incarnation
-            )
+                PingAck, to=up, seq=msg.seq, subject=msg.subject,
+                incarnation=msg.incarnation, standing=msg.standing,
+            )  # fmt: skip
             return
         probe = self.members.probes.get(msg.seq)
         if probe is None or probe.member != msg.subject:
             self.members.alive(msg.subject, msg.incarnation, self.env.now)
             return
+        self._link_evidence(msg.subject, indirect=probe.indirect, standing=msg.standing)
         self.members.acked(msg.seq, msg.incarnation, self.env.now)
         self._local_evidence(msg.subject)
+
+    def _link_evidence(self, member: int, indirect: bool, standing: bool) -> None:
+        """A tree link cut while both ends are alive (Algorithm 2, lines 13-18; model §8):
+        my standing child answers only through a helper, ``missed_acks`` probes in a
+        row, while I stand too. Both are healthy, so nobody is faulty: stop and rebuild
+        the tree from where the fleet is (the rebuild finds another path)."""
+        if not indirect or not standing or member not in self.children:
+            self._cut.pop(member, None)
+            return
+        if not self.started.triggered or self._released.triggered:
+            return
+        self._cut[member] = self._cut.get(member, 0) + 1
+        if self._cut[member] >= self.params.missed_acks:
+            self._cut.clear()
+            self.telemetry.emit("link_lost", self.id, peer=member)
+            self.initiate_stop(f"lost_link u{member}")
 
     def _announce(self, claims, waypoints: frozenset[int] = frozenset()) -> None:
         """Tell the UUVs around of a membership change (refutation, fault, waypoint)."""
@@ -900,6 +920,9 @@ class UUVAgent:
             if not self.alive:
                 return
             epoch = self.epoch
+            if self._outside is not None:
+                yield from self._listen_outside()
+                continue
             for m in self.members.expired(self.env.now):
                 yield self.body.sense((m,))  # is its beacon still on?
                 if not self.alive:
@@ -944,6 +967,24 @@ class UUVAgent:
                     self._probe(m, self._helpers(m), timeout, heard=m in heard)
                     self.probe_rounds += 1
 
+    def _listen_outside(self):
+        """Outside the tree at full power (Algorithm 2, lines 13-18; model §8): every
+        probe period, listen; a UUV heard above P_thres that I did not hear at discovery
+        (an obstacle moved, or it came nearer) means the tree can take me in now: flood
+        a stop, so that the rebuild does."""
+        epoch = self.epoch
+        yield self.body.sense(None)
+        if not self.alive or epoch != self.epoch or self._outside is None:
+            return
+        p_thres = self.params.p_thres_db
+        heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
+        gone = self.faulty | self.members.faulty() | self.waypoints
+        news = heard - self._outside - gone
+        if news:
+            self._outside = None
+            self.telemetry.emit("newly_visible", self.id, heard=sorted(news))
+            self.initiate_stop("newly_visible")
+
     def _watched(self, heard: set[int]) -> set[int]:
         """Members of my wait list I probe: my waiting children, those I hear, and the
         deepest pending descendants (none of their own descendants still pending): a
@@ -973,10 +1014,10 @@ class UUVAgent:
         """How long to wait for a hop count after discovery (model §8): none if I heard
         nobody; else a per-hop bound times the rebuild's hops (stop to me, me to the
         old root, and back)."""
-        if not self.heard:
-            return 0.0
-        hops = self.prev_hops if self.prev_hops < INF else len(self.params.fleet)
-        return self.params.rebuild_hop_s * (2 * (hops + self.stop_hops) + 4)
+        return isolation_delay(
+            bool(self.heard), self.prev_hops, self.stop_hops, len(self.params.fleet),
+            self.params.rebuild_hop_s,
+        )  # fmt: skip
 
     def _check_isolated(self, epoch: int) -> None:
         """No hop count within the isolation delay of discovery: I am not in the tree.
@@ -987,7 +1028,8 @@ class UUVAgent:
         p = self.params
         power = min(self.p0_db + p.power_step_db, p.power_max_db)
         if power <= self.p0_db:
-            return  # already at the maximum: stay where I am
+            self._outside = frozenset(self.heard)  # at the maximum: stay, and listen
+            return
         self.telemetry.emit("power_raised", self.id, p0_db=power, epoch=self.epoch + 1)
         self.initiate_stop("not in the tree", power_db=power)
 

@@ -130,3 +130,17 @@ class TreeState:
                 out.add(a)
                 a = self.tree_parent.get(a)
         return out
+
+
+def isolation_delay(
+    heard_any: bool, prev_hops: float, stop_hops: int, n_uuvs: int, per_hop_s: float
+) -> float:
+    """How long a UUV waits for a hop count after its discovery before it concludes it is
+    outside the tree and raises its power (model §8): from the rebuild's own progress,
+    not a fixed time. None heard: no wait. Else a per-hop bound times the hops of the
+    rebuild there and back: the stop's forwards to me (``stop_hops``) plus my hop count
+    in the previous tree (``prev_hops``; the fleet size if I had none), twice, plus 4."""
+    if not heard_any:
+        return 0.0
+    hops = prev_hops if prev_hops < INF else n_uuvs
+    return per_hop_s * (2 * (hops + stop_hops) + 4)

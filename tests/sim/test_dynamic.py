@@ -1,0 +1,89 @@
+"""Dynamic events of section 4.3 on small hand-built worlds (Algorithm 2, lines 13-18;
+model §8): a hidden UUV that becomes audible, a broken root. The lost tree link is in
+tests/sim/test_faults.py (the occlusion test)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uuvnet.app.scenarios import load_scenario_with_path
+from uuvnet.sim.simulation import Simulation
+
+HIDDEN = 8
+
+
+def _hide(sim, u, until):
+    """Plant a hiding place in the world's truth: every line of sight to u is blocked
+    until ``until`` (sensing and messages both read it)."""
+    w = sim.world
+    los, reach = w.los_blocked, w.reach
+
+    def blocked(i, j):
+        out = los(i, j)
+        if sim.env.now < until:
+            out = out | (np.asarray(i) == u) | (np.asarray(j) == u)
+        return out
+
+    def reaches(s, r, p0_db):
+        return None if sim.env.now < until and u in (s, r) else reach(s, r, p0_db)
+
+    w.los_blocked, w.reach = blocked, reaches
+    sim.channel._reach = reaches  # the channel's unicast shortcut, bound at construction
+
+
+@pytest.mark.parametrize("listen", [True, False])
+def test_a_hidden_uuv_that_becomes_audible_is_taken_in(listen):
+    """u8 is hidden at the start: it hears nobody, raises its power to the maximum and
+    stays outside the tree. At t = 8 s it becomes audible; it hears UUVs above P_thres it
+    did not hear before and floods a stop; the rebuild takes it in and it arrives.
+    Negative control: a u8 that does not listen once outside is never taken in."""
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    _hide(sim, HIDDEN, 8.0)
+    if not listen:
+
+        def deaf():
+            yield sim.env.timeout(0)
+
+        sim.agents[HIDDEN]._listen_outside = deaf
+    r = sim.run()
+    s = r.summary
+    raised = [e for e in r.events if e.kind == "power_raised" and e.uuv == HIDDEN]
+    assert raised and raised[-1].data["p0_db"] == scenario.faults.power_max_db
+    seen = [e for e in r.events if e.kind == "newly_visible"]
+    if listen:
+        assert [e.uuv for e in seen] == [HIDDEN] and seen[0].t >= 8.0 and seen[0].data["heard"]
+        stop = next(e for e in r.events if e.kind == "stop" and e.t == seen[0].t)
+        assert stop.uuv == HIDDEN and stop.data["reason"] == "newly_visible"
+        assert s["success"] and s["arrival_time_s"][HIDDEN] is not None
+        assert HIDDEN in {u for edge in sim.trees[-1]["edges"] for u in edge}
+        assert not [e for e in r.events if e.kind == "fault_detected"]
+    else:
+        assert not seen and s["arrival_time_s"][HIDDEN] is None and not s["success"]
+
+
+@pytest.mark.parametrize(("approach", "kind"), [("discard", "dead"), ("waypoint", "static_beacon")])
+def test_a_broken_root_is_replaced_and_the_rest_gather(approach, kind):
+    """The root (u11) breaks at t = 3 s, in either approach: a UUV that detects it floods
+    a stop naming itself root (the lowest id wins when several do), every healthy UUV
+    gathers at the new root. With detection off (the control) nobody notices."""
+    fault = [{"time_s": 3.0, "kind": kind, "uuvs": [11]}]
+    for detection in (True, False):
+        overrides = {"faults.approach": approach, "faults.schedule": fault,
+                     "faults.detection": detection, "run.t_max_s": 300.0}  # fmt: skip
+        scenario, path = load_scenario_with_path("quick", overrides)
+        sim = Simulation(scenario, 1, base_dir=path.parent)
+        r = sim.run()
+        s = r.summary
+        if not detection:
+            assert not s["success"]
+            continue
+        detected = [e for e in r.events if e.kind == "fault_detected"]
+        assert {e.data["faulty"] for e in detected} == {11}
+        new_roots = {a.root for a in sim.agents if a.alive and a.id != 11}
+        assert len(new_roots) == 1 and 11 not in new_roots
+        first = min(detected, key=lambda e: e.t)
+        assert new_roots == {first.uuv} or min(e.uuv for e in detected) in new_roots
+        assert s["success"] and s["root"] in new_roots and s["healthy_left_out"] == 0
+        assert s["n_arrived"] == 11
