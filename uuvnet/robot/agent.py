@@ -458,8 +458,8 @@ class UUVAgent:
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
-        if self.tree.convergecast(self.discovered) is None:
-            return
+        if not self.alive or self.tree.convergecast(self.discovered) is None:
+            return  # (a crashed UUV's pending timers change nothing)
         if self.is_root:
             if not self.tree_complete:
                 self.tree_complete = True
@@ -991,6 +991,11 @@ class UUVAgent:
         member with a pending descendant is vouched for by that descendant's trip, which
         will meet it, or name it a waypoint."""
         pending = self.wait_list - self.encountered
+        if self.params.approach != "waypoint":
+            # discard: a rebuild after any detection leaves every dead UUV out (never
+            # heard at discovery); a far healthy one failing its probes would only cost
+            # a false rebuild. Watch my children and those I hear.
+            return (pending & self.children) | (pending & heard)
         covered = self.tree.covered(pending)  # ancestors (below me) of a pending member
         return (pending & self.children) | (pending - covered) | (pending & heard)
 
@@ -1046,6 +1051,10 @@ class UUVAgent:
             return
         self.members.confirm(faulty, self.env.now)
         self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
+        in_tree = faulty == self.root or faulty in self.heard or faulty in self.descendants
+        if not in_tree and faulty not in self.path:
+            return  # not in the tree I am in (a suspicion of an older tree): no rebuild;
+            # the confirmation travels in the next stop's membership table
         new_root = self.id if faulty == self.root else None
         self.initiate_stop(f"{how} of u{faulty}", root=new_root)
 
