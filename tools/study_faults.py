@@ -12,12 +12,14 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from statistics import median
+from statistics import median, quantiles
 
 from uuvnet.app.batch import read_records, run_batch
 
 LOSSY = {"channel.loss_probability": 0.1, "channel.collisions": True, "channel.half_duplex": True,
-         "channel.bitrate_bps": 2000.0, "channel.mac_backoff_s": 0.5}  # fmt: skip
+         "channel.bitrate_bps": 2000.0, "channel.mac_backoff_s": 0.5,
+         "protocol.repeat_reports": True}  # fmt: skip
+# (the last is the fleet's own setting, as an operator would give a fleet on such a modem)
 STUDIES = {
     "paper": ("paper", {}),
     "paper-discard": ("paper-discard", {}),
@@ -43,10 +45,17 @@ def main() -> None:
         ok = [r for r in recs if r.get("success")]
         times = [r["rendezvous_time_s"] for r in ok]
         left = sum(r.get("healthy_left_out", 0) or 0 for r in recs)
+        q = quantiles(times, n=10) if len(times) > 1 else [None] * 9
         print(json.dumps({
             "study": name, "runs": len(recs), "success": len(ok),
             "median_rendezvous_s": round(median(times), 1) if times else None,
+            "p10_p90_s": [round(q[0], 1), round(q[-1], 1)] if times[1:] else None,
             "healthy_left_out": left,
+            "errors": sum(1 for r in recs if "error" in r),
+            "false_detections": sum(r.get("false_detections", 0) or 0 for r in recs),
+            "suspicions_raised": sum(r.get("suspicions_raised", 0) or 0 for r in recs),
+            "suspicions_refuted": sum(r.get("suspicions_refuted", 0) or 0 for r in recs),
+            "rebuilds_median": median(r.get("rebuilds", 0) or 0 for r in recs) if recs else None,
         }))  # fmt: skip
 
 

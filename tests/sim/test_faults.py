@@ -117,11 +117,16 @@ def _break(sim, uuvs, t):
     sim.env.process(go())
 
 
-def test_two_uuvs_detecting_different_faults_at_once_converge_on_one_tree():
-    """u3 and u10 die; u2 and u9 flood stops for them at the same instant."""
-    scenario, path = load_scenario_with_path("quick")
+@pytest.mark.parametrize("merge", [True, False])
+def test_two_uuvs_detecting_different_faults_at_once_converge_on_one_tree(merge):
+    """u3 and u10 die; u2 and u9 flood stops for them at the same instant. Negative
+    control: UUVs that adopt a newer stop as it is, never merging, do not converge."""
+    scenario, path = load_scenario_with_path("quick", {"run.t_max_s": 150.0})
     sim = Simulation(scenario, 1, base_dir=path.parent)
     _break(sim, (3, 10), 5.9)
+    if not merge:
+        for a in sim.agents:
+            a._on_stop = lambda msg, a=a: a._adopt(msg) if msg.epoch > a.epoch else None
 
     def trigger():
         yield sim.env.timeout(6.0)
@@ -131,8 +136,13 @@ def test_two_uuvs_detecting_different_faults_at_once_converge_on_one_tree():
     sim.env.process(trigger())
     s = sim.run().summary
     alive = [a for a in sim.agents if a.alive]
-    assert len({a.epoch for a in alive}) == 1
-    assert {a.faulty for a in alive} == {frozenset({3, 10})}
+    converged = len({a.epoch for a in alive}) == 1 and {a.faulty for a in alive} == {
+        frozenset({3, 10})
+    }
+    if not merge:
+        assert not converged
+        return
+    assert converged
     assert not {3, 10} & set(sim.agents[11].descendants)
     assert s["success"] and s["healthy_left_out"] == 0
 
