@@ -894,7 +894,10 @@ class UUVAgent:
         if not self.started.triggered or self._released.triggered:
             return
         self._cut[member] = self._cut.get(member, 0) + 1
-        if self._cut[member] >= self.params.missed_acks:
+        # on a channel that loses packets (the fleet's own protocol.repeat_reports), a
+        # lost direct ping is no rare event: ask for three times the evidence
+        need = self.params.missed_acks * (3 if self.params.unreliable_channel else 1)
+        if self._cut[member] >= need:
             self._cut.clear()
             self.telemetry.emit("link_lost", self.id, peer=member)
             self.initiate_stop(f"lost_link u{member}")
