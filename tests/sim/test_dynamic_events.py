@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from uuvnet.app.scenarios import load_scenario_with_path
+from uuvnet.robot.membership import Membership
 from uuvnet.sim.simulation import Simulation
 
 HIDDEN = 8
@@ -87,3 +88,40 @@ def test_a_broken_root_is_replaced_and_the_rest_gather(approach, kind):
         assert new_roots == {first.uuv} or min(e.uuv for e in detected) in new_roots
         assert s["success"] and s["root"] in new_roots and s["healthy_left_out"] == 0
         assert s["n_arrived"] == 11
+
+
+@pytest.mark.parametrize("probe", [True, False])
+def test_a_child_that_breaks_before_its_report_does_not_hold_the_tree(probe):
+    """u7 accepts u6 as its parent, then dies at the instant it would send its subtree
+    report: u6's convergecast would wait for that report for good (and the root's start
+    flood with it). u6 probes its unreported children while the tree is built, confirms
+    u7 and the fleet rebuilds without it. Negative control: a u6 that never probes."""
+    scenario, path = load_scenario_with_path("quick", {"run.t_max_s": 120.0})
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    broken = sim.agents[7]
+
+    def die(*_args, **_kw):
+        sim.faulty[7] = "dead"
+        sim.world.break_uuv(7, "dead")
+        broken.crash()
+        sim.channel.disable(7)
+
+    broken._send_report = die
+    if not probe:
+
+        class NeverProbes(Membership):
+            def probing(self, member):
+                return True  # as if a probe were always out: none is started
+
+        sim.agents[6].members = NeverProbes(me=6)
+    r = sim.run()
+    s = r.summary
+    if probe:
+        assert s["success"] and s["healthy_left_out"] == 0
+        assert [(e.uuv, e.data["faulty"]) for e in r.events if e.kind == "fault_detected"][0] == (
+            6,
+            7,
+        )
+        assert sim.trees[0]["epoch"] >= 1  # the first tree that stood was the rebuilt one
+    else:
+        assert not s["success"] and not sim.trees

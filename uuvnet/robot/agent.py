@@ -458,6 +458,9 @@ class UUVAgent:
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
+        gone = self.faulty | self.members.faulty() | self.waypoints
+        for c in [c for c in self.children if c in gone and c not in self.reports]:
+            self.tree.acked(c, False)  # broke before it reported: not my child after all
         if not self.alive or self.tree.convergecast(self.discovered) is None:
             return  # (a crashed UUV's pending timers change nothing)
         if self.is_root:
@@ -955,7 +958,14 @@ class UUVAgent:
                     self._maybe_release()
                     continue
                 self._fault_detected(m, how, beacon=beacon)
-            if self.epoch != epoch or not self.started.triggered or self._released.triggered:
+            if self.epoch != epoch or self._released.triggered or not self.discovered:
+                continue
+            if not self.started.triggered:
+                # building the tree: a child that accepted me but broke before its
+                # report would hold the convergecast (and the whole fleet) for good
+                for c in sorted(self.children - set(self.reports)):
+                    if not self.members.probing(c) and self.members.status(c) == Status.ALIVE:
+                        self._probe(c, self._helpers(c))
                 continue
             yield self.body.sense(None)
             if self.epoch != epoch or not self.alive:
@@ -1051,11 +1061,13 @@ class UUVAgent:
             self.wp[faulty] = max(self.wp.get(faulty, -1), self.members.incarnation_of(faulty))
             self._announce((), waypoints=frozenset({faulty}))
             self._name_waypoints((faulty,))
+            self._check_complete()  # a child that broke before its report is dropped
             return
         self.members.confirm(faulty, self.env.now)
         self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
         in_tree = faulty == self.root or faulty in self.heard or faulty in self.descendants
         if not in_tree and faulty not in self.path:
+            self._check_complete()  # (it may have been a child that never reported)
             return  # not in the tree I am in (a suspicion of an older tree): no rebuild;
             # the confirmation travels in the next stop's membership table
         new_root = self.id if faulty == self.root else None
