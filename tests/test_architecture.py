@@ -161,3 +161,37 @@ def test_negative_control_a_planted_autopilot_import_is_found(tmp_path, monkeypa
     ap.write_text(ap.read_text() + "\nfrom uuvnet.acoustics.modem import Modem  # planted\n")
     monkeypatch.setattr(__import__(__name__), "PKG", fake)
     assert onboard_violations() == {"uuvnet.acoustics.modem"}
+
+
+#: The agent's parts, each runtime-free (docs/architecture.md, "robot"): they import no
+#: SimPy and no other part's shell; the agent (uuvnet.robot.agent) wires them together.
+RUNTIME_FREE = (
+    "uuvnet.robot.tree",
+    "uuvnet.robot.pilot",
+    "uuvnet.robot.membership",
+    "uuvnet.robot.autopilot",
+)
+
+
+def _third_party(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = {
+        a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }
+    out |= {n.module.split(".")[0] for n in ast.walk(tree)
+            if isinstance(n, ast.ImportFrom) and n.module and not n.level}  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize("name", RUNTIME_FREE)
+def test_the_agents_parts_are_runtime_free(name):
+    path = modules()[name]
+    assert "simpy" not in _third_party(path)
+    robot = {m for m in graph().successors(name) if m.startswith("uuvnet.robot")}
+    assert not robot, f"{name} imports {sorted(robot)}"
+
+
+def test_negative_control_a_part_importing_simpy_is_found(tmp_path):
+    planted = tmp_path / "tree.py"
+    planted.write_text(modules()["uuvnet.robot.tree"].read_text() + "\nimport simpy\n")
+    assert "simpy" in _third_party(planted)

@@ -29,7 +29,7 @@ def test_variants_use_the_sibling_files_or_the_papers_faults():
 
 def test_figures_command_writes_figures_5_to_13_and_an_index(tmp_path):
     out = tmp_path / "figs"
-    res = CliRunner().invoke(main, ["figures", "quick", "--seed", "1", "--out", str(out)])
+    res = CliRunner().invoke(main, ["figures", "quick", "--seed", "2", "--out", str(out)])
     assert res.exit_code == 0, res.output
     index = (out / "index.md").read_text()
     numbers = [int(n) for n in re.findall(r"## Figure (\d+):", index)]
@@ -43,4 +43,4 @@ def test_figures_command_writes_figures_5_to_13_and_an_index(tmp_path):
     # Fig. 9 is drawn at the fault (first tick at or after 20 s), not before it
     m = re.search(r"## Figure 9:.*?drawn at t = ([\d.]+) s", index, re.S)
     assert m and 20.0 <= float(m.group(1)) < 20.0 + 0.31
-    assert "| discard | quick | 1 | yes |" in index or "| discard | quick | 1 | no |" in index
+    assert "| discard | quick | 2 | yes |" in index or "| discard | quick | 2 | no |" in index

@@ -23,7 +23,7 @@ QUICK_FAULTS = {"faults.schedule": [{"time_s": 8.0, "kind": "dead", "count": 3}]
 def sources(tmp_path_factory):
     d = tmp_path_factory.mktemp("plot")
     rrd = d / "quick.rrd"
-    result = uuvnet.run("quick", seed=1, observers=[RerunRecorder(rrd)])
+    result = uuvnet.run("quick", seed=2, observers=[RerunRecorder(rrd)])
     js = d / "quick.json"
     result.to_json(js, with_trajectory=True)
     return {"result": result, "rrd": rrd, "json": js}

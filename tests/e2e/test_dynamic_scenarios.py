@@ -12,6 +12,7 @@ from click.testing import CliRunner
 
 from uuvnet.app.cli.main import main
 from uuvnet.app.scenarios import available_scenarios, load_scenario
+from uuvnet.sim.dynamic import segment_sphere_distance
 from uuvnet.sim.simulation import Simulation
 
 DYNAMIC = ["moving-obstacle", "hidden-uuv", "root-failure", "random-faults"]
@@ -41,27 +42,47 @@ def test_uuvnet_run_takes_each_dynamic_scenario(name, tmp_path):
     assert s["scenario"] == name
 
 
-def test_moving_obstacle_cuts_a_tree_link_between_standing_uuvs():
-    """In the run: the cut link is an edge of the first tree, and both ends stand at the
-    crossing, with their line of sight blocked then and clear before."""
-    sc = load_scenario("moving-obstacle", {"run.t_max_s": 15.3})
+def _cut_link(sc, seed: int):
+    """The run's cut link root - child and the first tick its line of sight is blocked,
+    by hand: the sphere's centre within its radius of the deployed segment."""
     spec = sc.obstacles.moving_spheres[0]
-    sim = Simulation(sc, seed=2)
     root = sc.fleet.root_id
+    sim = Simulation(sc, seed=seed)
     sphere = sim.obstacles.parts[-1]
     c = sphere.centers_at(spec.cross_at_s)[0]
     pos0 = sim.world.positions.copy()
     mids = np.linalg.norm((pos0 + pos0[root]) / 2 - c, axis=1)
     mids[root] = np.inf
     child = int(np.argmin(mids))
+    dt = sc.motion.dt_s
+    ticks = np.arange(0.0, spec.cross_at_s + dt, dt)
+    centres = np.array([sphere.centers_at(t)[0] for t in ticks])
+    a = np.repeat(pos0[[root]], len(ticks), axis=0)
+    b = np.repeat(pos0[[child]], len(ticks), axis=0)
+    blocked = segment_sphere_distance(a, b, centres) < spec.radius_m
+    assert blocked[-1], "the sphere's centre crosses the link at cross_at_s"
+    return sim, root, child, float(ticks[np.argmax(blocked)]), pos0
+
+
+def _check_cut(sim, root, child, t_block, pos0, seed):
     res = sim.run()
-    assert (child, root) in {tuple(e) for e in res.tree_edges[0]["edges"]}
-    k = int(np.argmin(np.abs(res.times - spec.cross_at_s)))
-    assert np.allclose(res.trajectory[k, [root, child]], pos0[[root, child]])  # standing
-    assert sim.world.los_blocked(np.array([root]), np.array([child]))[0]
-    # negative control: at t = 0 the same test says clear
-    sim.obstacles.advance(0.0)
-    assert not sim.world.los_blocked(np.array([root]), np.array([child]))[0]
+    assert (child, root) in {tuple(e) for e in res.tree_edges[0]["edges"]}, seed
+    k = int(np.argmin(np.abs(res.times - t_block)))
+    # both ends stand when their line of sight goes (the fleet may rebuild after that)
+    assert np.allclose(res.trajectory[k, [root, child]], pos0[[root, child]]), seed
+    # the world's own test agrees at that time, with the deployed ends; clear at t = 0
+    world = Simulation(sim.scenario, seed=seed).world
+    world.obstacles.advance(t_block)
+    assert world.los_blocked(np.array([root]), np.array([child]))[0], seed
+    world.obstacles.advance(0.0)
+    assert not world.los_blocked(np.array([root]), np.array([child]))[0], seed
+
+
+def test_moving_obstacle_cuts_a_tree_link_between_standing_uuvs():
+    """In the run: the cut link is an edge of the first tree, and both ends stand when
+    the sphere blocks their line of sight (clear before)."""
+    sc = load_scenario("moving-obstacle", {"run.t_max_s": 15.3})
+    _check_cut(*_cut_link(sc, 2), 2)
 
 
 def test_hidden_uuv_is_outside_the_first_tree():
@@ -140,18 +161,7 @@ def test_good_dynamic_keys_are_accepted():
 @pytest.mark.slow
 def test_moving_obstacle_cut_holds_in_every_seed_of_the_study():
     """Seeds 0-19 (the study of docs/findings.md): the cut link is a tree edge of the
-    first tree, both ends stand at the crossing and their line of sight is blocked."""
+    first tree, both ends stand when their line of sight is blocked."""
     sc = load_scenario("moving-obstacle", {"run.t_max_s": 15.3})
-    spec = sc.obstacles.moving_spheres[0]
-    root = sc.fleet.root_id
     for seed in range(20):
-        sim = Simulation(sc, seed=seed, record_trajectory=False)
-        c = sim.obstacles.parts[-1].centers_at(spec.cross_at_s)[0]
-        pos0 = sim.world.positions.copy()
-        mids = np.linalg.norm((pos0 + pos0[root]) / 2 - c, axis=1)
-        mids[root] = np.inf
-        child = int(np.argmin(mids))
-        res = sim.run()
-        assert (child, root) in {tuple(e) for e in res.tree_edges[0]["edges"]}, seed
-        assert np.allclose(sim.world.positions[[root, child]], pos0[[root, child]]), seed
-        assert sim.world.los_blocked(np.array([root]), np.array([child]))[0], seed
+        _check_cut(*_cut_link(sc, seed), seed)

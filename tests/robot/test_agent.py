@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import inspect
 from pathlib import Path
 
@@ -130,8 +131,11 @@ def _imports(module) -> set[str]:
     return imported
 
 
-def test_agent_module_imports_no_truth():
-    imported = _imports(uuvnet.robot.agent)
+@pytest.mark.parametrize("name", ["agent", "tree", "pilot", "membership"])
+def test_agent_module_imports_no_truth(name):
+    """The agent and its parts import only messages, modem, ports, physics math, core
+    and each other: never the channel, the world or sim."""
+    imported = _imports(importlib.import_module(f"uuvnet.robot.{name}"))
     assert imported.isdisjoint(FORBIDDEN_MODULES), imported & FORBIDDEN_MODULES
     allowed_uuvnet = {
         "uuvnet.core.config",
@@ -140,6 +144,9 @@ def test_agent_module_imports_no_truth():
         "uuvnet.acoustics.modem",
         "uuvnet.robot.autopilot",
         "uuvnet.robot.ports",
+        "uuvnet.robot.membership",
+        "uuvnet.robot.tree",
+        "uuvnet.robot.pilot",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
@@ -229,8 +236,9 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
     def inspect_now(t: float) -> None:
         aps = sim.world._autopilots
         busy = sum(bool(a.env._queue) or bool(aps.on[a.id]) for a in sim.agents)
-        if found or t < at_s or busy < sim.n // 2:
-            return
+        asleep = sum(bool(aps.on[a.id]) for a in sim.agents)
+        if found or t < at_s or busy < sim.n // 2 or asleep < 3:
+            return  # walk when most are busy and several sleep under their autopilot
         if plant is not None:
             plant(sim)
         # the walk is not blind: truth's own queue does lead to the world
@@ -350,3 +358,57 @@ def test_agent_behaviour_comes_from_its_protocol_settings_only():
     settings = _params({"faults.detection": False, "protocol.repeat_reports": True})
     assert all(not p.detect_faults and p.unreliable_channel for p in settings)
     assert all(p.detect_faults and not p.unreliable_channel for p in plain)
+
+
+def _fault_sim():
+    overrides = {
+        "faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}],
+        "channel.loss_probability": 0.2,
+    }
+    scenario, path = load_scenario_with_path("quick", overrides)
+    return Simulation(scenario, 1, base_dir=path.parent)
+
+
+def _told_of_fault(agent, sim, reachable) -> bool:
+    """Does anything reachable from the agent hold the fault schedule, its events, the
+    channel's loss model or the simulation's record of who broke?"""
+    schedule = sim.scenario.faults.schedule
+    forbidden = {id(schedule), id(sim.faulty), id(sim.scenario.channel)}
+    forbidden |= {id(ev) for ev in schedule}
+    for obj in reachable(agent):
+        if id(obj) in forbidden or type(obj).__name__ in ("FaultEvent", "ChannelConfig"):
+            return True
+    return False
+
+
+def test_agent_is_never_told_of_a_fault(walk):
+    """Protocol settings come from the agent's own params, not the fault schedule or the
+    channel: with a schedule and a lossy channel, same params as without them (except
+    nothing), and nothing reachable from an agent holds the schedule."""
+    sim = _fault_sim()
+    plain = build_tree("quick", 1)
+    for a, b in zip(sim.agents, plain.agents, strict=True):
+        assert a.params.detect_faults and not a.params.unreliable_channel
+        assert vars_equal(a.params, b.params)
+        assert not _told_of_fault(a, sim, walk)
+
+
+def test_told_of_fault_walk_would_catch_an_agent_given_the_schedule(walk):
+    """Negative control: an agent handed the schedule is caught."""
+    sim = _fault_sim()
+    agent = sim.agents[3]
+    agent.hint = sim.scenario.faults.schedule
+    assert _told_of_fault(agent, sim, walk)
+
+
+def vars_equal(p, q) -> bool:
+    import dataclasses
+
+    for f in dataclasses.fields(p):
+        x, y = getattr(p, f.name), getattr(q, f.name)
+        if isinstance(x, np.ndarray):
+            if not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections import Counter, deque
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -83,55 +83,23 @@ def test_budget_wakes_after_that_many_moves_and_a_command_takes_over():
 
 class PerTickAgent(UUVAgent):
     """The reference: the pilot resumes every tick and follows the gradient itself
-    (GradientEstimator.step, the scalar path), as before the autopilot existed."""
+    (``Pilot.steer``, the scalar ``GradientEstimator.step`` path), sensing the same
+    emitter the autopilot samples, as before the autopilot existed."""
 
-    def _visit(self, target: int):
-        p = self.params
-        self.body.target = target
-        moves: deque = deque(maxlen=max(p.backtrack_memory, 1))
-        heard, unanswered = False, 0
+    def _follow(self, target: int, wanted, moves):
+        seen = False
         while True:
             yield self.body.sense((target,))
             readings = self.body.latest.get(target)
             if readings is None:
-                if moves:
-                    (dx, dy, dz), s = moves.pop()
-                    self.body.command((-dx, -dy, -dz), s)
-                    continue
-                self.body.halt()
-                if heard and p.detect_faults:
-                    readings = yield from self._listen(target, p.lost_signal_s)
-                    if readings is None:
-                        self._fault_detected(target, "lost_signal", beacon=False)
-                        return
-                else:
-                    readings = yield from self._probe_search(target)
-                    if readings is None:
-                        if p.detect_faults and self.probe_rounds >= 2:
-                            self._fault_detected(target, "lost_signal", beacon=False)
-                            return
-                        continue
-            heard = True
-            p_e = self.p_e_for(target)
-            direction, s, p_mean = self.gradient.step(readings, p_e)
-            if p_mean > p_e and target in self.waypoints:
-                self.body.halt()
-                self.met_waypoints = self.met_waypoints | {target}
-                self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
-                return
-            if p_mean > p_e:
-                self.body.halt()
-                confirmed = yield from self._request_encounter(target)
-                if confirmed:
-                    self.telemetry.emit("encounter", self.id, target=target)
-                    return
-                unanswered = unanswered + 1 if self._last_request_unanswered else 0
-                if p.detect_faults and unanswered >= p.missed_acks:
-                    self._fault_detected(target, "no_encounter_reply", beacon=True)
-                    return
-                continue
-            self.body.command(direction, s)
-            moves.append((direction, s))
+                return None, seen
+            seen = True
+            st = self.steering.steer(readings, self.p_e_for(target))  # eqs 6, 10-17
+            if st.above:
+                self.body.halt()  # as the autopilot does when it wakes
+                return readings, seen
+            self.body.command(st.direction, st.speed)
+            moves.record(st.direction, st.speed)
 
 
 def _run(name: str, seed: int, agent_cls, monkeypatch, overrides=None, wakes=False):
@@ -196,7 +164,7 @@ def test_negative_control_a_different_law_changes_the_trajectory(monkeypatch):
     class Slower(PerTickAgent):
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
-            self.gradient.beta *= 1.01
+            self.steering.gradient.beta *= 1.01
 
     ref, _ = _run("quick", 0, Slower, monkeypatch)
     new, _ = _run("quick", 0, UUVAgent, monkeypatch)

@@ -12,6 +12,7 @@ import pytest
 import uuvnet
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.observe import UUVStatus
+from uuvnet.robot.membership import Membership
 from uuvnet.sim.simulation import Simulation
 
 BROKEN = 7
@@ -45,35 +46,87 @@ def test_waypoint_approach_uses_the_static_beacon_and_never_rebuilds():
     assert all(s["arrival_time_s"][u] is not None for u in range(12) if u not in (BROKEN, 11))
     detected = kinds(r, "fault_detected")
     assert {e.data["faulty"] for e in detected} == {BROKEN}
-    hows = {e.uuv: e.data["how"] for e in detected}
-    assert hows[6] == "missed_ping_acks"  # its parent, by pings
-    assert {hows[u] for u in (8, 9, 10)} == {"no_encounter_reply"}  # its children
+    # detected once, from evidence: by a child whose requests it heard at encounter
+    # range and never answered, or by its parent's probes (direct, indirect, suspicion)
+    d = s["detections"][BROKEN]
+    assert len(detected) == 1 and d["waypoint"]
+    assert (d["by"], d["how"]) in {(8, "encounter"), (9, "encounter"), (10, "encounter"),
+                                   (6, "probe")}  # fmt: skip
+    assert (
+        d["latency_s"] >= sim.scenario.faults.missed_acks * sim.scenario.motion.encounter_timeout_s
+    )
     # the parent dropped u7 from its wait list and told the root (4.3.2)
     assert BROKEN in sim.agents[6].waypoints and BROKEN in sim.agents[11].waypoints
-    # the children went on from u7 to u6: they encountered u6 after detecting u7
+    # a waypoint learnt once is known to the movers that follow: the other children of
+    # u7 never rediscover it, and all encountered u6 after its detection
+    t_detect = min(e.t for e in detected)
     met_u6 = {e.uuv: e.t for e in kinds(r, "encounter") if e.data["target"] == 6}
-    assert all(met_u6[u] > next(e.t for e in detected if e.uuv == u) for u in (8, 9, 10))
+    assert all(met_u6[u] > t_detect for u in (8, 9, 10))
+    assert s["healthy_left_out"] == 0 and s["false_detections"] == 0
 
 
-@pytest.mark.parametrize("kind, how", [("dead", "lost_signal"), ("static_beacon", "missed")])
-def test_discard_approach_rebuilds_without_the_faulty_uuv(kind, how):
+@pytest.mark.parametrize("deepest_first", [True, False])
+def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_first):
+    """u7 and its leaf child u8 both static: nobody will ever meet u8, so u6 completes
+    its wait list from probes of its deepest pending descendant (direct, then down the
+    tree, then the suspicion), no timer, no rebuild. Negative control: a u6 that probes
+    only its children and the UUVs it hears waits for u8 until t_max."""
+    overrides = {
+        "faults.approach": "waypoint",
+        "faults.schedule": [{"time_s": 2.0, "kind": "static_beacon", "uuvs": [BROKEN, 8]}],
+        "run.t_max_s": 300.0,
+    }
+    scenario, path = load_scenario_with_path("quick", overrides)
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    if not deepest_first:
+        a = sim.agents[6]
+        a._watched = lambda heard: (a.wait_list - a.encountered) & (a.children | heard)
+    s = sim.run().summary
+    if deepest_first:
+        assert s["success"] and s["rebuilds"] == 0
+        assert set(s["detections"]) == {BROKEN, 8} and s["detections"][8]["by"] == 6
+        assert "waypoint_patience_s" not in type(scenario.faults).model_fields
+    else:
+        assert not s["success"] and 6 in s["not_arrived"]
+
+
+@pytest.mark.parametrize("kind", ["dead", "static_beacon"])
+def test_discard_approach_rebuilds_without_the_faulty_uuv(kind):
     sim, r = run_fault("discard", kind)
     s = r.summary
     assert s["success"] and s["rebuilds"] >= 1
-    assert any(e.data["how"].startswith(how) for e in kinds(r, "fault_detected"))
+    assert {e.data["faulty"] for e in kinds(r, "fault_detected")} == {BROKEN}
     # every healthy UUV ended in the same epoch, which knows u7 as faulty
     epochs = {a.epoch for a in sim.agents if a.alive}
-    assert len(epochs) == 1 and epochs.pop() == s["rebuilds"]
+    assert len(epochs) == 1
     assert all(a.faulty == frozenset({BROKEN}) for a in sim.agents if a.alive)
     rebuilt = sim.trees[-1]
     assert BROKEN not in {u for edge in rebuilt["edges"] for u in edge}
     assert rebuilt["bfs_hops_match_networkx"]
 
 
-def test_concurrent_stops_merge_into_one_epoch():
-    """Two UUVs flood stops at once with different news: everyone converges."""
-    scenario, path = load_scenario_with_path("quick")
+def _break(sim, uuvs, t):
+    def go():
+        yield sim.env.timeout(t)
+        for u in uuvs:
+            sim.faulty[u] = "dead"
+            sim.world.break_uuv(u, "dead")
+            sim.agents[u].crash()
+            sim.channel.disable(u)
+
+    sim.env.process(go())
+
+
+@pytest.mark.parametrize("merge", [True, False])
+def test_two_uuvs_detecting_different_faults_at_once_converge_on_one_tree(merge):
+    """u3 and u10 die; u2 and u9 flood stops for them at the same instant. Negative
+    control: UUVs that adopt a newer stop as it is, never merging, do not converge."""
+    scenario, path = load_scenario_with_path("quick", {"run.t_max_s": 150.0})
     sim = Simulation(scenario, 1, base_dir=path.parent)
+    _break(sim, (3, 10), 5.9)
+    if not merge:
+        for a in sim.agents:
+            a._on_stop = lambda msg, a=a: a._adopt(msg) if msg.epoch > a.epoch else None
 
     def trigger():
         yield sim.env.timeout(6.0)
@@ -81,18 +134,73 @@ def test_concurrent_stops_merge_into_one_epoch():
         sim.agents[9].initiate_stop("b", faulty=frozenset({3}))
 
     sim.env.process(trigger())
+    s = sim.run().summary
+    alive = [a for a in sim.agents if a.alive]
+    converged = len({a.epoch for a in alive}) == 1 and {a.faulty for a in alive} == {
+        frozenset({3, 10})
+    }
+    if not merge:
+        assert not converged
+        return
+    assert converged
+    assert not {3, 10} & set(sim.agents[11].descendants)
+    assert s["success"] and s["healthy_left_out"] == 0
+
+
+def test_falsely_accused_uuv_refutes_and_rejoins():
+    """u2 floods a stop naming the healthy u10 faulty: u10 hears it, claims alive at a
+    higher incarnation, the merge takes it back and it reaches the root."""
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+
+    def trigger():
+        yield sim.env.timeout(6.0)
+        sim.agents[2].initiate_stop("wrong", faulty=frozenset({10}))
+
+    sim.env.process(trigger())
+    r = sim.run()
+    s = r.summary
+    assert any(e.kind == "refuted" and e.uuv == 10 for e in r.events)
+    assert sim.agents[10].members.incarnation >= 1
+    assert all(10 not in a.faulty for a in sim.agents)
+    assert s["success"] and s["arrival_time_s"][10] is not None
+    assert 10 in {u for edge in sim.trees[-1]["edges"] for u in edge}
+
+
+def test_without_refutation_the_accused_uuv_stays_out():
+    """Negative control: the same accusation with u10 unable to refute (its membership
+    accepts claims about itself like any other) leaves it out of the rebuilt tree."""
+    scenario, path = load_scenario_with_path("quick", {"run.t_max_s": 60.0})
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+
+    class NoRefutation(Membership):
+        def apply(self, update, now):
+            if update.member != self.me:
+                return Membership.apply(self, update, now)
+            old = self.view.get(self.me)
+            if old is None or update.rank > old.rank:
+                self.view[self.me] = update  # accepted, never refuted
+                return update
+            return None
+
+    sim.agents[10].members = NoRefutation(me=10)
+
+    def trigger():
+        yield sim.env.timeout(6.0)
+        sim.agents[2].initiate_stop("wrong", faulty=frozenset({10}))
+
+    sim.env.process(trigger())
     sim.run()
-    assert len({a.epoch for a in sim.agents}) == 1
-    assert {a.faulty for a in sim.agents} == {frozenset({3, 10})}
-    root = sim.agents[11]
-    assert not {3, 10} & set(root.descendants)
+    assert 10 not in {u for edge in sim.trees[-1]["edges"] for u in edge}
 
 
-def test_fault_free_runs_ping_but_detect_nothing():
+def test_fault_free_runs_probe_but_never_confirm():
     """Detection runs in every scenario (a fleet cannot know that faults will come): a
-    fault-free run pings and finds no fault; with detection off nobody pings."""
+    fault-free run probes and confirms no fault; with detection off nobody pings."""
     r = uuvnet.run("quick", seed=1)
-    assert r.success and r.summary["messages_sent"]["ping"] > 0
+    s = r.summary
+    assert s["messages_sent"]["ping"] > 0
+    assert s["success"] and not s["detections"] and s["rebuilds"] == 0
     assert not [e for e in r.events if e.kind == "fault_detected"]
     off = uuvnet.run("quick", seed=1, overrides={"faults.detection": False})
     assert off.summary["messages_sent"]["ping"] == 0
@@ -130,11 +238,88 @@ def test_paper_waypoint_seed_0_reaches_rendezvous_through_the_static_beacons():
     assert s["success"] and s["rebuilds"] == 0 and s["n_arrived"] == 25
     beacons = {int(u) for u, kind in s["faulty"].items() if kind == "static_beacon"}
     assert len(beacons) == 25
-    # the local tests (pings, missing encounter replies) never accuse a healthy UUV; the
-    # patience rule may (docs/protocol.md), but here that did not stop the rendezvous
-    direct = {
-        e.data["faulty"]
-        for e in r.events
-        if e.kind == "fault_detected" and e.data["how"] != "patience"
-    }
-    assert direct and direct <= beacons
+    detected = {e.data["faulty"] for e in r.events if e.kind == "fault_detected"}
+    assert detected and s["healthy_left_out"] == 0
+
+
+def _occlude(sim, pair, t0, t1):
+    """Plant an occlusion in the world's truth: the line of sight between ``pair`` is
+    blocked from t0 to t1 (sensing and messages both read it)."""
+    los = sim.world.los_blocked
+    a, b = pair
+
+    def blocked(i, j):
+        out = los(i, j)
+        if t0 <= sim.env.now < t1:
+            i, j = np.asarray(i), np.asarray(j)
+            out = out | (((i == a) & (j == b)) | ((i == b) & (j == a)))
+        return out
+
+    reach = sim.world.reach
+
+    def reaches(sender, receiver, p0_db):  # the unicast fast path
+        if t0 <= sim.env.now < t1 and {sender, receiver} == {a, b}:
+            return None
+        return reach(sender, receiver, p0_db)
+
+    sim.world.los_blocked = blocked
+    sim.world.reach = reaches
+    sim.channel._reach = reaches  # the channel's unicast shortcut, bound at construction
+
+
+@pytest.mark.parametrize("indirect", [3, 0])
+def test_a_uuv_occluded_for_several_probe_periods_is_not_declared_faulty(indirect):
+    """u6 and its child u7 lose their line of sight for 12 s (six probe periods) while
+    u7 waits for its children: u6's direct probes fail, the indirect probes through a
+    neighbour that hears u7 succeed, so nobody is declared faulty; the tree link is lost
+    while both stand (Algorithm 2, lines 13-18): u6 stops the fleet and the rebuilt tree
+    goes around the occlusion. The negative control (indirect_probes = 0) shows the test
+    can fail: u7 is then declared faulty."""
+    scenario, path = load_scenario_with_path("quick", {"faults.indirect_probes": indirect})
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    _occlude(sim, (6, BROKEN), 1.6, 13.6)
+    r = sim.run()
+    declared = {e.data["faulty"] for e in kinds(r, "fault_detected")}
+    if indirect:
+        assert not declared and r.success and r.summary["healthy_left_out"] == 0
+        assert r.summary["messages_sent"]["ping_req"] > 0  # the indirect path was used
+        lost = kinds(r, "link_lost")
+        assert [(e.uuv, e.data["peer"]) for e in lost] == [(6, BROKEN)]
+        stop = next(e for e in kinds(r, "stop") if e.uuv == 6)
+        assert stop.data["reason"] == f"lost_link u{BROKEN}" and stop.t < 13.6
+        rebuilt = next(t for t in sim.trees if t["epoch"] >= 1)
+        assert (BROKEN, 6) not in {tuple(e) for e in rebuilt["edges"]}
+    else:
+        assert BROKEN in declared
+
+
+@pytest.mark.parametrize("refute", [True, False])
+def test_a_healthy_uuv_named_a_waypoint_refutes_and_is_taken_back(refute):
+    """u9 (healthy) names its healthy parent u7 a waypoint as if u7 had not answered:
+    u7 hears the announcement, claims alive at a higher incarnation, and every UUV drops
+    the claim; u7's descendants are waited for and it reaches the root. Negative control:
+    a u7 that cannot refute stays a waypoint for the UUVs that heard the claim."""
+    overrides = {"faults.approach": "waypoint"}
+    scenario, path = load_scenario_with_path("quick", overrides)
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    if not refute:
+
+        class NoRefutation(Membership):
+            def apply(self, update, now):
+                return None if update.member == self.me else Membership.apply(self, update, now)
+
+        sim.agents[BROKEN].members = NoRefutation(me=BROKEN)
+
+    def trigger():
+        yield sim.env.timeout(2.5)
+        sim.agents[9]._fault_detected(BROKEN, "encounter", beacon=True)
+
+    sim.env.process(trigger())
+    r = sim.run()
+    holders = [a.id for a in sim.agents if BROKEN in a.waypoints]
+    if refute:
+        assert any(e.kind == "refuted" and e.uuv == BROKEN for e in r.events)
+        assert holders == [] and r.success
+        assert r.summary["arrival_time_s"][BROKEN] is not None
+    else:
+        assert 9 in holders

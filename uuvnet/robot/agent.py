@@ -16,13 +16,13 @@ discovery at the current position, possibly with another root and another power.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
 import simpy
 
 from uuvnet.acoustics.messages import (
+    Announce,
     EncounterReply,
     EncounterRequest,
     HopCount,
@@ -30,15 +30,18 @@ from uuvnet.acoustics.messages import (
     ParentAck,
     Ping,
     PingAck,
+    PingReq,
     Start,
     Stop,
     SubtreeReport,
 )
 from uuvnet.acoustics.modem import Modem
 from uuvnet.core.config import Scenario
-from uuvnet.physics.gradient import GradientEstimator
 from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.robot.membership import Membership, Status, Update
+from uuvnet.robot.pilot import Backtrack, Pilot
 from uuvnet.robot.ports import Body, Telemetry
+from uuvnet.robot.tree import Offer, TreeState, isolation_delay
 
 INF = math.inf
 
@@ -62,13 +65,14 @@ class AgentParams:
     max_retries: int
     backtrack_memory: int
     unreliable_channel: bool = False  # protocol.repeat_reports: repeat reports and floods
-    detect_faults: bool = False  # pings, missing encounter replies, lost signal (4.3)
+    detect_faults: bool = True  # the membership protocol (4.3): probes, suspicion, rebuilds
     approach: str = "discard"  # or "waypoint" (4.3.2)
     ping_interval_s: float = 2.0
     missed_acks: int = 2
+    indirect_probes: int = 3
+    suspicion_timeout_s: float = 4.0
     lost_signal_s: float = 3.0
-    waypoint_patience_s: float = 60.0
-    bfs_timeout_s: float = 10.0
+    rebuild_hop_s: float = 0.5
     power_step_db: float = 10.0
     power_max_db: float = 120.0
     dt_s: float = 0.3
@@ -82,6 +86,8 @@ class AgentParams:
         p_e_db: float,
         sensor_offsets: np.ndarray,
     ) -> AgentParams:
+        """The agent's a-priori knowledge and protocol settings: never the fault schedule
+        nor the channel's loss model (a UUV does not know what will break or be lost)."""
         m, c, f = scenario.motion, scenario.channel, scenario.faults
         offsets = np.array(sensor_offsets, dtype=float)  # this agent's own copy, read-only
         offsets.flags.writeable = False
@@ -105,13 +111,23 @@ class AgentParams:
             approach=f.approach,
             ping_interval_s=f.ping_interval_s,
             missed_acks=f.missed_acks,
+            indirect_probes=f.indirect_probes,
+            suspicion_timeout_s=f.suspicion_timeout_s,
             lost_signal_s=f.lost_signal_s,
-            waypoint_patience_s=f.waypoint_patience_s,
-            bfs_timeout_s=f.bfs_timeout_s,
+            rebuild_hop_s=f.rebuild_hop_s,
             power_step_db=f.power_step_db,
             power_max_db=f.power_max_db,
             dt_s=m.dt_s,
         )
+
+
+def _tree_field(name: str) -> property:
+    """An agent attribute that is a field of its :class:`TreeState`."""
+    return property(
+        lambda self: getattr(self.tree, name),
+        lambda self, value: setattr(self.tree, name, value),
+        doc=f"Algorithm 1 state: ``tree.{name}``.",
+    )
 
 
 class UUVAgent:
@@ -138,31 +154,43 @@ class UUVAgent:
         self.root = params.root
         self.p0_db = params.p0_db
         self.faulty: frozenset[int] = frozenset()
-        self.waypoints: frozenset[int] = frozenset()
+        # waypoint claims (4.3.2): member -> its incarnation when named; a higher alive
+        # claim refutes one (see the waypoints property)
+        self.wp: dict[int, int] = {}
         self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
-        self.gradient = GradientEstimator(params.sensor_offsets, params.beta, params.s_max_m_s)
+        self.steering = Pilot(params.sensor_offsets, params.beta, params.s_max_m_s)  # Alg. 2
+        self.autopilot_law = AutopilotLaw.from_offsets(  # the same law, run by the body
+            params.sensor_offsets, params.beta, params.s_max_m_s, params.backtrack_memory
+        )
         self.bfs_broadcasts = 0
         self.encounter_retries = 0
-        self._last_request_unanswered = False
+        self.encounter_requests = 0  # requests sent (one per try of a handshake)
+        self.encounters = 0  # confirmed encounters of mine (as the mover)
         self.probe_rounds = 0
         self.alive = True
+        self.members = Membership(params.uuv_id, params.suspicion_timeout_s, params.indirect_probes)
+        self.last_stop: Stop | None = None
+        self.stop_hops = 0  # forwards the stop of this epoch had made when I heard it
+        self.prev_hops: float = INF  # my hop count in the previous tree
+        self._anti_entropy: set[tuple[int, int]] = set()
+        self._relays: dict[tuple[int, int], int] = {}  # (seq, target) -> whom to answer
+        self._cut: dict[int, int] = {}  # child -> probes in a row answered only indirectly
+        self._failed_heard: set[int] = set()  # heard above P_thres when its probe failed
+        self._probe_heard: set[int] = set()  # probes (seq) sent while I heard the member
+        self._suspect_how: dict[int, str] = {}
+        self._carry = None  # next target's readings from the tick that confirmed the last
         self._reset_tree()
         self.receiver = env.process(self._receive())
         self.pilot = env.process(self._pilot())
+        if params.detect_faults:
+            env.process(self._membership_loop())
 
     # ------------------------------------------------------------ tree state
     def _reset_tree(self) -> None:
         """Forget the tree of the previous epoch (Algorithm 1 starts over)."""
-        self.heard: dict[int, float] = {}  # neighbour candidates: mean P above P_thres
+        self.tree = TreeState(self.id, self.is_root)  # Algorithm 1 (robot/tree.py)
         self.discovered = False
         self.buffer: list[Message] = []  # messages that arrived during discovery
-        self.hops: float = 0 if self.is_root else INF
-        self.parent: int | None = None
-        self.path: tuple[int, ...] = ()  # ancestors from the parent up to the root
-        self.children: set[int] = set()
-        self.pending: set[int] = set()  # neighbours yet to answer my hop count
-        self.reports: dict[int, frozenset[int]] = {}
-        self.descendants: frozenset[int] = frozenset()
         self._reported: frozenset[int] | None = None
         self._broadcast_version = 0
         self._retries_left = 0
@@ -171,10 +199,23 @@ class UUVAgent:
         self.encountered: set[int] = set()  # descendants that have encountered me
         self._released = self.env.event()
         self._encounter_reply: simpy.Event | None = None
+        self._watching: set[int] = set()  # movers whose encounter I am confirming
         self.arrived = False
-        self._ping_missed: dict[int, int] = {}
-        self._ping_seq = 0
-        self.met_waypoints: frozenset[int] = frozenset()  # static faulty UUVs I passed
+        self._outside: frozenset[int] | None = None  # not in the tree: whom I heard then
+        self.met_waypoints: frozenset[int] = self.waypoints  # static faulty UUVs I know
+        self.reported_faulty: frozenset[int] = frozenset()  # descendants probes confirmed
+
+    # Algorithm 1's state lives in self.tree; these read (and set) it by the paper's names
+    heard = _tree_field("heard")
+    hops = _tree_field("hops")
+    parent = _tree_field("parent")
+    path = _tree_field("path")
+    children = _tree_field("children")
+    pending = _tree_field("pending")
+    reports = _tree_field("reports")
+    descendants = _tree_field("descendants")
+    tree_parent = _tree_field("tree_parent")
+    neighbour_heard = _tree_field("neighbour_heard")
 
     @property
     def is_root(self) -> bool:
@@ -185,9 +226,53 @@ class UUVAgent:
         return not self.children
 
     @property
+    def waypoints(self) -> frozenset[int]:
+        """Static faulty UUVs as I believe them (4.3.2): named by evidence (a beacon heard
+        at encounter range that never answers), minus those refuted since (an alive claim
+        at a higher incarnation than the one they were named at)."""
+        return frozenset(m for m, inc in self.wp.items() if not self._wp_refuted(m, inc))
+
+    def _wp_refuted(self, member: int, inc: int) -> bool:
+        u = self.members.view.get(member)
+        return u is not None and u.status == Status.ALIVE and u.incarnation > inc
+
+    def _wp_claims(self, members) -> frozenset[tuple[int, int]]:
+        """Waypoint claims for a message: (member, incarnation named at)."""
+        wp = self.wp
+        return frozenset((m, wp[m]) for m in members if m in wp and not self._wp_refuted(m, wp[m]))
+
+    def _name_waypoints(self, members) -> None:
+        """I name these waypoints myself, from evidence, at their current incarnation."""
+        for m in members:
+            self.wp[m] = max(self.wp.get(m, -1), self.members.incarnation_of(m))
+        self._add_waypoints(frozenset(members))
+
+    def _learn_waypoints(self, claims, notify: bool = True) -> None:
+        """Waypoint claims carried by a message. One naming me is refuted at once (a
+        higher incarnation, announced); the others are merged (the higher incarnation)."""
+        if not self.params.detect_faults:
+            return
+        new = set()
+        for m, inc in claims:
+            if m == self.id:
+                c = self.members.apply(Update(m, inc, Status.FAULTY), self.env.now)
+                if c is not None:
+                    self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
+                    self._announce((c,))
+                continue
+            if inc > self.wp.get(m, -1):
+                was = m in self.waypoints
+                self.wp[m] = inc
+                if not was and m in self.waypoints:
+                    new.add(m)
+        if new and notify:
+            self._add_waypoints(frozenset(new))
+
+    @property
     def wait_list(self) -> frozenset[int]:
-        """Descendants that must encounter me before I move (waypoints excluded, 4.3.2)."""
-        return self.descendants - self.waypoints - self.faulty
+        """Descendants that must encounter me before I move (waypoints excluded, 4.3.2;
+        members confirmed faulty since the tree was built too)."""
+        return self.descendants - self.waypoints - self.faulty - self.members.faulty()
 
     def p_e_for(self, emitter: int) -> float:
         """Encounter threshold for an emitter at its current power (section 4.3)."""
@@ -213,13 +298,17 @@ class UUVAgent:
             EncounterReply: self._on_encounter_reply,
             Ping: self._on_ping,
             PingAck: self._on_ping_ack,
+            PingReq: self._on_ping_req,
+            Announce: self._on_announce,
         }
+        membership = (Ping, PingAck, PingReq, Announce, Stop)  # not tied to one tree
         while True:
             msg = yield self.modem.inbox.get()
             if not self.alive:
                 continue
             self.p0_of[msg.sender] = msg.p0_db
-            if msg.epoch < self.epoch and not isinstance(msg, Stop):
+            if msg.epoch < self.epoch and not isinstance(msg, membership):
+                self._resend_stop(msg.sender)
                 continue  # a message of an abandoned tree
             handlers[type(msg)](msg)
 
@@ -239,20 +328,22 @@ class UUVAgent:
     def _one_epoch(self):
         yield from self._discover()
         if self.params.detect_faults and not self.is_root:
-            timer = self.env.timeout(self.params.bfs_timeout_s)
+            if not self.heard and self.epoch == 0:
+                self._outside = frozenset()  # hidden at the start? listen while I wait
+            timer = self.env.timeout(self._isolation_delay())
             epoch = self.epoch
             timer.callbacks.append(lambda _ev: self._check_isolated(epoch))
         yield self.started
-        if self.params.detect_faults:
-            self.env.process(self._ping_children(self.epoch))
         if not self.wait_list <= self.encountered:
             yield self._released
         if self.is_root:
             self.telemetry.emit("rendezvous", self.id, epoch=self.epoch)
             return
         epoch = self.epoch
-        for target in self.path:
-            yield from self._visit(target)
+        path = self.path
+        for k, target in enumerate(path):
+            after = path[k + 1] if k + 1 < len(path) else None
+            yield from self._visit(target, after)
             if self.epoch != epoch:
                 return  # I flooded a stop myself: start over
         self.arrived = True
@@ -277,6 +368,7 @@ class UUVAgent:
             if counts[e] >= need
             and sums[e] / counts[e] > self.params.p_thres_db
             and e not in self.faulty
+            and self.members.status(e) != Status.FAULTY
         }
         self.discovered = True
         if self.is_root:
@@ -323,75 +415,60 @@ class UUVAgent:
             self.buffer.append(msg)
             return
         n = msg.sender
-        mutual = n in self.heard and self.id in msg.heard
-        if not mutual:
-            if self.id in msg.heard:
-                self._send(ParentAck, to=n, accept=False)  # n waits for my answer
+        offer, old = self.tree.offer(n, msg.hops, msg.path, msg.heard)
+        if offer is Offer.IGNORE:
+            return  # a stranger, or my child's own flood (its acknowledgement answered)
+        if offer is Offer.DECLINE_STRANGER:
+            self._send(ParentAck, to=n, accept=False)  # n heard me: it waits for my answer
             return
-        if msg.path and msg.path[0] == self.id:
-            return  # my child's own flood: its parent acknowledgement already answered
-        if msg.hops + 1 < self.hops:  # eq 9 improves: n becomes my parent
-            old = self.parent
-            self.hops = msg.hops + 1
-            self.parent = n
-            self.path = (n, *msg.path)
-            if old is not None and old != n:
+        if offer is Offer.ADOPT:  # eq 9 improves: n becomes my parent
+            if old is not None:
                 self._send(ParentAck, to=old, accept=False)  # leave the old parent
             self._send(ParentAck, to=n, accept=True)
             self._reported = None
             self._broadcast_hops()
-        elif n == self.parent:
-            self._send(ParentAck, to=n, accept=True)  # a repeated flood from my parent
-        else:
-            self._send(ParentAck, to=n, accept=False)
+        else:  # my parent's repeated flood (confirm again), or a path no better than mine
+            self._send(ParentAck, to=n, accept=offer is Offer.CONFIRM)
         self._check_complete()
 
     def _on_parent_ack(self, msg: ParentAck) -> None:
         if msg.to != self.id:
             return
-        n = msg.sender
-        self.pending.discard(n)
-        if msg.accept:
-            self.children.add(n)
-        else:
-            self.children.discard(n)
-            self.reports.pop(n, None)
+        self.tree.acked(msg.sender, msg.accept)
         self._check_complete()
 
     def _on_subtree_report(self, msg: SubtreeReport) -> None:
         if msg.to != self.id:
             return
-        self.children.add(msg.sender)
-        self.reports[msg.sender] = msg.descendants
-        if not msg.waypoints <= self.waypoints:  # a static faulty descendant (4.3.2)
-            self._add_waypoints(msg.waypoints)
+        self.tree.reported(msg.sender, msg.descendants, msg.edges)
+        self._learn_waypoints(msg.waypoints)  # a static faulty descendant (4.3.2)
         self._check_complete()
 
     def _add_waypoints(self, waypoints: frozenset[int]) -> None:
         """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
         that no one above waits for a UUV that cannot move (4.3.2)."""
-        new_children = (waypoints - self.waypoints) & self.children
-        self.waypoints = self.waypoints | waypoints
-        for child in sorted(new_children):
-            self._watch_waypoint_subtree(child, self.epoch)
-        if self.parent is not None and self.started.triggered:
+        waypoints = frozenset(waypoints) & self.waypoints
+        if waypoints <= self.met_waypoints:
+            return
+        self.met_waypoints = self.met_waypoints | waypoints
+        if self.parent is not None and self.started.triggered and not self._released.triggered:
             self._send(
                 SubtreeReport, to=self.parent, descendants=self.descendants,
-                waypoints=self.waypoints,
+                waypoints=self._wp_claims(self.wp), edges=self._edges(),
             )  # fmt: skip
         self._maybe_release()
+
+    def _edges(self) -> tuple[tuple[int, int], ...]:
+        return self.tree.edges()
 
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
-        if not self.discovered or self.hops == INF or self.pending:
-            return
-        if any(c not in self.reports for c in self.children):
-            return
-        desc = set(self.children)
-        for sub in self.reports.values():
-            desc |= sub
-        self.descendants = frozenset(desc)
+        gone = self.faulty | self.members.faulty() | self.waypoints
+        for c in [c for c in self.children if c in gone and c not in self.reports]:
+            self.tree.acked(c, False)  # broke before it reported: not my child after all
+        if not self.alive or self.tree.convergecast(self.discovered) is None:
+            return  # (a crashed UUV's pending timers change nothing)
         if self.is_root:
             if not self.tree_complete:
                 self.tree_complete = True
@@ -413,7 +490,10 @@ class UUVAgent:
     def _send_report(self, retries_left: int | None = None) -> None:
         """Subtree report to the parent; on an unreliable channel, repeated every
         ack_timeout until the start flood shows the root has the tree."""
-        self._send(SubtreeReport, to=self.parent, descendants=self.descendants)
+        self._send(
+            SubtreeReport, to=self.parent, descendants=self.descendants,
+            waypoints=self._wp_claims(self.wp), edges=self._edges(),
+        )  # fmt: skip
         left = self.params.max_retries if retries_left is None else retries_left
         if self.params.unreliable_channel and left > 0:
             epoch, parent = self.epoch, self.parent
@@ -451,113 +531,142 @@ class UUVAgent:
         if ready and not self._released.triggered:
             self._released.succeed()
 
-    def _visit(self, target: int):
+    def _visit(self, target: int, after: int | None = None):
         """Follow the gradient of ``target``'s signal until a confirmed encounter (4.4).
 
-        The onboard autopilot (:mod:`uuvnet.robot.autopilot`) follows it, eqs 10-17,
-        while the pilot sleeps; it wakes the pilot when the target's reading exceeds P_e
-        (ask for the encounter) or when the target is lost. Lost target (model §4): when a
-        target heard on this visit goes silent (behind an obstacle), retrace this visit's
-        commanded moves in reverse until it is heard again. When it was never heard (a
-        hand-over point in the shadow of an obstacle) or the moves are used up, search
-        locally: short out-and-back probes along body axes.
+        One exchange per encounter: when the mover measures ``P > P_e`` it sends one
+        request and keeps applying the gradient law (eq 17 gives zero speed above
+        ``P_e``); the target watches the mover and confirms as soon as its own reading
+        exceeds ``P_e`` (the mutual test). While waiting the mover also senses the next
+        ancestor ``after``, so it steers towards it as soon as the reply arrives.
+
+        Lost target (model §4): when a target heard on this visit goes silent (behind an
+        obstacle), retrace this visit's commanded moves in reverse until it is heard again.
+        When it was never heard (a hand-over point in the shadow of an obstacle) or the
+        moves are used up, search locally: short out-and-back probes along body axes.
+        Silence is never proof of a fault: a target still silent is probed (docs/model.md
+        §8) while the search goes on.
         """
         p = self.params
         self.body.target = target
-        law = AutopilotLaw.from_offsets(p.sensor_offsets, p.beta, p.s_max_m_s, p.backtrack_memory)
-        moves: deque[tuple[tuple[float, ...], float]] = deque(maxlen=law.memory)
-        wanted = (target,)
-        step = self.gradient.step
+        moves = Backtrack(p.backtrack_memory)
+        wanted = (target,) if after is None else (target, after)
         heard = False  # heard on this visit
         unanswered = 0  # encounter requests in a row with no reply
-        follow = True  # hand the autopilot control until its next wake
+        reply: simpy.Event | None = None
+        asked_at = 0.0
+        carried, self._carry = self._carry, None
         while True:
-            if follow:
-                wake = yield self.body.autopilot(target, self.p_e_for(target), law)
-                moves.extend(wake.moves)
-                heard = heard or wake.readings is not None
-                readings = None if wake.reason == "lost" else wake.readings
-                follow = False
+            if carried is not None and target in carried:
+                readings, carried = carried[target], None
+            elif reply is None:
+                readings, seen = yield from self._follow(target, wanted, moves)
+                heard = heard or seen
             else:
-                yield self.body.sense(wanted)
+                tick = self.body.sense(wanted)
+                yield tick if reply is None or reply.triggered else (tick | reply)
+                if reply is not None and reply.triggered:
+                    if reply.value:  # confirmed: my readings of `after` are one tick old
+                        got = self.body.latest.get(after) if after is not None else None
+                        self._carry = None if got is None else {after: got}
+                        self.body.halt()  # the next visit commands from the carried reading
+                        self.encounters += 1
+                        self.telemetry.emit("encounter", self.id, target=target)
+                        return
+                    reply = None  # not yet confirmed: approach further, ask again
+                    if not tick.triggered:
+                        continue
+                if reply is not None and self.env.now - asked_at >= p.encounter_timeout_s:
+                    reply = None  # no reply at all
+                    self._encounter_reply = None
+                    self.encounter_retries += 1
+                    unanswered += 1
+                    if p.detect_faults and unanswered >= p.missed_acks:
+                        if p.approach == "waypoint" and target != self.root:
+                            # the evidence itself: heard above P_e, never answers (4.3.2)
+                            self._fault_detected(target, "encounter", beacon=True)
+                        else:
+                            self._raise_suspicion(target, "encounter")
                 readings = self.body.latest.get(target)
+            if readings is None and target in self.waypoints:
+                self.body.halt()  # a known static faulty UUV I cannot hear: go on (4.3.2)
+                return
             if readings is None:
-                if moves:
-                    (dx, dy, dz), s = moves.pop()
-                    self.body.command((-dx, -dy, -dz), s)
+                back = moves.undo()
+                if back is not None:
+                    self.body.command(*back)
                     continue
                 self.body.halt()
-                if heard and p.detect_faults:
-                    # back where it was last heard: silent for lost_signal_s means dead
+                if heard:
+                    # back where it was last heard: silent for lost_signal_s, probe it
                     readings = yield from self._listen(target, p.lost_signal_s)
                     if readings is None:
-                        self._fault_detected(target, "lost_signal", beacon=False)
-                        return
+                        if p.detect_faults:
+                            self._raise_suspicion(target, "lost_signal", probe=True)
+                        heard = False
+                        continue
                 else:
+                    if p.detect_faults:  # never heard on this visit: probe it as I search
+                        self._raise_suspicion(target, "lost_signal", probe=True)
                     readings = yield from self._probe_search(target)
                     if readings is None:
-                        if p.detect_faults and self.probe_rounds >= 2:
-                            self._fault_detected(target, "lost_signal", beacon=False)
-                            return
                         continue
             heard = True
-            p_e = self.p_e_for(target)
-            direction, s, p_mean = step(readings, p_e)  # eqs 6, 10-17
-            if p_mean > p_e and target in self.waypoints:
+            st = self.steering.steer(readings, self.p_e_for(target))  # eqs 6, 10-17
+            if st.above and target in self.waypoints:
                 self.body.halt()  # a static faulty UUV: reached as a waypoint (4.3.2)
+                # one request, no wait: a UUV wrongly named a waypoint still counts me
+                self._request_encounter(target)
+                self._encounter_reply = None
                 self.met_waypoints = self.met_waypoints | {target}
                 self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
                 return
-            if p_mean > p_e:
-                self.body.halt()
-                confirmed = yield from self._request_encounter(target)
-                if confirmed:
-                    self.telemetry.emit("encounter", self.id, target=target)
-                    return
-                unanswered = unanswered + 1 if self._last_request_unanswered else 0
-                if p.detect_faults and unanswered >= p.missed_acks:
-                    # its beacon is on but it does not answer: a static faulty UUV
-                    self._fault_detected(target, "no_encounter_reply", beacon=True)
-                    return
-                follow = True
-                continue
-            self.body.command(direction, s)
-            moves.append((direction, s))
-            follow = True
+            if st.above and reply is None:
+                reply = self._request_encounter(target)
+                asked_at = self.env.now
+            self.body.command(st.direction, st.speed)
+            moves.record(st.direction, st.speed)
+
+    def _follow(self, target: int, wanted: tuple[int, ...], moves: Backtrack):
+        """One step of Algorithm 2: follow ``target``'s gradient until its reading exceeds
+        P_e or its signal is lost. Returns (the last readings or None, whether it was
+        heard at all). The onboard autopilot (:mod:`uuvnet.robot.autopilot`, eqs 10-17)
+        runs the per-tick loop while this process sleeps; its moves feed the backtrack."""
+        wake = yield self.body.autopilot(target, self.p_e_for(target), self.autopilot_law)
+        for direction, speed in wake.moves:
+            moves.record(direction, speed)
+        seen = wake.readings is not None
+        if wake.reason == "lost":
+            return None, seen
+        return wake.readings, seen
 
     def _probe_search(self, target: int):
         """Out-and-back probes of growing length along the six body axes until the target
         is heard; returns its readings, or None after one full round (then try again)."""
-        offsets = self.params.sensor_offsets
-        axes = offsets / np.linalg.norm(offsets, axis=1, keepdims=True)
-        probe_speed = 0.5 * self.params.s_max_m_s
-        for ticks in (2, 4, 8):
-            for axis in axes.tolist():
-                back = tuple(-x for x in axis)
-                for direction in (tuple(axis), back):  # out, then back to where we were
-                    self.body.command(direction, probe_speed)
-                    for _ in range(ticks):
-                        yield self.body.sense((target,))
-                        readings = self.body.latest.get(target)
-                        if readings is not None:
-                            self.body.halt()
-                            return readings
+        for direction, speed, ticks in self.steering.plan:  # out, then back
+            self.body.command(direction, speed)
+            for _ in range(ticks):
+                yield self.body.sense((target,))
+                readings = self.body.latest.get(target)
+                if readings is not None:
+                    self.body.halt()
+                    return readings
+                if target in self.waypoints:
+                    self.body.halt()
+                    return None
         self.body.halt()
         self.probe_rounds += 1
         return None
 
-    def _request_encounter(self, target: int):
-        """Ask the target to confirm the encounter (both sides above P_e)."""
+    def _request_encounter(self, target: int) -> simpy.Event:
+        """One request "I measure you above P_e"; the event fires with the reply."""
         self._encounter_reply = reply = self.env.event()
-        self._send(EncounterRequest, to=target, waypoints=self.met_waypoints)
-        timeout = self.env.timeout(self.params.encounter_timeout_s)
-        yield reply | timeout
-        self._encounter_reply = None
-        self._last_request_unanswered = not reply.triggered
-        if reply.triggered:
-            return bool(reply.value)
-        self.encounter_retries += 1
-        return False
+        self.encounter_requests += 1
+        self._send(
+            EncounterRequest, to=target, waypoints=self._wp_claims(self.met_waypoints),
+            claims=self._claims_about(target) + self._own_claims(),
+        )  # fmt: skip
+        return reply
 
     def _listen(self, target: int, seconds: float):
         """Stand still and sense ``target`` for ``seconds``; its readings or None."""
@@ -568,118 +677,407 @@ class UUVAgent:
                 return readings
         return None
 
-    # ------------------------------------------------------------ fault detection
-    def _ping_children(self, epoch: int):
-        """Ping the descendants I still wait for (children, and others I can hear);
-        ``missed_acks`` pings in a row without an acknowledgement mean faulty (4.3.1)."""
+    def _on_encounter_request(self, msg: EncounterRequest) -> None:
+        if msg.to != self.id:
+            return
+        mover = msg.sender
+        self._merge_claims(msg.claims)
+        self._learn_waypoints(msg.waypoints)
+        self._heard_from(mover)
+        if mover not in self._watching:
+            self._watching.add(mover)
+            self.env.process(self._watch_encounter(mover, self.epoch))
+
+    def _watch_encounter(self, mover: int, epoch: int):
+        """Measure the mover every tick until my reading exceeds P_e (then confirm at once)
+        or most of an encounter timeout has passed (then say "not yet")."""
         p = self.params
-        while self.epoch == epoch and self.alive and not self._released.triggered:
-            # my children, and any descendant I still wait for whose beacon I hear (one
-            # that broke after it passed a UUV below me sits where it broke)
-            yield self.body.sense(None)
-            if self.epoch != epoch:
+        ok = False
+        for _ in range(max(1, int(0.75 * p.encounter_timeout_s / p.dt_s))):
+            yield self.body.sense((mover,))
+            if not self.alive or epoch != self.epoch:
+                break
+            readings = self.body.latest.get(mover)
+            if readings is not None and float(readings.mean()) > self.p_e_for(mover):
+                ok = True
+                break
+        self._watching.discard(mover)
+        if not self.alive or epoch != self.epoch:
+            return
+        self._send(
+            EncounterReply, to=mover, confirmed=ok, waypoints=self._wp_claims(self.wp),
+            incarnation=self.members.incarnation,
+        )  # fmt: skip
+        if ok:
+            self.encountered.add(mover)
+            self._maybe_release()
+
+    def _on_encounter_reply(self, msg: EncounterReply) -> None:
+        if msg.to != self.id:
+            return
+        self.members.alive(msg.sender, msg.incarnation, self.env.now)
+        self._local_evidence(msg.sender)
+        self._learn_waypoints(msg.waypoints)
+        reply = self._encounter_reply
+        if reply is not None and not reply.triggered:
+            reply.succeed(msg.confirmed)
+
+    # ------------------------------------------------------------ membership (SWIM)
+    def _claims_about(self, member: int) -> tuple[tuple[int, int, int], ...]:
+        u = self.members.view.get(member)
+        return () if u is None else ((u.member, u.incarnation, int(u.status)),)
+
+    def _own_claims(self) -> tuple[tuple[int, int, int], ...]:
+        """Piggybacked on my encounter requests: my alive claim once I refuted something,
+        and the descendants of mine that probes confirmed faulty (so the UUVs above me
+        stop waiting for them: "named in an arriving UUV's report")."""
+        rows = [
+            (m, self.members.incarnation_of(m), int(Status.FAULTY))
+            for m in sorted(self.reported_faulty)
+            if self.members.status(m) == Status.FAULTY
+        ]
+        if self.members.incarnation > 0:
+            rows.append((self.id, self.members.incarnation, int(Status.ALIVE)))
+        return tuple(rows)  # fmt: skip
+
+    def _heard_from(self, member: int) -> None:
+        """A message from ``member`` itself: it is alive, whatever I was told. If I hold it
+        faulty or a waypoint, tell it (a ping carrying the claim), so that it refutes."""
+        if not self.params.detect_faults:
+            return
+        claim = None
+        if self.members.status(member) == Status.FAULTY:
+            claim = self._claims_about(member)
+        elif member in self.waypoints:
+            claim = ((member, self.wp[member], int(Status.FAULTY)),)
+        if claim:
+            self._send(Ping, to=member, seq=0, claims=claim)
+
+    def _merge_claims(self, claims) -> None:
+        """Merge claims carried by a message; a claim against me is refuted at once. A
+        suspicion of another UUV is not taken over (only its raiser confirms it)."""
+        ups = (Update(m, i, Status(st)) for m, i, st in claims)
+        ups = [u for u in ups if u.member == self.id or u.status != Status.SUSPECT]
+        for c in self.members.merge(ups, self.env.now):
+            if c.member == self.id:
+                self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
+                self._announce((c,))
+            elif c.status == Status.ALIVE:
+                self._suspect_how.pop(c.member, None)
+
+    def _local_evidence(self, member: int) -> None:
+        """A direct answer from ``member`` clears a suspicion I raised myself."""
+        if self.members.status(member) == Status.SUSPECT and member in self._suspect_how:
+            inc = self.members.incarnation_of(member)
+            self.members.view[member] = Update(member, inc, Status.ALIVE)
+            self.members.suspected_at.pop(member, None)
+            self.members.cleared += 1
+            self._suspect_how.pop(member, None)
+            self.telemetry.emit("suspicion_refuted", self.id, member=member)
+
+    def _raise_suspicion(self, member: int, how: str, probe: bool = False) -> None:
+        """Suspect ``member`` (a missing encounter reply), or first probe it (a lost
+        signal: silence alone is never proof)."""
+        if member in self.waypoints or member in self.faulty:
+            return
+        if probe:
+            if self.members.status(member) == Status.ALIVE and not self.members.probing(member):
+                self._suspect_how.setdefault(member, how)
+                self._probe(member, self._helpers(member))
+            return
+        if self.members.suspect(member, self.env.now) is not None:
+            self._failed_heard.add(member)  # heard above P_e, my requests unanswered
+            self._suspect_how[member] = how
+            self.telemetry.emit("suspected", self.id, member=member, how=how)
+
+    def _route_child(self, member: int) -> int | None:
+        return self.tree.route_child(member)
+
+    def _helpers(self, member: int) -> list[int]:
+        """Indirect probe paths to ``member``: for a descendant, down the tree (my child
+        on its branch relays hop by hop: they stand and wait for it); then neighbours
+        that heard it at their discovery (their hop counts said so), then the UUVs I
+        heard last, loudest first."""
+        latest = self.body.latest
+        heard = sorted(latest, key=lambda e: -float(latest[e].mean()))
+        near = [n for n, h in sorted(self.neighbour_heard.items()) if member in h]
+        route = self._route_child(member)
+        down = [] if route is None or route == member else [route]
+        out = list(dict.fromkeys(down + near + heard))
+        ok = [e for e in out if self.members.status(e) == Status.ALIVE and e != member]
+        return [e for e in ok if e not in self.waypoints and e not in self.faulty]
+
+    def _probe(
+        self, member: int, helpers: list[int], timeout_s: float | None = None, heard: bool = False
+    ) -> None:
+        """SWIM: a direct ping; after a round trip (twice ack_timeout), ping-req through
+        helpers (two round trips). ``heard``: I hear it above P_thres as I probe (if it
+        fails, that is evidence of a beacon that does not answer)."""
+        pr = self.members.probe(member, self.env.now, timeout_s)
+        self._failed_heard.discard(member)
+        if heard:
+            self._probe_heard.add(pr.seq)
+        self._send(Ping, to=member, seq=pr.seq, claims=self._claims_about(member))
+        timer = self.env.timeout(2 * self.params.ack_timeout_s)
+        timer.callbacks.append(lambda _ev: self._probe_timeout(pr.seq, member, helpers))
+
+    def _probe_timeout(self, seq: int, member: int, helpers: list[int]) -> None:
+        if not self.alive:
+            return
+        res = self.members.timed_out(seq, helpers, self.env.now)
+        if res is None:
+            return  # acknowledged
+        kind, value = res
+        if kind == "indirect":
+            claims = self._claims_about(member)
+            for h in value:
+                self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
+            timer = self.env.timeout(4 * self.params.ack_timeout_s)
+            timer.callbacks.append(lambda _ev: self._probe_timeout(seq, member, helpers))
+        else:
+            if seq in self._probe_heard:
+                self._failed_heard.add(member)
+            if value is not None:
+                how = self._suspect_how.setdefault(member, "probe")
+                self.telemetry.emit("suspected", self.id, member=member, how=how)
+        if kind != "indirect":
+            self._probe_heard.discard(seq)
+
+    def _on_ping(self, msg: Ping) -> None:
+        if msg.to != self.id:
+            return
+        self._merge_claims(msg.claims)
+        self._send(
+            PingAck, to=msg.sender, seq=msg.seq, origin=msg.origin, subject=self.id,
+            incarnation=self.members.incarnation, standing=not self._released.triggered,
+        )  # fmt: skip
+
+    def _on_ping_req(self, msg: PingReq) -> None:
+        """Probe ``target`` for the sender: directly, or (a descendant I did not hear at
+        discovery) one hop further down the tree, remembering whom to answer."""
+        if msg.to != self.id or msg.target == self.id:
+            return
+        down = self._route_child(msg.target)
+        if down is not None and down != msg.target and msg.target not in self.heard:
+            self._relays[(msg.seq, msg.target)] = msg.sender
+            self._send(PingReq, to=down, seq=msg.seq, target=msg.target, claims=msg.claims)
+            return
+        self._send(Ping, to=msg.target, seq=msg.seq, origin=msg.sender, claims=msg.claims)
+
+    def _on_ping_ack(self, msg: PingAck) -> None:
+        if msg.to != self.id:
+            return
+        if msg.origin >= 0 and msg.origin != self.id:  # relay an indirect probe's answer
+            self._send(
+                PingAck, to=msg.origin, seq=msg.seq, subject=msg.subject,
+                incarnation=msg.incarnation, standing=msg.standing,
+            )  # fmt: skip
+            return
+        up = self._relays.pop((msg.seq, msg.subject), None)
+        if up is not None:  # a tree-routed indirect probe: one hop back up
+            self._send(
+                PingAck, to=up, seq=msg.seq, subject=msg.subject,
+                incarnation=msg.incarnation, standing=msg.standing,
+            )  # fmt: skip
+            return
+        probe = self.members.probes.get(msg.seq)
+        if probe is None or probe.member != msg.subject:
+            self.members.alive(msg.subject, msg.incarnation, self.env.now)
+            return
+        self._link_evidence(msg.subject, indirect=probe.indirect, standing=msg.standing)
+        self.members.acked(msg.seq, msg.incarnation, self.env.now)
+        self._local_evidence(msg.subject)
+
+    def _link_evidence(self, member: int, indirect: bool, standing: bool) -> None:
+        """A tree link cut while both ends are alive (Algorithm 2, lines 13-18; model §8):
+        my standing child answers only through a helper, ``missed_acks`` probes in a
+        row, while I stand too. Both are healthy, so nobody is faulty: stop and rebuild
+        the tree from where the fleet is (the rebuild finds another path)."""
+        if not indirect or not standing or member not in self.children:
+            self._cut.pop(member, None)
+            return
+        if not self.started.triggered or self._released.triggered:
+            return
+        self._cut[member] = self._cut.get(member, 0) + 1
+        # on a channel that loses packets (the fleet's own protocol.repeat_reports), a
+        # lost direct ping is no rare event: ask for three times the evidence
+        need = self.params.missed_acks * (3 if self.params.unreliable_channel else 1)
+        if self._cut[member] >= need:
+            self._cut.clear()
+            self.telemetry.emit("link_lost", self.id, peer=member)
+            self.initiate_stop(f"lost_link u{member}")
+
+    def _announce(self, claims, waypoints: frozenset[int] = frozenset()) -> None:
+        """Tell the UUVs around of a membership change (refutation, fault, waypoint)."""
+        rows = tuple((u.member, u.incarnation, int(u.status)) for u in claims)
+        self._send(Announce, claims=rows, waypoints=self._wp_claims(waypoints))
+
+    def _on_announce(self, msg: Announce) -> None:
+        self._merge_claims(msg.claims)
+        self._learn_waypoints(msg.waypoints)
+
+    def _membership_loop(self):
+        """Every ``ping_interval_s``: confirm suspicions that timed out, and, while I wait
+        for descendants (Algorithm 2, line 8), probe those nobody else watches."""
+        p = self.params
+        n = len(p.fleet)
+        # staggered phases: probes of neighbours at the same instant would collide
+        yield self.env.timeout(p.ping_interval_s * (self.id % n) / n)
+        while self.alive:
+            yield self.env.timeout(p.ping_interval_s)
+            if not self.alive:
                 return
+            epoch = self.epoch
+            if self._outside is not None:
+                yield from self._listen_outside()
+                continue
+            for m in self.members.expired(self.env.now):
+                yield self.body.sense((m,))  # is its beacon still on?
+                if not self.alive:
+                    return
+                got = self.body.latest.get(m)
+                heard_now = got is not None and float(got.mean()) > self.params.p_thres_db
+                # a beacon heard at the modem's range that answered no probe while heard
+                beacon = heard_now and m in self._failed_heard
+                how = self._suspect_how.pop(m, "probe")
+                self.members.suspected_at.pop(m, None)
+                self.members.timeouts.pop(m, None)
+                if heard_now and not beacon:
+                    # it failed out of my range and is heard now: probe it afresh
+                    self.members.view[m] = Update(m, self.members.incarnation_of(m), Status.ALIVE)
+                    self._probe(m, self._helpers(m), None, heard=True)
+                    continue
+                if not beacon and self._is_far_descendant(m):
+                    # no answer on any probe path, and out of my range below a faulty UUV:
+                    # confirmed faulty here (off my wait list, told to the UUVs above me
+                    # when I reach them); no rebuild (it cannot bring a static UUV nearer),
+                    # no waypoint (nobody met it); a message from it takes it back
+                    self.members.confirm(m, self.env.now)
+                    self.reported_faulty = self.reported_faulty | {m}
+                    self.telemetry.emit(
+                        "fault_detected", self.id, faulty=m, how=how, waypoint=False
+                    )
+                    self._maybe_release()
+                    continue
+                self._fault_detected(m, how, beacon=beacon)
+            if self.epoch != epoch or self._released.triggered or not self.discovered:
+                continue
+            if not self.started.triggered:
+                # building the tree: a child that accepted me but broke before its
+                # report would hold the convergecast (and the whole fleet) for good
+                for c in sorted(self.children - set(self.reports)):
+                    if not self.members.probing(c) and self.members.status(c) == Status.ALIVE:
+                        self._probe(c, self._helpers(c))
+                continue
+            yield self.body.sense(None)
+            if self.epoch != epoch or not self.alive:
+                continue
             # heard above P_thres: a detection near the floor may be noise (model §2),
             # not a UUV the modem can reach
             p_thres = self.params.p_thres_db
             heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
-            pending = self.wait_list - self.encountered
-            waiting = sorted((pending & self.children) | (pending & heard))
-            for c in waiting:
-                missed = self._ping_missed.get(c, -1) + 1  # -1: nothing outstanding yet
-                self._ping_missed[c] = missed
-                if missed >= p.missed_acks:
-                    yield self.body.sense((c,))  # is its beacon still on?
-                    if self.epoch != epoch:
-                        return
-                    beacon = c in self.body.latest
-                    self._fault_detected(c, "missed_ping_acks", beacon=beacon)
-                    if self.epoch != epoch:
-                        return
-                    continue
-                self._ping_seq += 1
-                self._send(Ping, to=c, seq=self._ping_seq)
-            yield self.env.timeout(p.ping_interval_s)
+            for m in sorted(self._watched(heard)):
+                if not self.members.probing(m) and self.members.status(m) == Status.ALIVE:
+                    timeout = self._suspicion_timeout(m, heard)
+                    self._probe(m, self._helpers(m), timeout, heard=m in heard)
+                    self.probe_rounds += 1
 
-    def _on_ping_ack(self, msg: PingAck) -> None:
-        if msg.to == self.id:
-            self._ping_missed[msg.sender] = -1
+    def _listen_outside(self):
+        """Outside the tree at full power, or hidden at the first build (Algorithm 2, lines
+        13-18; model §8): every
+        probe period, listen; a UUV heard above P_thres that I did not hear at discovery
+        (an obstacle moved, or it came nearer) means the tree can take me in now: flood
+        a stop, so that the rebuild does."""
+        epoch = self.epoch
+        if self.hops < INF:
+            self._outside = None  # a hop count reached me after all: I am in the tree
+            return
+        yield self.body.sense(None)
+        if not self.alive or epoch != self.epoch or self._outside is None:
+            return
+        p_thres = self.params.p_thres_db
+        heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
+        gone = self.faulty | self.members.faulty() | self.waypoints
+        news = heard - self._outside - gone
+        if news:
+            self._outside = None
+            self.telemetry.emit("newly_visible", self.id, heard=sorted(news))
+            self.initiate_stop("newly_visible")
 
-    def _watch_waypoint_subtree(self, child: int, epoch: int):
-        """Decision (the paper is silent): the healthy UUVs below a static faulty child
-        come through it, but a faulty UUV below it whose own parent is faulty is detected
-        by no one. Wait for the child's subtree while its members keep arriving; after
-        ``waypoint_patience_s`` without an arrival from it, stop waiting for the rest."""
-        members = set(self.reports.get(child, frozenset()))
-        patience = self.params.waypoint_patience_s
+    def _watched(self, heard: set[int]) -> set[int]:
+        """Members of my wait list I probe: my waiting children, those I hear, and the
+        deepest pending descendants (none of their own descendants still pending): a
+        member with a pending descendant is vouched for by that descendant's trip, which
+        will meet it, or name it a waypoint."""
+        pending = self.wait_list - self.encountered
+        if self.params.approach != "waypoint":
+            # discard: a rebuild after any detection leaves every dead UUV out (never
+            # heard at discovery); a far healthy one failing its probes would only cost
+            # a false rebuild. Watch my children and those I hear.
+            return (pending & self.children) | (pending & heard)
+        covered = self.tree.covered(pending)  # ancestors (below me) of a pending member
+        return (pending & self.children) | (pending - covered) | (pending & heard)
 
-        def watch():
-            seen = len(members & self.encountered)
-            while self.epoch == epoch and not self._released.triggered:
-                yield self.env.timeout(patience)
-                now = len(members & self.encountered)
-                if self.epoch != epoch or self._released.triggered:
-                    return
-                if now == seen:  # no one from that subtree for patience seconds
-                    missing = frozenset(members - self.encountered - self.waypoints)
-                    if missing:
-                        self.telemetry.emit(
-                            "fault_detected", self.id, faulty=sorted(missing), how="patience"
-                        )
-                        self._add_waypoints(missing)
-                    return
-                seen = now
+    def _suspicion_timeout(self, m: int, heard: set[int]) -> float | None:
+        """Lifeguard: a member I cannot hear, k tree hops below me, has longer probe paths
+        and may still be on its way: k suspicion timeouts before confirmation."""
+        if m in heard or m in self.children:
+            return None
+        return self.tree.depth_below(m) * self.params.suspicion_timeout_s
 
-        self.env.process(watch())
+    def _is_far_descendant(self, m: int) -> bool:
+        """Waypoint approach: a descendant below my children that I cannot hear."""
+        return (
+            self.params.approach == "waypoint"
+            and m in self.descendants
+            and m not in self.children
+            and m not in self.heard
+        )
+
+    def _isolation_delay(self) -> float:
+        """How long to wait for a hop count after discovery (model §8): none if I heard
+        nobody; else a per-hop bound times the rebuild's hops (stop to me, me to the
+        old root, and back)."""
+        return isolation_delay(
+            bool(self.heard), self.prev_hops, self.stop_hops, len(self.params.fleet),
+            self.params.rebuild_hop_s, rebuilding=self.epoch > 0,
+        )  # fmt: skip
 
     def _check_isolated(self, epoch: int) -> None:
-        """No hop count within ``bfs_timeout_s`` of discovery: I am not in the tree. Raise
-        my power one step and flood a stop at that power, so the whole fleet rebuilds
-        with a longer range (section 4.3; the merge keeps the highest power)."""
+        """No hop count within the isolation delay of discovery: I am not in the tree.
+        Raise my power one step and flood a stop at that power, so the whole fleet
+        rebuilds with a longer range (section 4.3; the merge keeps the highest power)."""
         if epoch != self.epoch or self.hops < INF or not self.alive:
             return
         p = self.params
         power = min(self.p0_db + p.power_step_db, p.power_max_db)
         if power <= self.p0_db:
-            return  # already at the maximum: stay where I am
+            self._outside = frozenset(self.heard)  # at the maximum: stay, and listen
+            return
         self.telemetry.emit("power_raised", self.id, p0_db=power, epoch=self.epoch + 1)
         self.initiate_stop("not in the tree", power_db=power)
 
     def _fault_detected(self, faulty: int, how: str, beacon: bool) -> None:
         """Local detection (4.3): use a static faulty UUV as a waypoint (4.3.2), or
         discard it and rebuild the tree without it (4.3.1)."""
-        if faulty in self.faulty or faulty in self.waypoints:
+        if faulty in self.faulty or faulty in self.waypoints or faulty == self.id:
             return
-        self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
         if self.params.approach == "waypoint" and beacon and faulty != self.root:
-            self.met_waypoints = self.met_waypoints | {faulty}
-            self._add_waypoints(frozenset({faulty}))
+            self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how, waypoint=True)
+            self.wp[faulty] = max(self.wp.get(faulty, -1), self.members.incarnation_of(faulty))
+            self._announce((), waypoints=frozenset({faulty}))
+            self._name_waypoints((faulty,))
+            self._check_complete()  # a child that broke before its report is dropped
             return
+        self.members.confirm(faulty, self.env.now)
+        self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
+        in_tree = faulty == self.root or faulty in self.heard or faulty in self.descendants
+        if not in_tree and faulty not in self.path:
+            self._check_complete()  # (it may have been a child that never reported)
+            return  # not in the tree I am in (a suspicion of an older tree): no rebuild;
+            # the confirmation travels in the next stop's membership table
         new_root = self.id if faulty == self.root else None
-        self.initiate_stop(f"{how} of u{faulty}", faulty=frozenset({faulty}), root=new_root)
-
-    def _on_encounter_request(self, msg: EncounterRequest) -> None:
-        if msg.to == self.id:  # measure the mover at the next tick, then answer
-            mover = msg.sender
-            news = msg.waypoints - self.waypoints - {self.id}
-            if news and self.params.detect_faults:
-                self._add_waypoints(frozenset(news))
-            self.body.sense((mover,)).callbacks.append(lambda _ev: self._confirm_encounter(mover))
-
-    def _confirm_encounter(self, mover: int) -> None:
-        if not self.alive:
-            return
-        readings = self.body.latest.get(mover)
-        ok = readings is not None and float(readings.mean()) > self.p_e_for(mover)
-        self._send(EncounterReply, to=mover, confirmed=ok)
-        if ok:
-            self.encountered.add(mover)
-            self._maybe_release()
-
-    def _on_encounter_reply(self, msg: EncounterReply) -> None:
-        reply = self._encounter_reply
-        if msg.to == self.id and reply is not None and not reply.triggered:
-            reply.succeed(msg.confirmed)
+        self.initiate_stop(f"{how} of u{faulty}", root=new_root)
 
     # ------------------------------------------------------------ rebuild and faults
     def initiate_stop(
@@ -690,60 +1088,87 @@ class UUVAgent:
         power_db: float | None = None,
     ) -> None:
         """Flood stop and rebuild the tree (section 4.3): a new epoch begins here."""
+        for f in sorted(faulty):
+            self.members.confirm(f, self.env.now)
         stop = Stop(
             sender=self.id,
             epoch=self.epoch + 1,
             p0_db=self.p0_db,
             root=self.root if root is None else root,
-            faulty=self.faulty | faulty,
-            waypoints=self.waypoints,
+            members=self._table(),
+            waypoints=self._wp_claims(self.wp),
             power_db=self.p0_db if power_db is None else power_db,
             reason=reason,
         )
+        if stop.root in stop.faulty:
+            stop = replace(stop, root=self.id)
         self.telemetry.emit("stop", self.id, epoch=stop.epoch, reason=reason)
         self._adopt(stop)
 
+    def _table(self) -> tuple[tuple[int, int, int], ...]:
+        return tuple((u.member, u.incarnation, int(u.status)) for u in self.members.table())
+
     def _on_stop(self, msg: Stop) -> None:
         """Adopt a newer stop; merge one that knows something I do not (two UUVs may flood
-        stops at once): union of faulty UUVs and waypoints, the higher power, the lowest
-        proposed healthy root, under a new epoch. Merging only grows, so it converges."""
-        faulty = self.faulty | msg.faulty
-        waypoints = self.waypoints | msg.waypoints
+        stops at once): the larger membership claim per UUV, union of waypoints, the
+        higher power, the lowest proposed healthy root, under a new epoch. A stop that
+        names me faulty is refuted (a higher incarnation) and so takes me back. Merging
+        only grows, so it converges."""
+        before = (self._table(), self._wp_claims(self.wp), self.p0_db, self.root)
+        self._merge_claims(msg.members)
+        self._learn_waypoints(msg.waypoints)
+        table = self._table()
+        faulty = frozenset(m for m, _i, st in table if st == int(Status.FAULTY))
+        waypoints = self._wp_claims(self.wp)
         power = max(self.p0_db, msg.power_db)
         roots = [r for r in (self.root, msg.root) if r not in faulty]
-        root = min(roots) if roots else min(msg.root, self.root)
-        merged = (faulty, waypoints, power, root)
-        if merged == (msg.faulty, msg.waypoints, msg.power_db, msg.root):
+        root = min(roots) if roots else self.id
+        merged = (table, waypoints, power, root)
+        if merged == (tuple(sorted(msg.members)), msg.waypoints, msg.power_db, msg.root):
             if msg.epoch > self.epoch:
                 self._adopt(msg)  # newer, and nothing of mine is missing from it
             return
-        mine = (self.faulty, self.waypoints, self.p0_db, self.root)
-        if merged == mine and msg.epoch <= self.epoch:
-            return  # old news: its sender will get mine from my own flood
+        if merged == before and msg.epoch <= self.epoch:
+            if msg.epoch < self.epoch:
+                self._resend_stop(msg.sender)  # its sender is behind: it gets mine
+            return  # old news
         epoch = max(self.epoch, msg.epoch) + 1
-        self._adopt(replace(msg, epoch=epoch, root=root, faulty=faulty, waypoints=waypoints,
-                            power_db=power))  # fmt: skip
+        self.telemetry.emit("stop", self.id, epoch=epoch, reason="merge")
+        self._adopt(replace(msg, epoch=epoch, root=root, members=table, waypoints=waypoints,
+                            power_db=power, hops=0))  # fmt: skip
+
+    def _resend_stop(self, to: int) -> None:
+        """Anti-entropy: a UUV still in an older epoch (it missed a stop flood while
+        occluded) gets my current stop, once per epoch."""
+        if self.last_stop is None or (to, self.epoch) in self._anti_entropy or not self.alive:
+            return
+        self._anti_entropy.add((to, self.epoch))
+        self.modem.send(replace(self.last_stop, sender=self.id, p0_db=self.p0_db, to=to))
 
     def _adopt(self, stop: Stop) -> None:
         """Join the new epoch: forward the stop, halt, and restart Algorithm 1."""
+        self.prev_hops = self.hops if self.hops < INF else self.prev_hops
         self.epoch = stop.epoch
         self.root = stop.root
-        self.faulty = stop.faulty
-        self.waypoints = stop.waypoints
+        self.faulty = stop.faulty - {self.id}
+        self.stop_hops = stop.hops
+        self._merge_claims(stop.members)
+        self._learn_waypoints(stop.waypoints, notify=False)  # naming me (wrongly): refuted
         if stop.power_db != self.p0_db:
             self.p0_db = stop.power_db
             self.body.set_power(stop.power_db)
+        self.last_stop = replace(stop, to=None, hops=stop.hops + 1)
         if self.alive:  # forward the flood as my own message
-            self.modem.send(replace(stop, sender=self.id, p0_db=self.p0_db))
+            self.modem.send(replace(self.last_stop, sender=self.id, p0_db=self.p0_db))
         self.body.halt()
         self.body.target = None
+        self.members.forget_probes()
+        self._relays.clear()
+        self._probe_heard.clear()
+        self._carry = None
         self._reset_tree()
         if self.pilot.is_alive and self.pilot is not self.env.active_process:
             self.pilot.interrupt("rebuild")
-
-    def _on_ping(self, msg: Ping) -> None:
-        if msg.to == self.id:
-            self._send(PingAck, to=msg.sender, seq=msg.seq)
 
     def crash(self) -> None:
         """Hardware failure: the software stops (no motion, no messages, no replies)."""
