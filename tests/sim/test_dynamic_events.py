@@ -140,3 +140,27 @@ def test_a_child_that_breaks_before_its_report_does_not_hold_the_tree(probe):
         assert sim.trees[0]["epoch"] >= 1  # the first tree that stood was the rebuilt one
     else:
         assert not s["success"] and not sim.trees
+
+
+@pytest.mark.parametrize("recheck", [True, False])
+def test_a_split_fleet_heals_when_the_sides_hear_each_other(recheck):
+    """moving-obstacle, seed 10: the sphere cuts the root u49 from its child u6; u49
+    confirms u6 faulty while u7 (below u6) confirms u49 faulty, and two trees stand in
+    one epoch. Once the sphere has passed, a UUV that hears a member it holds faulty
+    pings it, the member refutes, and a stop takes it back: one tree, every UUV arrives.
+    Negative control: without the recheck the two trees never meet."""
+    from uuvnet.app.scenarios import load_scenario
+
+    sc = load_scenario("moving-obstacle", {"run.t_max_s": 400.0})
+    sim = Simulation(sc, seed=10, record_trajectory=False)
+    if not recheck:
+        for a in sim.agents:
+            a._recheck_faulty = lambda heard: None
+    r = sim.run()
+    split = [e for e in r.events if e.kind == "stop" and e.data["epoch"] == 1]
+    assert {e.uuv for e in split} >= {7, 49}  # the two concurrent detections
+    healed = [e for e in r.events if e.kind == "stop" and e.data["reason"].endswith(" alive")]
+    if recheck:
+        assert healed and r.summary["success"] and r.summary["healthy_left_out"] == 0
+    else:
+        assert not healed and not r.summary["success"] and r.summary["healthy_left_out"] > 0

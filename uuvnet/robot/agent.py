@@ -178,6 +178,7 @@ class UUVAgent:
         self._failed_heard: set[int] = set()  # heard above P_thres when its probe failed
         self._probe_heard: set[int] = set()  # probes (seq) sent while I heard the member
         self._suspect_how: dict[int, str] = {}
+        self._recheck: dict[int, tuple[float, float]] = {}  # faulty heard: next probe, gap
         self._carry = None  # next target's readings from the tick that confirmed the last
         self._reset_tree()
         self.receiver = env.process(self._receive())
@@ -885,8 +886,21 @@ class UUVAgent:
             self.members.alive(msg.subject, msg.incarnation, self.env.now)
             return
         self._link_evidence(msg.subject, indirect=probe.indirect, standing=msg.standing)
+        was_faulty = self.members.status(msg.subject) == Status.FAULTY
         self.members.acked(msg.seq, msg.incarnation, self.env.now)
         self._local_evidence(msg.subject)
+        if was_faulty and self.members.status(msg.subject) == Status.ALIVE:
+            self._revived(msg.subject)
+
+    def _revived(self, member: int) -> None:
+        """A UUV confirmed faulty answered at a higher incarnation: it is healthy. If the
+        tree I am in left it out (it is not below me, above me or my root: discarded, or
+        in the other part of a split fleet), a stop and rebuild takes it back (model §8)."""
+        self._recheck.pop(member, None)
+        self.telemetry.emit("suspicion_refuted", self.id, member=member)
+        mine = member == self.root or member in self.descendants or member in self.path
+        if not mine and self.alive:
+            self.initiate_stop(f"u{member} alive")
 
     def _link_evidence(self, member: int, indirect: bool, standing: bool) -> None:
         """A tree link cut while both ends are alive (Algorithm 2, lines 13-18; model §8):
@@ -981,6 +995,20 @@ class UUVAgent:
                     timeout = self._suspicion_timeout(m, heard)
                     self._probe(m, self._helpers(m), timeout, heard=m in heard)
                     self.probe_rounds += 1
+            self._recheck_faulty(heard)
+
+    def _recheck_faulty(self, heard: set[int]) -> None:
+        """A UUV I hold faulty whose beacon I hear may be healthy after all (a confirmation
+        made while an obstacle cut us apart, or by the other side of a split fleet): ping
+        it directly, with my claim about it, so that it refutes; each unanswered recheck
+        doubles the wait before the next (a static faulty beacon never answers)."""
+        now = self.env.now
+        for m in sorted(heard & self.members.faulty() - self.waypoints):
+            due, gap = self._recheck.get(m, (now, self.params.ping_interval_s))
+            if due > now + 1e-9 or self.members.probing(m):
+                continue
+            self._recheck[m] = (now + gap, 2 * gap)
+            self._probe(m, [], None, heard=True)  # direct only: its answer is the proof
 
     def _listen_outside(self):
         """Outside the tree at full power, or hidden at the first build (Algorithm 2, lines
