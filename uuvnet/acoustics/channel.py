@@ -43,7 +43,12 @@ import simpy
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.messages import MESSAGE_KINDS, Message
 from uuvnet.acoustics.modem import Modem, Outbox
-from uuvnet.acoustics.propagation import PropagationDelay, mackenzie_sound_speed, sound_speed
+from uuvnet.acoustics.propagation import (
+    NoDelay,
+    PropagationDelay,
+    mackenzie_sound_speed,
+    sound_speed,
+)
 from uuvnet.acoustics.reception import BernoulliLoss, NoLoss
 from uuvnet.acoustics.registry import ChannelModels, build_all
 from uuvnet.core.config import ChannelConfig
@@ -177,6 +182,17 @@ class AcousticChannel:
         self._collisions = bool(cfg.collisions) and finite
         self._sensing = bool(self.mac.senses_carrier) and finite
         self._track = self._half_duplex or self._collisions or self._sensing
+        # a unicast with nothing to track needs only its one link; the delay of one
+        # distance is a plain float division for the constant-speed and no-delay models
+        self._unicast_fast = not self._track and self._reach is not None
+        prop = self.propagation
+        if type(prop) is PropagationDelay:
+            speed = prop.speed_m_s
+            self._scalar_delay: Callable[[int, int, float], float] = lambda _s, _r, d: d / speed
+        elif type(prop) is NoDelay:
+            self._scalar_delay = lambda _s, _r, d: 0.0
+        else:
+            self._scalar_delay = self._model_delay
         self._msg_observers = [o for o in observers if o.wants_messages]
         self._outbox = Mailbox(env)
         self._modems: dict[int, Modem] = {}
@@ -324,6 +340,11 @@ class AcousticChannel:
                 busy = rx.end
         return busy
 
+    def _model_delay(self, sender: int, receiver: int, d: float) -> float:
+        """The propagation model's delay of one link, asked as a one-receiver array."""
+        ids = np.array([receiver], dtype=np.int64)
+        return float(self._delays(sender, ids, np.array([d], dtype=float))[0])
+
     def _delays(self, sender: int, ids: np.ndarray, dists: np.ndarray) -> np.ndarray:
         """The propagation model's delays, one call for every receiver of a transmission."""
         if self._uses_depth:
@@ -337,14 +358,10 @@ class AcousticChannel:
         kind = msg.kind
         to = msg.to
         p0 = self.medium.power_db(sender)  # the beacon's physical power, not msg.p0_db
-        if to is not None and not self._track and self._reach is not None:
-            # No occupancy to track: a unicast only needs its one link (cheaper than the
-            # whole audience; same decision, see Medium.reach).
-            d = self._reach(sender, to, p0)
-            ids = np.array([to] if d is not None else [], dtype=np.int64)
-            dists = np.array([d] if d is not None else [], dtype=float)
-        else:
-            ids, dists = self.medium.audience(sender, p0)
+        if to is not None and self._unicast_fast:
+            self._emit_unicast(sender, msg, t_sent, lead, dur, p0)
+            return
+        ids, dists = self.medium.audience(sender, p0)
         modems = self._modems
         if len(ids):
             delays = self._delays(sender, ids, dists)
@@ -384,6 +401,27 @@ class AcousticChannel:
             for (r, _, dl), is_lost in zip(live, lost, strict=True):
                 rx = _Rx(r, msg, t_sent, 0.0, 0.0, True, is_lost)
                 self._schedule(rx, lead + dl + dur + proc)
+
+    def _emit_unicast(
+        self, sender: int, msg: Message, t_sent: float, lead: float, dur: float, p0: float
+    ) -> None:
+        """:meth:`_emit` for a unicast with no occupancy to track, on plain floats: only
+        its one link is asked (:meth:`Medium.reach`, the audience's rule for one pair);
+        the same counts, draws and arrival time as the general path."""
+        to = msg.to
+        d = self._reach(sender, to, p0)  # type: ignore[misc]
+        if d is None:
+            self._count("unreachable", msg.kind)
+            return
+        if to not in self._modems:  # every UUV the medium names has a modem
+            self.modem(to)
+        if to in self._disabled:
+            self._count("disabled", msg.kind)
+            return
+        dl = self._scalar_delay(sender, to, d)
+        is_lost = not self._never_lost and self._draw_losses(sender, msg, [(to, d, dl)])[0]
+        rx = _Rx(to, msg, t_sent, 0.0, 0.0, True, is_lost)
+        self._schedule(rx, lead + dl + dur + self._processing)
 
     def _draw_losses(
         self, sender: int, msg: Message, live: list[tuple[int, float, float]]

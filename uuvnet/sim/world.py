@@ -405,8 +405,10 @@ class World:
         if shared:
             solo = engaged[~np.isin(engaged, np.fromiter(shared, np.int64, len(shared)))]
         n_asked = len(recv)
-        recv_a = np.concatenate([np.asarray(recv, dtype=np.int64), solo])
-        emit_a = np.concatenate([np.asarray(emit, dtype=np.int64), aps.target[solo]])
+        recv_asked = np.fromiter(recv, np.int64, n_asked)
+        emit_asked = np.fromiter(emit, np.int64, n_asked)
+        recv_a = np.concatenate([recv_asked, solo])
+        emit_a = np.concatenate([emit_asked, aps.target[solo]])
         order = np.argsort(recv_a, kind="stable")  # UUV order, as one request each
         rank = np.empty_like(order)
         rank[order] = np.arange(order.size)
@@ -417,9 +419,9 @@ class World:
         if rows.size:
             bodies = self.bodies
             got = readings[rank[rows]]
-            who = np.asarray(recv, dtype=np.int64)[rows]
+            who = recv_asked[rows]
             cuts = np.flatnonzero(who[1:] != who[:-1]) + 1
-            emitters = np.asarray(emit, dtype=np.int64)[rows].tolist()
+            emitters = emit_asked[rows].tolist()
             starts = [0, *cuts.tolist()]
             ends = [*cuts.tolist(), rows.size]
             for a, b in zip(starts, ends, strict=True):
@@ -462,9 +464,15 @@ class World:
         if not idx.size:
             return readings, detected
         r, e = recv_a[idx], emit_a[idx]
-        sensors = self.positions[r][:, None, :] + np.einsum(
-            "nij,sj->nsi", self.rot[r], self.offsets
+        # sensor positions once per receiver (rows come grouped by receiver, each
+        # receiver asking about many emitters), then one row per pair
+        cuts = np.flatnonzero(r[1:] != r[:-1]) + 1
+        first = np.concatenate(([0], cuts))
+        own = r[first]
+        sensors_own = self.positions[own][:, None, :] + np.einsum(
+            "nij,sj->nsi", self.rot[own], self.offsets
         )
+        sensors = sensors_own[np.repeat(np.arange(first.size), np.diff(np.append(first, r.size)))]
         ds = np.linalg.norm(sensors - self.positions[e][:, None, :], axis=2)
         sample = self.signal.sample(ds, self.p0[e][:, None], self.rng)
         readings[idx] = sample
