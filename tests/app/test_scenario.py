@@ -401,3 +401,27 @@ def test_docs_cover_every_config_key():
         assert f"### `[{section}]`" in rendered
         for key in model.model_fields:
             assert f"| `{key}` |" in rendered, f"{section}.{key}"
+
+
+def test_sphere_cap_admits_the_bench_scale_and_refuses_above_it():
+    """The bench's scale rule at 10,000 UUVs asks 282,843 spheres (100,000 UUVs: about
+    8.9 million); both are accepted, one more than the cap is a one-line range error."""
+    import math
+
+    from uuvnet.core.config import MAX_SPHERES
+
+    side = 200.0 * math.sqrt(10_000 / 50)
+    asked = round(side**3 / 80_000)
+    assert asked == 282_843
+    sc = load_scenario("paper", {"obstacles.n_spheres": str(asked)})
+    assert sc.obstacles.n_spheres == asked
+    big = load_scenario("paper", {"obstacles.n_spheres": str(8_944_272)})
+    assert big.obstacles.n_spheres <= MAX_SPHERES
+    msg = _error("paper", {"obstacles.n_spheres": str(MAX_SPHERES + 1)})
+    assert "\n" not in msg
+    assert msg.endswith(
+        f"(--set obstacles.n_spheres): obstacles.n_spheres = {MAX_SPHERES + 1}: "
+        f"must be <= {MAX_SPHERES}"
+    ), msg
+    # negative control: the old cap refused the 10,000-UUV scale rule
+    assert asked > 100_000

@@ -102,10 +102,16 @@ class MovingSphereSpec(Section):
         return 4.0 * self.radius_m if self.travel_m is None else self.travel_m
 
 
+#: largest random sphere field a world is built with: 9 million spheres (the bench's
+#: 100,000-UUV box) build in about 9 s and 1.3 GB, so ten million stays within a run's
+#: memory; above it a scenario is refused before any work starts
+MAX_SPHERES = 10_000_000
+
+
 class ObstaclesConfig(Section):
     """Random static spheres (paper: 100, radius U[3, 12] m), plus meshes and movers."""
 
-    n_spheres: int = Field(100, ge=0, le=100_000)
+    n_spheres: int = Field(100, ge=0, le=MAX_SPHERES)
     radius_min_m: PositiveFloat = 3.0
     radius_max_m: PositiveFloat = 12.0
     meshes: list[MeshSpec] = []
