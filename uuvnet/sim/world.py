@@ -115,6 +115,7 @@ class World:
             self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
         self._los: dict[int, tuple[bool, int]] = {}  # pair key -> (blocked, tick tested)
         self._diagonal = float(np.linalg.norm(self.box)) + 1.0
+        self._ranges: dict[tuple[float, float], float] = {}  # hearing_range per (floor, p0)
 
     # ----------------------------------------------------------------- queries
     @property
@@ -175,7 +176,12 @@ class World:
     def hearing_range(self, floor_db: float, p0_db: float) -> float:
         """Largest distance at which an emitter of power p0 is above ``floor_db``, capped
         at the box diagonal (SignalModel.range_for_power caches the solve)."""
-        return min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
+        key = (floor_db, p0_db)
+        r = self._ranges.get(key)
+        if r is None:
+            r = min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
+            self._ranges[key] = r
+        return r
 
     def power_db(self, sender: int) -> float:
         """Medium protocol: ``sender``'s beacon power now, from its body (set_power)."""
@@ -210,11 +216,29 @@ class World:
         floor = self.detect_floor_db
         if d > self.hearing_range(floor, p0_db) or self.signal.mean_power(d, p0_db) < floor:
             return None
-        if d <= max(self.clearance[sender], self.clearance[receiver]):
+        free = max(self.clearance[sender], self.clearance[receiver])
+        if d <= free:
             return d  # the segment lies in an obstacle-free ball
-        if self.los_blocked(np.array([sender]), np.array([receiver]))[0]:
-            return None
-        return d
+        if self._moving_obstacles or d - free < 1e-9:
+            # los_blocked's own distance may round to the other side of the ball test
+            blocked = self.los_blocked(np.array([sender]), np.array([receiver]))[0]
+        else:
+            blocked = self._los_pair(sender, receiver)
+        return None if blocked else d
+
+    def _los_pair(self, i: int, j: int) -> bool:
+        """:meth:`_los_cached` for one pair of distinct UUVs, on plain ints (the same
+        cache entries, tested and stored the same way)."""
+        lo, hi = (i, j) if i < j else (j, i)
+        key = lo * self.n + hi
+        moved = max(int(self.last_moved[lo]), int(self.last_moved[hi]))
+        entry = self._los.get(key)
+        if entry is not None and entry[1] >= moved:
+            return entry[0]
+        p = self.positions
+        fresh = bool(self.obstacles.segment_blocked(p[lo : lo + 1], p[hi : hi + 1])[0])
+        self._los[key] = (fresh, self.ticks)
+        return fresh
 
     def _compute_audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         r = self.hearing_range(self.detect_floor_db, p0_db)
