@@ -16,6 +16,7 @@ through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from itertools import repeat
 
 import numpy as np
 import simpy
@@ -43,6 +44,9 @@ DETECT_CULL_SIGMAS = 5.0
 #: room for the six sensors' noise-free mean to differ from the centre's (dr = 1 m:
 #: a few hundredths of a dB at the paper's ranges)
 DETECT_CULL_SPREAD_DB = 1.0
+
+#: line-of-sight cache code of a pair never tested (tick -2: older than any move)
+_LOS_MISSING = -4
 
 
 class World:
@@ -113,7 +117,7 @@ class World:
         self.clearance = np.zeros(self.n)
         if self._use_clearance and not obstacles.moving:
             self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
-        self._los: dict[int, tuple[bool, int]] = {}  # pair key -> (blocked, tick tested)
+        self._los: dict[int, int] = {}  # pair key -> 2 * tick tested + blocked
         self._diagonal = float(np.linalg.norm(self.box)) + 1.0
         self._ranges: dict[tuple[float, float], float] = {}  # hearing_range per (floor, p0)
 
@@ -151,27 +155,39 @@ class World:
         return out
 
     def _los_cached(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        """Cache lookups by pair; an entry is valid if neither end moved since it was made."""
+        """Cache lookups by pair; an entry is valid if neither end moved since it was made.
+
+        An entry is one int, ``2 * tick tested + blocked``, so a whole batch is looked up
+        and checked without a Python loop (a missing pair reads as tick -2, never valid:
+        ``last_moved`` starts at -1)."""
         lo, hi = np.minimum(i, j), np.maximum(i, j)
         keys = (lo * self.n + hi).tolist()
-        since = np.maximum(self.last_moved[lo], self.last_moved[hi]).tolist()
+        since = np.maximum(self.last_moved[lo], self.last_moved[hi])
         cache = self._los
-        out = np.empty(len(keys), dtype=bool)
-        todo = []
-        for k, (key, moved) in enumerate(zip(keys, since, strict=True)):
-            entry = cache.get(key)
-            if entry is not None and entry[1] >= moved:
-                out[k] = entry[0]
-            else:
-                todo.append(k)
-        if todo:
-            idx = np.asarray(todo)
-            fresh = self.obstacles.segment_blocked(self.positions[lo[idx]], self.positions[hi[idx]])
-            out[idx] = fresh
-            tick = self.ticks
-            for k, value in zip(todo, fresh.tolist(), strict=True):
-                cache[keys[k]] = (value, tick)
+        codes = np.fromiter(map(cache.get, keys, repeat(_LOS_MISSING)), np.int64, len(keys))
+        out = (codes & 1).astype(bool)
+        todo = np.flatnonzero((codes >> 1) < since)
+        if todo.size:
+            pos = self.positions
+            fresh = self.obstacles.segment_blocked(pos[lo[todo]], pos[hi[todo]])
+            out[todo] = fresh
+            codes = (2 * self.ticks + fresh.astype(np.int64)).tolist()
+            cache.update(zip([keys[k] for k in todo.tolist()], codes, strict=True))
         return out
+
+    def _los_pair(self, i: int, j: int) -> bool:
+        """:meth:`_los_cached` for one pair of distinct UUVs, on plain ints (the same
+        cache entries, tested and stored the same way)."""
+        lo, hi = (i, j) if i < j else (j, i)
+        key = lo * self.n + hi
+        moved = max(int(self.last_moved[lo]), int(self.last_moved[hi]))
+        code = self._los.get(key, _LOS_MISSING)
+        if code >> 1 >= moved:
+            return bool(code & 1)
+        p = self.positions
+        fresh = bool(self.obstacles.segment_blocked(p[lo : lo + 1], p[hi : hi + 1])[0])
+        self._los[key] = 2 * self.ticks + fresh
+        return fresh
 
     def hearing_range(self, floor_db: float, p0_db: float) -> float:
         """Largest distance at which an emitter of power p0 is above ``floor_db``, capped
@@ -225,20 +241,6 @@ class World:
         else:
             blocked = self._los_pair(sender, receiver)
         return None if blocked else d
-
-    def _los_pair(self, i: int, j: int) -> bool:
-        """:meth:`_los_cached` for one pair of distinct UUVs, on plain ints (the same
-        cache entries, tested and stored the same way)."""
-        lo, hi = (i, j) if i < j else (j, i)
-        key = lo * self.n + hi
-        moved = max(int(self.last_moved[lo]), int(self.last_moved[hi]))
-        entry = self._los.get(key)
-        if entry is not None and entry[1] >= moved:
-            return entry[0]
-        p = self.positions
-        fresh = bool(self.obstacles.segment_blocked(p[lo : lo + 1], p[hi : hi + 1])[0])
-        self._los[key] = (fresh, self.ticks)
-        return fresh
 
     def _compute_audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         r = self.hearing_range(self.detect_floor_db, p0_db)
