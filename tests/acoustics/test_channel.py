@@ -577,3 +577,77 @@ def test_same_seed_same_run() -> None:
     fates = [stats_a[c]["ping"] for c in COUNTERS if c != "sent"]
     assert sum(fates) == stats_a["sent"]["ping"] > 0
     assert all(stats_a[c]["hop_count"] + stats_a[c]["ping"] > 0 for c in COUNTERS[:5])
+
+
+# --------------------------------------------------------------------------- unicast path
+
+
+class ReachMedium(FakeMedium):
+    """A FakeMedium that also answers one link (the channel's unicast fast path)."""
+
+    def reach(self, sender: int, receiver: int, p0_db: float) -> float | None:
+        if receiver == sender or not self.hears[sender, receiver]:
+            return None
+        return float(np.linalg.norm(self.positions[receiver] - self.positions[sender]))
+
+
+def _unicast_run(medium: FakeMedium, cfg: dict, seed: int = 3) -> tuple[list, dict]:
+    """Random unicasts and broadcasts among 6 UUVs (one of them dead); the deliveries
+    and counters they produce."""
+    env = simpy.Environment()
+    log = Log()
+    ch = AcousticChannel(
+        env, ChannelConfig(**cfg), medium, np.random.default_rng(seed), observers=[log]
+    )
+    modems = [ch.modem(i) for i in range(6)]
+    plan = np.random.default_rng(11)
+    for k in range(120):
+        s = int(plan.integers(6))
+        to = int(plan.integers(6))
+        msg = ping(s, None if to == s else to) if k % 5 else hop(s)
+        at(env, 0.05 * k, lambda m=modems[s], msg=msg: m.send(msg))
+    at(env, 2.0, lambda: ch.disable(4))
+    env.run(until=20)
+    return log.rows, ch.stats()
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        {},
+        {"loss_probability": 0.4},
+        {"profile": "ideal"},
+        {"processing_s": 0.01, "temperature_c": 12.0},
+        {"propagation": "sound_speed_profile", "sound_speed_profile": [[0, 1500], [50, 1470]]},
+    ],
+)
+def test_unicast_fast_path_equals_the_audience_rule(cfg: dict) -> None:
+    """A medium answering ``reach`` (one link) gives exactly the deliveries, arrival
+    times, loss draws and counters of one asked for the whole audience."""
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(0, 40, (6, 3))
+    hears = rng.random((6, 6)) < 0.7
+    slow = _unicast_run(FakeMedium(pos, hears), cfg)
+    fast = _unicast_run(ReachMedium(pos, hears), cfg)
+    assert slow == fast
+    rows, stats = fast
+    assert stats["unreachable"]["ping"] > 0 and stats["disabled"]["ping"] > 0
+    assert sum(stats["delivered"].values()) == len(rows) > 50
+
+
+def test_unicast_fast_path_comparison_catches_a_wrong_delay(monkeypatch) -> None:
+    """Negative control: a planted 1 % error in the one-link delay is seen."""
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(0, 40, (6, 3))
+    hears = rng.random((6, 6)) < 0.7
+    slow = _unicast_run(FakeMedium(pos, hears), {})
+    real = AcousticChannel.__init__
+
+    def planted(self, *a, **k):
+        real(self, *a, **k)
+        self._scalar_delay = lambda _s, _r, d: d / 1485.0
+
+    monkeypatch.setattr(AcousticChannel, "__init__", planted)
+    fast = _unicast_run(ReachMedium(pos, hears), {})
+    assert slow[1] == fast[1]  # the same counts ...
+    assert slow[0] != fast[0]  # ... but not the same arrival times

@@ -298,3 +298,99 @@ def test_the_audience_follows_the_beacon_power_not_the_message_field():
     world.bodies[0].set_power(110.0)
     assert world.power_db(0) == 110.0
     assert heard_by(100.0) == [1, 2]  # the physical power decides, even when under-stated
+
+
+# ------------------------------------------------------------ fast paths (same answers)
+
+
+def _reach_vs_fresh(world, rng) -> int:
+    """Move a few UUVs, then compare reach (one-pair cache) and los_blocked (batch
+    cache) with a fresh segment test for every pair; returns the blocked pairs seen."""
+    n = world.n
+    i, j = np.triu_indices(n, 1)
+    blocked_seen = 0
+    for step in range(8):
+        for m in rng.choice(n, size=4, replace=False):
+            world.bodies[m].command(rng.normal(size=3), 2.0)
+        world.tick()
+        for m in range(n):
+            world.bodies[m].halt()
+        world.tick()
+        fresh = world.obstacles.segment_blocked(world.positions[i], world.positions[j])
+        # half the pairs through the batch cache first, so reach reads their entries
+        half = slice(0, i.size, 2)
+        np.testing.assert_array_equal(world.los_blocked(i[half], j[half]), fresh[half])
+        for a, b, blocked in zip(i.tolist(), j.tolist(), fresh.tolist(), strict=True):
+            d = float(np.linalg.norm(world.positions[a] - world.positions[b]))
+            in_range = d <= world.hearing_range(world.detect_floor_db, 100.0) and (
+                world.signal.mean_power(d, 100.0) >= world.detect_floor_db
+            )
+            got = world.reach(a, b, 100.0)
+            assert (got is not None) == (in_range and not blocked), (step, a, b)
+            blocked_seen += blocked and in_range
+        np.testing.assert_array_equal(world.los_blocked(i, j), fresh)
+    return blocked_seen
+
+
+def test_one_pair_and_batch_line_of_sight_caches_agree_with_a_fresh_test():
+    rng, *_, world = random_world(7, 25, (3, 7), 24, (25, 75))
+    assert _reach_vs_fresh(world, rng) > 20  # occlusion does happen in this field
+
+
+def test_line_of_sight_cache_check_catches_a_wrong_missing_code(monkeypatch):
+    """Negative control: if a pair never tested read as 'tested at tick 0, clear', the
+    comparison above fails."""
+    import uuvnet.sim.world as world_mod
+
+    monkeypatch.setattr(world_mod, "_LOS_MISSING", 0)
+    rng, *_, world = random_world(7, 25, (3, 7), 24, (25, 75))
+    with pytest.raises(AssertionError):
+        _reach_vs_fresh(world, rng)
+
+
+def _near(world, r: int, e: int) -> bool:
+    """World._sample's cull: within the decreasing-branch range of the cull floor."""
+    from uuvnet.physics.links import heard_range
+
+    d = float(np.linalg.norm(world.positions[e] - world.positions[r]))
+    p0 = world.p0[e]
+    floor = world.cull_floor_db
+    return d <= heard_range(world.signal, floor, p0) and world.signal.mean_power(d, p0) >= floor
+
+
+def _reference_sample(world, recv, emit, rng):
+    """Eq 5 at the six rotated sensors, pair by pair (no grouping), with the draws of
+    World._sample (one normal per sensor of each surviving pair, in pair order)."""
+    pos, rot, off = world.positions, world.rot, world.offsets
+    keep = [
+        k
+        for k, (r, e) in enumerate(zip(recv, emit, strict=True))
+        if r != e and _near(world, r, e) and not world.los_blocked(np.array([r]), np.array([e]))[0]
+    ]
+    out = np.zeros((len(recv), len(off)))
+    noise = rng.normal(0.0, world.signal.sigma_db, size=(len(keep), len(off)))
+    for row, k in enumerate(keep):
+        r, e = recv[k], emit[k]
+        sensors = pos[r] + off @ rot[r].T
+        d = np.linalg.norm(sensors - pos[e], axis=1)
+        out[k] = world.signal.mean_power(d, world.p0[e]) + noise[row]
+    return out
+
+
+def test_sample_groups_sensor_positions_by_receiver_without_mixing_rows():
+    """Readings of a batch with repeated, unsorted receivers equal a pair-by-pair
+    evaluation with the same draws; a receiver's rows never use another's sensors."""
+    rng = np.random.default_rng(2)
+    att = rng.uniform(-np.pi, np.pi, (8, 3)) * [1, 0.5, 1]
+    pos = rng.uniform(44, 56, (8, 3))
+    env, world, _ = make_world(pos, attitudes=att, seed=9)
+    recv = np.array([3, 3, 3, 0, 0, 5, 3, 3, 1, 1, 1, 7, 7, 0], dtype=np.int64)
+    emit = np.array([0, 1, 2, 4, 5, 6, 7, 3, 2, 0, 1, 6, 5, 3], dtype=np.int64)
+    readings, detected = world._sample(recv, emit)
+    expect = _reference_sample(world, recv.tolist(), emit.tolist(), np.random.default_rng(9))
+    np.testing.assert_allclose(readings, expect, rtol=0, atol=1e-9)
+    assert not detected[recv == emit].any() and detected.sum() >= 6
+    # negative control: the receivers' sensors swapped between two receivers differ
+    world2 = make_world(pos, attitudes=att[[1, 0, *range(2, 8)]], seed=9)[1]
+    swapped, _ = world2._sample(recv, emit)
+    assert np.abs(swapped - expect).max() > 1e-3
