@@ -86,3 +86,40 @@ def test_after_step_hook_runs_after_each_step_of_its_environment():
     sched.truth.timeout(1.0)
     sched.run(until=3.0)
     assert seen == [0.5, 0.5, 2.0]  # once per own step; never for truth's step at 1.0
+
+
+def _wake_order(use_waker: bool, offset_error: int = 0) -> list[tuple[float, str]]:
+    """Truth fires events in three agent environments at shared instants and wakes
+    them, through ``wake`` or through ``waker(1)``; the order the agents resume in."""
+    sched = Scheduler()
+    agents = [sched.environment() for _ in range(3)]
+    wake = sched.waker(1 + offset_error) if use_waker else (lambda i: sched.wake(i + 1))
+    log: list[tuple[float, str]] = []
+    signals = [[env.event() for _ in range(4)] for env in agents]
+
+    def waiter(env, mine, name):
+        for ev in mine:
+            yield ev
+            log.append((env.now, name))
+
+    for i, env in enumerate(agents):
+        env.process(waiter(env, signals[i], f"u{i}"))
+
+    def fire(k):
+        for i in (2, 0, 1) if k % 2 else (1, 2, 0):
+            signals[i][k].succeed()
+            wake(i)
+
+    for k in range(4):
+        sched.truth.timeout(1.0 + k).callbacks.append(lambda _ev, k=k: fire(k))
+    sched.run(until=10.0)
+    return log
+
+
+def test_waker_wakes_exactly_as_wake():
+    ours = _wake_order(True)
+    assert ours == _wake_order(False)
+    assert len(ours) == 12 and [n for _, n in ours[:3]] == ["u1", "u2", "u0"]
+    # negative control: a waker with the wrong offset leaves an agent asleep
+    wrong = _wake_order(True, offset_error=-1)
+    assert wrong != ours

@@ -80,6 +80,19 @@ class Scheduler:
         if queue:
             heappush(self._heap, (queue[0][0], next(self._seq), index))
 
+    def waker(self, offset: int) -> Callable[[int], None]:
+        """A function ``f(i)`` doing ``wake(i + offset)`` with no call in between (the
+        world and the channel wake agents hundreds of thousands of times a run)."""
+        heap, envs, seq = self._heap, self.envs, self._seq
+
+        def wake(i: int) -> None:
+            index = i + offset
+            queue = envs[index]._queue
+            if queue:
+                heappush(heap, (queue[0][0], next(seq), index))
+
+        return wake
+
     def run(self, until: float, stop: simpy.Event | None = None) -> None:
         """Step every environment in time order up to ``until`` (s), or until ``stop``
         has been triggered; the clock ends at ``until`` when the run went that far."""

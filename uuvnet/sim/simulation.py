@@ -94,7 +94,7 @@ class Simulation:
         self.scheduler = sched = Scheduler()
         self.env = sched.truth
         agent_envs = [sched.environment(partial(self._after_agent_step, i)) for i in range(self.n)]
-        wake = self._wake_agent
+        wake = sched.waker(1)  # UUV i's environment is the scheduler's i + 1
         th = self.thresholds
         self.world = World(
             self.env,
@@ -199,7 +199,9 @@ class Simulation:
     def _after_agent_step(self, uuv: int) -> None:
         """Right after UUV ``uuv``'s step: the world reads its body if it changed; transmit
         what it sent, read what it reported."""
-        self.world.sync_body(uuv)
+        world = self.world
+        if world.bodies[uuv].changed:  # sync_body's own test, without the call
+            world.sync_body(uuv)
         outbox = self.outboxes[uuv]
         records = self.telemetry.drain(uuv)
         if not outbox.items and not records:
