@@ -200,6 +200,8 @@ class AcousticChannel:
         self._counts: dict[str, dict[str, int]] = {
             name: dict.fromkeys(MESSAGE_KINDS, 0) for name in COUNTERS
         }
+        self._sent = self._counts["sent"]  # the two counts of every message, at hand
+        self._delivered = self._counts["delivered"]
         self._groups: dict[float, list[tuple[int, int, _Rx]]] = {}
         self._seq = 0
         self._in_flight = 0
@@ -285,7 +287,8 @@ class AcousticChannel:
     def _transmit(self, sender: int, msg: Message) -> None:
         """A send handed over now: ask the MAC when it goes out, then emit it."""
         now = self.env.now
-        self._count("sent", msg.kind)
+        sent = self._sent
+        sent[msg.kind] = sent.get(msg.kind, 0) + 1
         if not self._finite:
             self._emit(sender, msg, now, 0.0, 0.0)
             return
@@ -472,7 +475,8 @@ class AcousticChannel:
             self._modems[r].inbox.put(msg)
             if self.wake is not None:
                 self.wake(r)
-            self._count("delivered", kind)
+            delivered = self._delivered
+            delivered[kind] = delivered.get(kind, 0) + 1
             if self._msg_observers:
                 t = self.env.now
                 for obs in self._msg_observers:
