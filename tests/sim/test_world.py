@@ -377,9 +377,15 @@ def _reference_sample(world, recv, emit, rng):
     return out
 
 
-def test_sample_groups_sensor_positions_by_receiver_without_mixing_rows():
+@pytest.mark.parametrize("grouping_pairs", [0, 10**9])  # always grouped, never
+def test_sample_groups_sensor_positions_by_receiver_without_mixing_rows(
+    grouping_pairs, monkeypatch
+):
     """Readings of a batch with repeated, unsorted receivers equal a pair-by-pair
     evaluation with the same draws; a receiver's rows never use another's sensors."""
+    import uuvnet.sim.world as world_mod
+
+    monkeypatch.setattr(world_mod, "SENSOR_GROUPING_PAIRS", grouping_pairs)
     rng = np.random.default_rng(2)
     att = rng.uniform(-np.pi, np.pi, (8, 3)) * [1, 0.5, 1]
     pos = rng.uniform(44, 56, (8, 3))

@@ -45,6 +45,10 @@ DETECT_CULL_SIGMAS = 5.0
 #: a few hundredths of a dB at the paper's ranges)
 DETECT_CULL_SPREAD_DB = 1.0
 
+#: sensor positions are computed once per receiver when a sense batch has at least this
+#: many pairs per receiver on average (below it, once per pair costs less)
+SENSOR_GROUPING_PAIRS = 4
+
 #: line-of-sight cache code of a pair never tested (tick -2: older than any move)
 _LOS_MISSING = -4
 
@@ -492,13 +496,19 @@ class World:
         r, e = recv_a[idx], emit_a[idx]
         # sensor positions once per receiver (rows come grouped by receiver, each
         # receiver asking about many emitters), then one row per pair
-        cuts = np.flatnonzero(r[1:] != r[:-1]) + 1
-        first = np.concatenate(([0], cuts))
-        own = r[first]
-        sensors_own = self.positions[own][:, None, :] + np.einsum(
-            "nij,sj->nsi", self.rot[own], self.offsets
-        )
-        sensors = sensors_own[np.repeat(np.arange(first.size), np.diff(np.append(first, r.size)))]
+        cuts = np.flatnonzero(r[1:] != r[:-1])
+        if cuts.size * SENSOR_GROUPING_PAIRS < r.size:
+            first = np.concatenate(([0], cuts + 1))
+            own = r[first]
+            sensors_own = self.positions[own][:, None, :] + np.einsum(
+                "nij,sj->nsi", self.rot[own], self.offsets
+            )
+            runs = np.diff(np.append(first, r.size))
+            sensors = sensors_own[np.repeat(np.arange(first.size), runs)]
+        else:  # few pairs per receiver: grouping would cost more than it saves
+            sensors = self.positions[r][:, None, :] + np.einsum(
+                "nij,sj->nsi", self.rot[r], self.offsets
+            )
         ds = np.linalg.norm(sensors - self.positions[e][:, None, :], axis=2)
         sample = self.signal.sample(ds, self.p0[e][:, None], self.rng)
         readings[idx] = sample
