@@ -203,3 +203,47 @@ def test_negative_control_a_different_law_changes_the_trajectory(monkeypatch):
     assert ref.trajectory.shape != new.trajectory.shape or not np.array_equal(
         ref.trajectory, new.trajectory
     )
+
+
+def _slot_run(monkeypatch, slots: int, shared: bool = False):
+    """The dead-target quick run (lost wakes and backtracking) with ``slots`` move-log
+    slots at the start; ``shared``: a planted fault, every UUV logs into slot 0."""
+    monkeypatch.setattr(uuvnet.sim.world, "INITIAL_LOG_SLOTS", slots)
+    if shared:
+        monkeypatch.setattr(
+            uuvnet.sim.world._Autopilots,
+            "_take_slot",
+            lambda self, uuv: self.slot.__setitem__(uuv, 0),
+        )
+        monkeypatch.setattr(uuvnet.sim.world._Autopilots, "_release_slot", lambda self, uuv: None)
+    sc, path = load_scenario_with_path(
+        "quick", {"faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}]}
+    )
+    sim = Simulation(sc, seed=1, base_dir=path.parent)
+    engaged: list[int] = []
+    sim.world.tick_hooks.append(lambda t: engaged.append(int(sim.world._autopilots.on.sum())))
+    result = sim.run()
+    return result, sim.world._autopilots, max(engaged)
+
+
+def test_move_log_slots_are_held_only_while_engaged(monkeypatch):
+    """One starting slot (the pool doubles and slots are reused) gives exactly the run
+    of one slot per UUV; the pool ends no larger than needed and every slot is free."""
+    ref, ref_aps, _ = _slot_run(monkeypatch, 10**6)
+    new, aps, most = _slot_run(monkeypatch, 1)
+    np.testing.assert_array_equal(new.trajectory, ref.trajectory)
+    assert [(e.t, e.kind, e.uuv) for e in new.events] == [(e.t, e.kind, e.uuv) for e in ref.events]
+    assert len(ref_aps.log_dir) == ref.summary["n_uuvs"]
+    assert most <= len(aps.log_dir) <= 2 * (most + 1)  # grown as far as engagements asked
+    assert sorted(aps._free + aps.slot[aps.slot >= 0].tolist()) == list(range(len(aps.log_dir)))
+    assert (aps.slot[~aps.on] == -1).all()  # no slot kept by a UUV that is not engaged
+
+
+def test_move_log_slot_comparison_catches_shared_slots(monkeypatch):
+    """Negative control: UUVs writing their moves into one shared slot backtrack along
+    each other's moves, and the run differs."""
+    ref, *_ = _slot_run(monkeypatch, 10**6)
+    bad, *_ = _slot_run(monkeypatch, 1, shared=True)
+    assert not np.array_equal(bad.trajectory, ref.trajectory) or [
+        (e.t, e.kind, e.uuv) for e in bad.events
+    ] != [(e.t, e.kind, e.uuv) for e in ref.events]

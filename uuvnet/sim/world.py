@@ -49,6 +49,9 @@ DETECT_CULL_SPREAD_DB = 1.0
 #: many pairs per receiver on average (below it, once per pair costs less)
 SENSOR_GROUPING_PAIRS = 4
 
+#: move-log slots of the autopilots at the start (the pool doubles when they are taken)
+INITIAL_LOG_SLOTS = 64
+
 #: line-of-sight cache code of a pair never tested (tick -2: older than any move)
 _LOS_MISSING = -4
 
@@ -520,7 +523,8 @@ class _Autopilots:
     """Truth's copy of every engaged UUV's onboard autopilot, one row per UUV.
 
     A row holds what that UUV handed its body (target, P_e, law, budget) and the
-    autopilot's own state (moves commanded since engaging, last readings); the tick runs
+    autopilot's own state (moves commanded since engaging, in a log slot held while it
+    is engaged, and last readings); the tick runs
     :func:`~uuvnet.robot.autopilot.step_rows` over the engaged rows at once. No body holds
     any of these arrays: a wake hands back copies.
     """
@@ -540,8 +544,13 @@ class _Autopilots:
         self.has_last = np.zeros(n, dtype=bool)
         self.last_tick = np.full(n, -1, dtype=np.int64)  # tick of ``last`` (instrumentation)
         self.size = max(int(memory), 1)  # ring length of the move logs
-        self.log_dir = np.zeros((n, self.size, 3))
-        self.log_speed = np.zeros((n, self.size))
+        # Move logs live in slots held only while a UUV is engaged (a ring of
+        # backtrack_memory moves is 64 kB: one per UUV was 640 MB at 10,000 UUVs);
+        # the pool doubles when every slot is taken.
+        self.slot = np.full(n, -1, dtype=np.int64)
+        self._free: list[int] = list(range(min(n, INITIAL_LOG_SLOTS)))[::-1]
+        self.log_dir = np.zeros((len(self._free), self.size, 3))
+        self.log_speed = np.zeros((len(self._free), self.size))
         self.log_count = np.zeros(n, dtype=np.int64)
         self.log_head = np.zeros(n, dtype=np.int64)
         self.events: list[simpy.Event | None] = [None] * n
@@ -554,6 +563,8 @@ class _Autopilots:
         if law.memory > self.size:
             self._grow(law.memory)
         self.on[uuv] = True
+        if self.slot[uuv] < 0:
+            self._take_slot(uuv)
         self.target[uuv] = e.target
         self.p_e[uuv] = e.p_e_db
         self.pinv[uuv] = law.pinv
@@ -572,15 +583,30 @@ class _Autopilots:
         if self.on[uuv]:
             self.on[uuv] = False
             self.events[uuv] = None
+            self._release_slot(uuv)
+
+    def _take_slot(self, uuv: int) -> None:
+        if not self._free:  # every slot taken: double the pool (at most one per UUV)
+            k = len(self.log_dir)
+            more = min(k, len(self.on) - k)
+            self.log_dir = np.concatenate([self.log_dir, np.zeros((more, self.size, 3))])
+            self.log_speed = np.concatenate([self.log_speed, np.zeros((more, self.size))])
+            self._free = list(range(k + more - 1, k - 1, -1))
+        self.slot[uuv] = self._free.pop()
+
+    def _release_slot(self, uuv: int) -> None:
+        self._free.append(int(self.slot[uuv]))
+        self.slot[uuv] = -1
 
     def _grow(self, size: int) -> None:
         """Longer move logs: re-lay every log oldest first."""
-        n = len(self.on)
-        log_dir, log_speed = np.zeros((n, size, 3)), np.zeros((n, size))
-        for uuv in np.flatnonzero(self.log_count).tolist():
+        k = len(self.log_dir)
+        log_dir, log_speed = np.zeros((k, size, 3)), np.zeros((k, size))
+        for uuv in np.flatnonzero((self.slot >= 0) & (self.log_count > 0)).tolist():
             idx = self._log_index(uuv)
-            log_dir[uuv, : idx.size] = self.log_dir[uuv, idx]
-            log_speed[uuv, : idx.size] = self.log_speed[uuv, idx]
+            slot = int(self.slot[uuv])
+            log_dir[slot, : idx.size] = self.log_dir[slot, idx]
+            log_speed[slot, : idx.size] = self.log_speed[slot, idx]
             self.log_head[uuv] = idx.size % size
         self.size, self.log_dir, self.log_speed = size, log_dir, log_speed
 
@@ -612,8 +638,9 @@ class _Autopilots:
         world.direction[f] = heading[follow]
         world.speed[f] = s[follow]
         head = self.log_head[f]
-        self.log_dir[f, head] = heading[follow]
-        self.log_speed[f, head] = s[follow]
+        slots = self.slot[f]
+        self.log_dir[slots, head] = heading[follow]
+        self.log_speed[slots, head] = s[follow]
         self.log_head[f] = (head + 1) % self.size
         self.log_count[f] = np.minimum(self.log_count[f] + 1, self.memory[f])
         self.ticks[f] += 1
@@ -624,12 +651,9 @@ class _Autopilots:
         for k in np.flatnonzero(~follow).tolist():
             uuv = int(rows[k])
             idx = self._log_index(uuv)
-            moves = tuple(
-                (tuple(d), v)
-                for d, v in zip(
-                    self.log_dir[uuv, idx].tolist(), self.log_speed[uuv, idx].tolist(), strict=True
-                )
-            )
+            slot = int(self.slot[uuv])
+            dirs, speeds = self.log_dir[slot, idx].tolist(), self.log_speed[slot, idx].tolist()
+            moves = tuple((tuple(d), v) for d, v in zip(dirs, speeds, strict=True))
             c = int(code[k])
             last = r[k].copy() if c != LOST else (
                 self.last[uuv].copy() if self.has_last[uuv] else None
@@ -638,6 +662,7 @@ class _Autopilots:
             event = self.events[uuv]
             self.on[uuv] = False
             self.events[uuv] = None
+            self._release_slot(uuv)
             world.bodies[uuv].woken()
             world.speed[uuv] = 0.0
             assert event is not None
