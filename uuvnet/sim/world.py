@@ -16,6 +16,7 @@ through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from itertools import repeat
 
 import numpy as np
 import simpy
@@ -43,6 +44,16 @@ DETECT_CULL_SIGMAS = 5.0
 #: room for the six sensors' noise-free mean to differ from the centre's (dr = 1 m:
 #: a few hundredths of a dB at the paper's ranges)
 DETECT_CULL_SPREAD_DB = 1.0
+
+#: sensor positions are computed once per receiver when a sense batch has at least this
+#: many pairs per receiver on average (below it, once per pair costs less)
+SENSOR_GROUPING_PAIRS = 4
+
+#: move-log slots of the autopilots at the start (the pool doubles when they are taken)
+INITIAL_LOG_SLOTS = 64
+
+#: line-of-sight cache code of a pair never tested (tick -2: older than any move)
+_LOS_MISSING = -4
 
 
 class World:
@@ -113,8 +124,9 @@ class World:
         self.clearance = np.zeros(self.n)
         if self._use_clearance and not obstacles.moving:
             self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
-        self._los: dict[int, tuple[bool, int]] = {}  # pair key -> (blocked, tick tested)
+        self._los: dict[int, int] = {}  # pair key -> 2 * tick tested + blocked
         self._diagonal = float(np.linalg.norm(self.box)) + 1.0
+        self._ranges: dict[tuple[float, float], float] = {}  # hearing_range per (floor, p0)
 
     # ----------------------------------------------------------------- queries
     @property
@@ -150,32 +162,49 @@ class World:
         return out
 
     def _los_cached(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        """Cache lookups by pair; an entry is valid if neither end moved since it was made."""
+        """Cache lookups by pair; an entry is valid if neither end moved since it was made.
+
+        An entry is one int, ``2 * tick tested + blocked``, so a whole batch is looked up
+        and checked without a Python loop (a missing pair reads as tick -2, never valid:
+        ``last_moved`` starts at -1)."""
         lo, hi = np.minimum(i, j), np.maximum(i, j)
         keys = (lo * self.n + hi).tolist()
-        since = np.maximum(self.last_moved[lo], self.last_moved[hi]).tolist()
+        since = np.maximum(self.last_moved[lo], self.last_moved[hi])
         cache = self._los
-        out = np.empty(len(keys), dtype=bool)
-        todo = []
-        for k, (key, moved) in enumerate(zip(keys, since, strict=True)):
-            entry = cache.get(key)
-            if entry is not None and entry[1] >= moved:
-                out[k] = entry[0]
-            else:
-                todo.append(k)
-        if todo:
-            idx = np.asarray(todo)
-            fresh = self.obstacles.segment_blocked(self.positions[lo[idx]], self.positions[hi[idx]])
-            out[idx] = fresh
-            tick = self.ticks
-            for k, value in zip(todo, fresh.tolist(), strict=True):
-                cache[keys[k]] = (value, tick)
+        codes = np.fromiter(map(cache.get, keys, repeat(_LOS_MISSING)), np.int64, len(keys))
+        out = (codes & 1).astype(bool)
+        todo = np.flatnonzero((codes >> 1) < since)
+        if todo.size:
+            pos = self.positions
+            fresh = self.obstacles.segment_blocked(pos[lo[todo]], pos[hi[todo]])
+            out[todo] = fresh
+            codes = (2 * self.ticks + fresh.astype(np.int64)).tolist()
+            cache.update(zip([keys[k] for k in todo.tolist()], codes, strict=True))
         return out
+
+    def _los_pair(self, i: int, j: int) -> bool:
+        """:meth:`_los_cached` for one pair of distinct UUVs, on plain ints (the same
+        cache entries, tested and stored the same way)."""
+        lo, hi = (i, j) if i < j else (j, i)
+        key = lo * self.n + hi
+        moved = max(int(self.last_moved[lo]), int(self.last_moved[hi]))
+        code = self._los.get(key, _LOS_MISSING)
+        if code >> 1 >= moved:
+            return bool(code & 1)
+        p = self.positions
+        fresh = bool(self.obstacles.segment_blocked(p[lo : lo + 1], p[hi : hi + 1])[0])
+        self._los[key] = 2 * self.ticks + fresh
+        return fresh
 
     def hearing_range(self, floor_db: float, p0_db: float) -> float:
         """Largest distance at which an emitter of power p0 is above ``floor_db``, capped
         at the box diagonal (SignalModel.range_for_power caches the solve)."""
-        return min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
+        key = (floor_db, p0_db)
+        r = self._ranges.get(key)
+        if r is None:
+            r = min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
+            self._ranges[key] = r
+        return r
 
     def power_db(self, sender: int) -> float:
         """Medium protocol: ``sender``'s beacon power now, from its body (set_power)."""
@@ -210,11 +239,15 @@ class World:
         floor = self.detect_floor_db
         if d > self.hearing_range(floor, p0_db) or self.signal.mean_power(d, p0_db) < floor:
             return None
-        if d <= max(self.clearance[sender], self.clearance[receiver]):
+        free = max(self.clearance[sender], self.clearance[receiver])
+        if d <= free:
             return d  # the segment lies in an obstacle-free ball
-        if self.los_blocked(np.array([sender]), np.array([receiver]))[0]:
-            return None
-        return d
+        if self._moving_obstacles or d - free < 1e-9:
+            # los_blocked's own distance may round to the other side of the ball test
+            blocked = self.los_blocked(np.array([sender]), np.array([receiver]))[0]
+        else:
+            blocked = self._los_pair(sender, receiver)
+        return None if blocked else d
 
     def _compute_audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
         r = self.hearing_range(self.detect_floor_db, p0_db)
@@ -405,8 +438,10 @@ class World:
         if shared:
             solo = engaged[~np.isin(engaged, np.fromiter(shared, np.int64, len(shared)))]
         n_asked = len(recv)
-        recv_a = np.concatenate([np.asarray(recv, dtype=np.int64), solo])
-        emit_a = np.concatenate([np.asarray(emit, dtype=np.int64), aps.target[solo]])
+        recv_asked = np.fromiter(recv, np.int64, n_asked)
+        emit_asked = np.fromiter(emit, np.int64, n_asked)
+        recv_a = np.concatenate([recv_asked, solo])
+        emit_a = np.concatenate([emit_asked, aps.target[solo]])
         order = np.argsort(recv_a, kind="stable")  # UUV order, as one request each
         rank = np.empty_like(order)
         rank[order] = np.arange(order.size)
@@ -417,9 +452,9 @@ class World:
         if rows.size:
             bodies = self.bodies
             got = readings[rank[rows]]
-            who = np.asarray(recv, dtype=np.int64)[rows]
+            who = recv_asked[rows]
             cuts = np.flatnonzero(who[1:] != who[:-1]) + 1
-            emitters = np.asarray(emit, dtype=np.int64)[rows].tolist()
+            emitters = emit_asked[rows].tolist()
             starts = [0, *cuts.tolist()]
             ends = [*cuts.tolist(), rows.size]
             for a, b in zip(starts, ends, strict=True):
@@ -462,9 +497,21 @@ class World:
         if not idx.size:
             return readings, detected
         r, e = recv_a[idx], emit_a[idx]
-        sensors = self.positions[r][:, None, :] + np.einsum(
-            "nij,sj->nsi", self.rot[r], self.offsets
-        )
+        # sensor positions once per receiver (rows come grouped by receiver, each
+        # receiver asking about many emitters), then one row per pair
+        cuts = np.flatnonzero(r[1:] != r[:-1])
+        if cuts.size * SENSOR_GROUPING_PAIRS < r.size:
+            first = np.concatenate(([0], cuts + 1))
+            own = r[first]
+            sensors_own = self.positions[own][:, None, :] + np.einsum(
+                "nij,sj->nsi", self.rot[own], self.offsets
+            )
+            runs = np.diff(np.append(first, r.size))
+            sensors = sensors_own[np.repeat(np.arange(first.size), runs)]
+        else:  # few pairs per receiver: grouping would cost more than it saves
+            sensors = self.positions[r][:, None, :] + np.einsum(
+                "nij,sj->nsi", self.rot[r], self.offsets
+            )
         ds = np.linalg.norm(sensors - self.positions[e][:, None, :], axis=2)
         sample = self.signal.sample(ds, self.p0[e][:, None], self.rng)
         readings[idx] = sample
@@ -476,7 +523,8 @@ class _Autopilots:
     """Truth's copy of every engaged UUV's onboard autopilot, one row per UUV.
 
     A row holds what that UUV handed its body (target, P_e, law, budget) and the
-    autopilot's own state (moves commanded since engaging, last readings); the tick runs
+    autopilot's own state (moves commanded since engaging, in a log slot held while it
+    is engaged, and last readings); the tick runs
     :func:`~uuvnet.robot.autopilot.step_rows` over the engaged rows at once. No body holds
     any of these arrays: a wake hands back copies.
     """
@@ -496,8 +544,13 @@ class _Autopilots:
         self.has_last = np.zeros(n, dtype=bool)
         self.last_tick = np.full(n, -1, dtype=np.int64)  # tick of ``last`` (instrumentation)
         self.size = max(int(memory), 1)  # ring length of the move logs
-        self.log_dir = np.zeros((n, self.size, 3))
-        self.log_speed = np.zeros((n, self.size))
+        # Move logs live in slots held only while a UUV is engaged (a ring of
+        # backtrack_memory moves is 64 kB: one per UUV was 640 MB at 10,000 UUVs);
+        # the pool doubles when every slot is taken.
+        self.slot = np.full(n, -1, dtype=np.int64)
+        self._free: list[int] = list(range(min(n, INITIAL_LOG_SLOTS)))[::-1]
+        self.log_dir = np.zeros((len(self._free), self.size, 3))
+        self.log_speed = np.zeros((len(self._free), self.size))
         self.log_count = np.zeros(n, dtype=np.int64)
         self.log_head = np.zeros(n, dtype=np.int64)
         self.events: list[simpy.Event | None] = [None] * n
@@ -510,6 +563,8 @@ class _Autopilots:
         if law.memory > self.size:
             self._grow(law.memory)
         self.on[uuv] = True
+        if self.slot[uuv] < 0:
+            self._take_slot(uuv)
         self.target[uuv] = e.target
         self.p_e[uuv] = e.p_e_db
         self.pinv[uuv] = law.pinv
@@ -528,15 +583,30 @@ class _Autopilots:
         if self.on[uuv]:
             self.on[uuv] = False
             self.events[uuv] = None
+            self._release_slot(uuv)
+
+    def _take_slot(self, uuv: int) -> None:
+        if not self._free:  # every slot taken: double the pool (at most one per UUV)
+            k = len(self.log_dir)
+            more = min(k, len(self.on) - k)
+            self.log_dir = np.concatenate([self.log_dir, np.zeros((more, self.size, 3))])
+            self.log_speed = np.concatenate([self.log_speed, np.zeros((more, self.size))])
+            self._free = list(range(k + more - 1, k - 1, -1))
+        self.slot[uuv] = self._free.pop()
+
+    def _release_slot(self, uuv: int) -> None:
+        self._free.append(int(self.slot[uuv]))
+        self.slot[uuv] = -1
 
     def _grow(self, size: int) -> None:
         """Longer move logs: re-lay every log oldest first."""
-        n = len(self.on)
-        log_dir, log_speed = np.zeros((n, size, 3)), np.zeros((n, size))
-        for uuv in np.flatnonzero(self.log_count).tolist():
+        k = len(self.log_dir)
+        log_dir, log_speed = np.zeros((k, size, 3)), np.zeros((k, size))
+        for uuv in np.flatnonzero((self.slot >= 0) & (self.log_count > 0)).tolist():
             idx = self._log_index(uuv)
-            log_dir[uuv, : idx.size] = self.log_dir[uuv, idx]
-            log_speed[uuv, : idx.size] = self.log_speed[uuv, idx]
+            slot = int(self.slot[uuv])
+            log_dir[slot, : idx.size] = self.log_dir[slot, idx]
+            log_speed[slot, : idx.size] = self.log_speed[slot, idx]
             self.log_head[uuv] = idx.size % size
         self.size, self.log_dir, self.log_speed = size, log_dir, log_speed
 
@@ -568,8 +638,9 @@ class _Autopilots:
         world.direction[f] = heading[follow]
         world.speed[f] = s[follow]
         head = self.log_head[f]
-        self.log_dir[f, head] = heading[follow]
-        self.log_speed[f, head] = s[follow]
+        slots = self.slot[f]
+        self.log_dir[slots, head] = heading[follow]
+        self.log_speed[slots, head] = s[follow]
         self.log_head[f] = (head + 1) % self.size
         self.log_count[f] = np.minimum(self.log_count[f] + 1, self.memory[f])
         self.ticks[f] += 1
@@ -580,12 +651,9 @@ class _Autopilots:
         for k in np.flatnonzero(~follow).tolist():
             uuv = int(rows[k])
             idx = self._log_index(uuv)
-            moves = tuple(
-                (tuple(d), v)
-                for d, v in zip(
-                    self.log_dir[uuv, idx].tolist(), self.log_speed[uuv, idx].tolist(), strict=True
-                )
-            )
+            slot = int(self.slot[uuv])
+            dirs, speeds = self.log_dir[slot, idx].tolist(), self.log_speed[slot, idx].tolist()
+            moves = tuple((tuple(d), v) for d, v in zip(dirs, speeds, strict=True))
             c = int(code[k])
             last = r[k].copy() if c != LOST else (
                 self.last[uuv].copy() if self.has_last[uuv] else None
@@ -594,6 +662,7 @@ class _Autopilots:
             event = self.events[uuv]
             self.on[uuv] = False
             self.events[uuv] = None
+            self._release_slot(uuv)
             world.bodies[uuv].woken()
             world.speed[uuv] = 0.0
             assert event is not None
