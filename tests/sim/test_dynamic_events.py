@@ -164,3 +164,26 @@ def test_a_split_fleet_heals_when_the_sides_hear_each_other(recheck):
         assert healed and r.summary["success"] and r.summary["healthy_left_out"] == 0
     else:
         assert not healed and not r.summary["success"] and r.summary["healthy_left_out"] > 0
+
+
+@pytest.mark.parametrize("merge", [True, False])
+def test_two_roots_in_one_epoch_merge_into_one_tree(merge):
+    """root-failure, seed 3: u12 and u13 lose the dead root's signal in the same tick and
+    each floods a stop proposing itself; two trees would stand in one epoch. A hop count
+    from the other root's tree is the evidence: a stop merges them under the lower root.
+    Negative control: ignoring it leaves two rendezvous points and u13 out."""
+    from uuvnet.app.scenarios import load_scenario
+
+    sc = load_scenario("root-failure", {"run.t_max_s": 300.0})
+    sim = Simulation(sc, seed=3, record_trajectory=False)
+    if not merge:
+        for a in sim.agents:
+            a._two_roots = lambda other: False
+    r = sim.run()
+    proposals = {e.uuv for e in r.events if e.kind == "stop" and e.data["epoch"] == 1}
+    assert proposals == {12, 13}
+    roots = {e.uuv for e in r.events if e.kind == "rendezvous"}
+    if merge:
+        assert r.summary["success"] and r.summary["healthy_left_out"] == 0 and roots == {12}
+    else:
+        assert not r.summary["success"] and roots == {12, 13}

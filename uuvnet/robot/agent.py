@@ -412,6 +412,8 @@ class UUVAgent:
     def _on_hop_count(self, msg: HopCount) -> None:
         if msg.epoch > self.epoch:
             return  # a rebuild I have not heard of yet: its stop flood will reach me
+        if msg.epoch == self.epoch and msg.root != self.root and self._two_roots(msg.root):
+            return
         if not self.discovered:
             self.buffer.append(msg)
             return
@@ -431,6 +433,15 @@ class UUVAgent:
         else:  # my parent's repeated flood (confirm again), or a path no better than mine
             self._send(ParentAck, to=n, accept=offer is Offer.CONFIRM)
         self._check_complete()
+
+    def _two_roots(self, other: int) -> bool:
+        """A hop count of my epoch from another root's tree: concurrent stops (two UUVs
+        that detected the same fault each proposed itself) whose floods never merged.
+        Merge them as the stop merge does: the lower root, under a new epoch (model §8)."""
+        if not self.alive:
+            return False
+        self.initiate_stop("two roots", root=min(self.root, other))
+        return True
 
     def _on_parent_ack(self, msg: ParentAck) -> None:
         if msg.to != self.id:
