@@ -1000,7 +1000,7 @@ class UUVAgent:
             # heard above P_thres: a detection near the floor may be noise (model §2),
             # not a UUV the modem can reach
             p_thres = self.params.p_thres_db
-            heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
+            heard = self._heard_above(p_thres)
             for m in sorted(self._watched(heard)):
                 if not self.members.probing(m) and self.members.status(m) == Status.ALIVE:
                     timeout = self._suspicion_timeout(m, heard)
@@ -1021,6 +1021,16 @@ class UUVAgent:
             self._recheck[m] = (now + gap, 2 * gap)
             self._probe(m, [], None, heard=True)  # direct only: its answer is the proof
 
+    def _heard_above(self, p_db: float) -> set[int]:
+        """Emitters of the last sample whose mean reading (eq 6) exceeds ``p_db``; one
+        numpy pass over all of them (a mean per 6-vector costs more than the test)."""
+        latest = self.body.latest
+        if not latest:
+            return set()
+        ids = list(latest)
+        means = np.stack([latest[e] for e in ids]).mean(axis=1)
+        return {e for e, m in zip(ids, (means > p_db).tolist(), strict=True) if m}
+
     def _listen_outside(self):
         """Outside the tree at full power, or hidden at the first build (Algorithm 2, lines
         13-18; model §8): every
@@ -1035,7 +1045,7 @@ class UUVAgent:
         if not self.alive or epoch != self.epoch or self._outside is None:
             return
         p_thres = self.params.p_thres_db
-        heard = {e for e, v in self.body.latest.items() if float(v.mean()) > p_thres}
+        heard = self._heard_above(p_thres)
         gone = self.faulty | self.members.faulty() | self.waypoints
         news = heard - self._outside - gone
         if news:
