@@ -425,3 +425,19 @@ def test_sphere_cap_admits_the_bench_scale_and_refuses_above_it():
     ), msg
     # negative control: the old cap refused the 10,000-UUV scale rule
     assert asked > 100_000
+
+
+def test_the_tick_limit_names_the_key_the_user_set(tmp_path):
+    """The tick bound depends on two keys; the error names the file and key that departs
+    from its default (found by hypothesis: a tiny dt in a child file was blamed on the
+    parent's t_max)."""
+    small = tmp_path / "small_dt.toml"
+    small.write_text('extends = "quick"\n[motion]\ndt_s = 1e-9\n')
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(small)
+    assert str(e.value).startswith(f"{small}: motion.dt_s = 1e-09: ")
+    long = tmp_path / "long.toml"
+    long.write_text('extends = "quick"\n[run]\nt_max_s = 1e12\n')
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(long)
+    assert "long.toml: run.t_max_s = " in str(e.value) and "ticks, at most" in str(e.value)

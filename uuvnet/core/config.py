@@ -385,8 +385,12 @@ class Scenario(Section):
         happen before ``t_max`` and leave at least two healthy UUVs."""
         ticks = self.run.t_max_s / self.motion.dt_s
         if ticks > MAX_TICKS:
+            # name the key that departs further from its default: that is the one the
+            # user set (a tiny dt in one file, a huge t_max in another)
+            t_ratio = self.run.t_max_s / RunConfig.model_fields["t_max_s"].default
+            dt_ratio = MotionConfig.model_fields["dt_s"].default / self.motion.dt_s
             _rule(
-                ("run", "t_max_s"),
+                ("motion", "dt_s") if dt_ratio > t_ratio else ("run", "t_max_s"),
                 f"run.t_max_s / motion.dt_s = {ticks:.3g} ticks, at most {MAX_TICKS:,}: "
                 "raise motion.dt_s or lower run.t_max_s",
             )
