@@ -121,13 +121,19 @@ def test_sealed_peers(layer):
         assert not bad, f"{name} imports {sorted(bad)}"
 
 
-def test_negative_control_an_upward_import_is_found(tmp_path, monkeypatch):
-    """A planted upward import (physics -> sim) and a planted cycle are both caught."""
+def _copy_package(tmp_path: Path) -> Path:
+    """A copy of the package to plant a fault in (the real one stays untouched)."""
     fake = tmp_path / "uuvnet"
     for p in PKG.rglob("*.py"):
         dst = fake / p.relative_to(PKG)
         dst.parent.mkdir(parents=True, exist_ok=True)
         dst.write_text(p.read_text())
+    return fake
+
+
+def test_negative_control_an_upward_import_is_found(tmp_path, monkeypatch):
+    """A planted upward import (physics -> sim) and a planted cycle are both caught."""
+    fake = _copy_package(tmp_path)
     signal = fake / "physics" / "signal.py"
     signal.write_text(signal.read_text() + "\nfrom uuvnet.sim.world import World  # planted\n")
     monkeypatch.setattr(__import__(__name__), "PKG", fake)
@@ -152,11 +158,7 @@ def test_the_autopilot_imports_only_physics():
 
 
 def test_negative_control_a_planted_autopilot_import_is_found(tmp_path, monkeypatch):
-    fake = tmp_path / "uuvnet"
-    for p in PKG.rglob("*.py"):
-        dst = fake / p.relative_to(PKG)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        dst.write_text(p.read_text())
+    fake = _copy_package(tmp_path)
     ap = fake / "robot" / "autopilot.py"
     ap.write_text(ap.read_text() + "\nfrom uuvnet.acoustics.modem import Modem  # planted\n")
     monkeypatch.setattr(__import__(__name__), "PKG", fake)

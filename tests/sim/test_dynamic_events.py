@@ -142,6 +142,17 @@ def test_a_child_that_breaks_before_its_report_does_not_hold_the_tree(probe):
         assert not s["success"] and not sim.trees
 
 
+def _run_scenario(name: str, seed: int, t_max_s: float, disable: str | None):
+    """One run of a shipped scenario; ``disable`` names an agent rule switched off in
+    every agent (the negative control: it then does nothing and answers False)."""
+    sc, path = load_scenario_with_path(name, {"run.t_max_s": t_max_s})
+    sim = Simulation(sc, seed=seed, base_dir=path.parent, record_trajectory=False)
+    if disable is not None:
+        for a in sim.agents:
+            setattr(a, disable, lambda *args: False)
+    return sim.run()
+
+
 @pytest.mark.parametrize("recheck", [True, False])
 def test_a_split_fleet_heals_when_the_sides_hear_each_other(recheck):
     """moving-obstacle, seed 10: the sphere cuts the root u49 from its child u6; u49
@@ -149,14 +160,7 @@ def test_a_split_fleet_heals_when_the_sides_hear_each_other(recheck):
     one epoch. Once the sphere has passed, a UUV that hears a member it holds faulty
     pings it, the member refutes, and a stop takes it back: one tree, every UUV arrives.
     Negative control: without the recheck the two trees never meet."""
-    from uuvnet.app.scenarios import load_scenario
-
-    sc = load_scenario("moving-obstacle", {"run.t_max_s": 400.0})
-    sim = Simulation(sc, seed=10, record_trajectory=False)
-    if not recheck:
-        for a in sim.agents:
-            a._recheck_faulty = lambda heard: None
-    r = sim.run()
+    r = _run_scenario("moving-obstacle", 10, 400.0, None if recheck else "_recheck_faulty")
     split = [e for e in r.events if e.kind == "stop" and e.data["epoch"] == 1]
     assert {e.uuv for e in split} >= {7, 49}  # the two concurrent detections
     healed = [e for e in r.events if e.kind == "stop" and e.data["reason"].endswith(" alive")]
@@ -172,14 +176,7 @@ def test_two_roots_in_one_epoch_merge_into_one_tree(merge):
     each floods a stop proposing itself; two trees would stand in one epoch. A hop count
     from the other root's tree is the evidence: a stop merges them under the lower root.
     Negative control: ignoring it leaves two rendezvous points and u13 out."""
-    from uuvnet.app.scenarios import load_scenario
-
-    sc = load_scenario("root-failure", {"run.t_max_s": 300.0})
-    sim = Simulation(sc, seed=3, record_trajectory=False)
-    if not merge:
-        for a in sim.agents:
-            a._two_roots = lambda other: False
-    r = sim.run()
+    r = _run_scenario("root-failure", 3, 300.0, None if merge else "_two_roots")
     proposals = {e.uuv for e in r.events if e.kind == "stop" and e.data["epoch"] == 1}
     assert proposals == {12, 13}
     roots = {e.uuv for e in r.events if e.kind == "rendezvous"}
