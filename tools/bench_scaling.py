@@ -312,12 +312,7 @@ def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[P
         _series(a, rows, lambda r, c=c: r.get("us_per_tick", {}).get(c), label=LABELS[c])
     _loglog(a, "cost per tick by component (mean over the run)", "us per tick")
     _legend(a, 7)
-    fig.suptitle(f"uuvnet scaling: the simulator (hollow: stopped by the budget)\n{note}",
-                 fontsize=9)  # fmt: skip
-    fig.tight_layout()
-    paths.append(out_dir / "scaling-cost.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / "scaling-cost.png", "the simulator", note))
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
     a = axes[0, 0]
@@ -338,13 +333,19 @@ def plot_scaling(rows: list[dict[str, Any]], out_dir: Path, note: str) -> list[P
     _series(a, rows, lambda r: r.get("encounters_per_uuv"), label="encounters per UUV")
     _loglog(a, "encounter handshake cost", "count")
     _legend(a, 8)
-    fig.suptitle(f"uuvnet scaling: the algorithm (hollow: stopped by the budget)\n{note}",
-                 fontsize=9)  # fmt: skip
-    fig.tight_layout()
-    paths.append(out_dir / "scaling-algorithm.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / "scaling-algorithm.png", "the algorithm", note))
     return paths
+
+
+def _save(fig: Any, path: Path, what: str, note: str) -> Path:
+    """Title, lay out, write and close one figure of the study."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(f"uuvnet scaling: {what} (hollow: stopped by the budget)\n{note}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def exponents(rows: list[dict[str, Any]], fit: Callable[[list, list], Any]) -> dict[str, Any]:
