@@ -86,7 +86,7 @@ class PerTickAgent(UUVAgent):
     (``Pilot.steer``, the scalar ``GradientEstimator.step`` path), sensing the same
     emitter the autopilot samples, as before the autopilot existed."""
 
-    def _follow(self, target: int, wanted, moves):
+    def _follow(self, target: int, moves):
         seen = False
         while True:
             yield self.body.sense((target,))

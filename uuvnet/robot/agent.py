@@ -572,7 +572,7 @@ class UUVAgent:
             if carried is not None and target in carried:
                 readings, carried = carried[target], None
             elif reply is None:
-                readings, seen = yield from self._follow(target, wanted, moves)
+                readings, seen = yield from self._follow(target, moves)
                 heard = heard or seen
             else:
                 tick = self.body.sense(wanted)
@@ -639,7 +639,7 @@ class UUVAgent:
             self.body.command(st.direction, st.speed)
             moves.record(st.direction, st.speed)
 
-    def _follow(self, target: int, wanted: tuple[int, ...], moves: Backtrack):
+    def _follow(self, target: int, moves: Backtrack):
         """One step of Algorithm 2: follow ``target``'s gradient until its reading exceeds
         P_e or its signal is lost. Returns (the last readings or None, whether it was
         heard at all). The onboard autopilot (:mod:`uuvnet.robot.autopilot`, eqs 10-17)
@@ -793,7 +793,7 @@ class UUVAgent:
         if member in self.waypoints or member in self.faulty:
             return
         if probe:
-            if self.members.status(member) == Status.ALIVE and not self.members.probing(member):
+            if self.members.can_probe(member):
                 self._suspect_how.setdefault(member, how)
                 self._probe(member, self._helpers(member))
             return
@@ -991,7 +991,7 @@ class UUVAgent:
                 # building the tree: a child that accepted me but broke before its
                 # report would hold the convergecast (and the whole fleet) for good
                 for c in sorted(self.children - set(self.reports)):
-                    if not self.members.probing(c) and self.members.status(c) == Status.ALIVE:
+                    if self.members.can_probe(c):
                         self._probe(c, self._helpers(c))
                 continue
             yield self.body.sense(None)
@@ -1002,7 +1002,7 @@ class UUVAgent:
             p_thres = self.params.p_thres_db
             heard = self._heard_above(p_thres)
             for m in sorted(self._watched(heard)):
-                if not self.members.probing(m) and self.members.status(m) == Status.ALIVE:
+                if self.members.can_probe(m):
                     timeout = self._suspicion_timeout(m, heard)
                     self._probe(m, self._helpers(m), timeout, heard=m in heard)
                     self.probe_rounds += 1

@@ -175,6 +175,10 @@ class Membership:
     def probing(self, member: int) -> bool:
         return any(p.member == member for p in self.probes.values())
 
+    def can_probe(self, member: int) -> bool:
+        """Believed alive and not already under a probe: a new probe may start."""
+        return self.status(member) == Status.ALIVE and not self.probing(member)
+
     def acked(self, seq: int, incarnation: int, now: float) -> Update | None:
         """An acknowledgement (direct, or relayed by a helper) closes the probe."""
         p = self.probes.pop(seq, None)
