@@ -172,15 +172,34 @@ def test_a_split_fleet_heals_when_the_sides_hear_each_other(recheck):
 
 @pytest.mark.parametrize("merge", [True, False])
 def test_two_roots_in_one_epoch_merge_into_one_tree(merge):
-    """root-failure, seed 3: u12 and u13 lose the dead root's signal in the same tick and
-    each floods a stop proposing itself; two trees would stand in one epoch. A hop count
-    from the other root's tree is the evidence: a stop merges them under the lower root.
-    Negative control: ignoring it leaves two rendezvous points and u13 out."""
-    r = _run_scenario("root-failure", 3, 300.0, None if merge else "_two_roots")
+    """quick, seed 1: the root u11 dies at t = 3 s and both of its children, u2 and u6,
+    detect it in the same instant, each flooding a stop that proposes itself: two trees
+    would stand in one epoch. A hop count from the other root's tree is the evidence: a
+    stop merges them under the lower root. Negative control: ignoring it leaves two
+    rendezvous points and the fleet split."""
+    sc, path = load_scenario_with_path("quick", {"run.t_max_s": 200.0})
+    sim = Simulation(sc, seed=1, base_dir=path.parent, record_trajectory=False)
+    if not merge:
+        for a in sim.agents:
+            a._two_roots = lambda *args: False
+
+    def both_detect():
+        yield sim.env.timeout(3.0)
+        sim.faulty[11] = "dead"
+        sim.world.break_uuv(11, "dead")
+        sim.agents[11].crash()
+        sim.channel.disable(11)
+        sim.agents[2].initiate_stop("probe of u11", root=2)
+        sim.agents[6].initiate_stop("probe of u11", root=6)
+
+    sim.env.process(both_detect())
+    r = sim.run()
     proposals = {e.uuv for e in r.events if e.kind == "stop" and e.data["epoch"] == 1}
-    assert proposals == {12, 13}
+    assert proposals >= {2, 6}
     roots = {e.uuv for e in r.events if e.kind == "rendezvous"}
+    merges = [e for e in r.events if e.kind == "stop" and e.data["reason"] == "two roots"]
     if merge:
-        assert r.summary["success"] and r.summary["healthy_left_out"] == 0 and roots == {12}
+        assert merges and r.summary["success"] and r.summary["healthy_left_out"] == 0
+        assert roots == {2}
     else:
-        assert not r.summary["success"] and roots == {12, 13}
+        assert not merges and not r.summary["success"] and roots == {2, 6}

@@ -48,10 +48,12 @@ def test_waypoint_approach_uses_the_static_beacon_and_never_rebuilds():
     assert {e.data["faulty"] for e in detected} == {BROKEN}
     # detected once, from evidence: by a child whose requests it heard at encounter
     # range and never answered, or by its parent's probes (direct, indirect, suspicion)
+    # (two children may reach it in the same tick and both name it)
     d = s["detections"][BROKEN]
-    assert len(detected) == 1 and d["waypoint"]
-    assert (d["by"], d["how"]) in {(8, "encounter"), (9, "encounter"), (10, "encounter"),
-                                   (6, "probe")}  # fmt: skip
+    assert d["waypoint"] and all(e.data["waypoint"] for e in detected)
+    evidence = {(8, "encounter"), (9, "encounter"), (10, "encounter"), (6, "probe")}
+    assert {(e.uuv, e.data["how"]) for e in detected} <= evidence
+    assert len({e.t for e in detected}) == 1  # the first named it for the others
     assert (
         d["latency_s"] >= sim.scenario.faults.missed_acks * sim.scenario.motion.encounter_timeout_s
     )
@@ -69,8 +71,9 @@ def test_waypoint_approach_uses_the_static_beacon_and_never_rebuilds():
 def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_first):
     """u7 and its leaf child u8 both static: nobody will ever meet u8, so u6 completes
     its wait list from probes of its deepest pending descendant (direct, then down the
-    tree, then the suspicion), no timer, no rebuild. Negative control: a u6 that probes
-    only its children and the UUVs it hears waits for u8 until t_max."""
+    tree, then the suspicion), no timer, no rebuild (u6, or the root u11 above it, which
+    waits for u8 too). Negative control: UUVs that probe only their children and the UUVs
+    they hear wait for u8 until t_max."""
     overrides = {
         "faults.approach": "waypoint",
         "faults.schedule": [{"time_s": 2.0, "kind": "static_beacon", "uuvs": [BROKEN, 8]}],
@@ -79,12 +82,13 @@ def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_firs
     scenario, path = load_scenario_with_path("quick", overrides)
     sim = Simulation(scenario, 1, base_dir=path.parent)
     if not deepest_first:
-        a = sim.agents[6]
-        a._watched = lambda heard: (a.wait_list - a.encountered) & (a.children | heard)
+        for a in sim.agents:
+            a._watched = lambda heard, pending, silenced, a=a: pending & (a.children | heard)
     s = sim.run().summary
     if deepest_first:
         assert s["success"] and s["rebuilds"] == 0
-        assert set(s["detections"]) == {BROKEN, 8} and s["detections"][8]["by"] == 6
+        assert set(s["detections"]) == {BROKEN, 8}
+        assert s["detections"][8]["by"] in (6, 11) and s["detections"][8]["how"] == "probe"
         assert "waypoint_patience_s" not in type(scenario.faults).model_fields
     else:
         assert not s["success"] and 6 in s["not_arrived"]
@@ -194,14 +198,39 @@ def test_without_refutation_the_accused_uuv_stays_out():
     assert 10 not in {u for edge in sim.trees[-1]["edges"] for u in edge}
 
 
-def test_fault_free_runs_probe_but_never_confirm():
-    """Detection runs in every scenario (a fleet cannot know that faults will come): a
-    fault-free run probes and confirms no fault; with detection off nobody pings."""
-    r = uuvnet.run("quick", seed=1)
-    s = r.summary
-    assert s["messages_sent"]["ping"] > 0
-    assert s["success"] and not s["detections"] and s["rebuilds"] == 0
-    assert not [e for e in r.events if e.kind == "fault_detected"]
+def _ping_share(result) -> float:
+    sent = result.summary["messages_sent"]
+    return sum(v for k, v in sent.items() if k.startswith("ping")) / sum(sent.values())
+
+
+@pytest.mark.parametrize("rule", ["on", "no evidence", "no need"])
+def test_fault_free_runs_probe_only_where_someone_waits(rule, monkeypatch):
+    """Detection runs in every scenario (a fleet cannot know that faults will come), but a
+    member is probed only when someone depends on it and its last evidence is old: in a
+    fault-free run pings and their acks stay under 15 % of the messages, and nothing is
+    confirmed. Negative controls: with every member stale (no evidence from messages or
+    motion), or with every pending child and heard UUV watched (no need rule), the probes
+    come back (over 20 %). With detection off nobody pings."""
+    from uuvnet.robot import agent as agent_module
+
+    if rule == "no evidence":
+        monkeypatch.setattr(Membership, "stale", lambda self, member, now: True)
+    elif rule == "no need":
+        monkeypatch.setattr(
+            agent_module.UUVAgent,
+            "_watched",
+            lambda self, heard, pending, silenced: set(pending & (self.children | heard)),
+        )
+    runs = [uuvnet.run("quick", seed=s, record_trajectory=False) for s in (1, 2)]
+    shares = [_ping_share(r) for r in runs]
+    if rule != "on":
+        assert min(shares) > 0.20
+        return
+    assert max(shares) <= 0.15
+    for r in runs:
+        s = r.summary
+        assert s["success"] and not s["detections"] and s["rebuilds"] == 0
+        assert not [e for e in r.events if e.kind == "fault_detected"]
     off = uuvnet.run("quick", seed=1, overrides={"faults.detection": False})
     assert off.summary["messages_sent"]["ping"] == 0
 

@@ -32,6 +32,9 @@ class Message:
     epoch: int
     p0_db: float
     to: int | None = None
+    #: membership claims piggybacked on any message (Lifeguard): suspicions, refutations
+    #: and confirmations, each sent a bounded number of times
+    gossip: Claims = ()
 
     def payload_bits(self) -> int:
         return 0
@@ -39,7 +42,7 @@ class Message:
     @property
     def bits(self) -> int:
         """Size on the wire, for the modem's bitrate delay."""
-        return HEADER_BITS + self.payload_bits()
+        return HEADER_BITS + self.payload_bits() + 2 * ID_BITS * len(self.gossip)
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,7 +24,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import erfc
 
 from uuvnet.acoustics.noise import NoiseModel
 from uuvnet.physics.signal import thorp_db_per_km
@@ -65,6 +64,8 @@ def bit_error_rate(modulation: str, ebn0: ArrayLike) -> FloatArray:
     """BER at linear Eb/N0 for a named modulation (closed forms, AWGN)."""
     x = np.asarray(ebn0, dtype=float)
     if modulation in ("bpsk", "qpsk"):
+        from scipy.special import erfc  # only a link budget needs it (start-up time)
+
         return 0.5 * erfc(np.sqrt(x))
     if modulation == "bfsk":
         return 0.5 * np.exp(-0.5 * x)

@@ -332,7 +332,18 @@ class FaultsConfig(Section):
         "signal): on in every scenario, faults scheduled or not (a fleet cannot know that "
         "faults will come)",
     )
-    ping_interval_s: PositiveFloat = 2.0
+    ping_interval_s: PositiveFloat = Field(
+        2.0,
+        description="probe period: a member someone depends on is probed when its last "
+        "evidence (a message from it, or its signal moving) is older (Lifeguard stretches it)",
+    )
+    probes_per_period: int = Field(
+        3,
+        ge=1,
+        le=100,
+        description="new probes a UUV starts per period at the most, round robin over the "
+        "members that need one",
+    )
     missed_acks: int = Field(2, ge=1, le=100)
     indirect_probes: int = Field(3, ge=0, le=100)
     suspicion_timeout_s: PositiveFloat = 4.0

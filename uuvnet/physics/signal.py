@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 from uuvnet.core.config import FleetConfig, SignalConfig
 
@@ -124,6 +123,8 @@ class SignalModel:
         f = lambda x: float(self.mean_power(x, p0)) - p_db  # noqa: E731
         # maxiter: bisection over [d_min, turning distance] can need ~1000 halvings when
         # gamma is tiny (the turning distance is then astronomically far)
+        from scipy.optimize import brentq  # loaded when a range is first asked for
+
         return float(brentq(f, lo, hi, xtol=1e-12, maxiter=2000))
 
 

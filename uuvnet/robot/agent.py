@@ -68,6 +68,7 @@ class AgentParams:
     detect_faults: bool = True  # the membership protocol (4.3): probes, suspicion, rebuilds
     approach: str = "discard"  # or "waypoint" (4.3.2)
     ping_interval_s: float = 2.0
+    probes_per_period: int = 3
     missed_acks: int = 2
     indirect_probes: int = 3
     suspicion_timeout_s: float = 4.0
@@ -110,6 +111,7 @@ class AgentParams:
             detect_faults=f.detection,
             approach=f.approach,
             ping_interval_s=f.ping_interval_s,
+            probes_per_period=f.probes_per_period,
             missed_acks=f.missed_acks,
             indirect_probes=f.indirect_probes,
             suspicion_timeout_s=f.suspicion_timeout_s,
@@ -163,12 +165,18 @@ class UUVAgent:
             params.sensor_offsets, params.beta, params.s_max_m_s, params.backtrack_memory
         )
         self.bfs_broadcasts = 0
-        self.encounter_retries = 0
         self.encounter_requests = 0  # requests sent (one per try of a handshake)
         self.encounters = 0  # confirmed encounters of mine (as the mover)
-        self.probe_rounds = 0
         self.alive = True
-        self.members = Membership(params.uuv_id, params.suspicion_timeout_s, params.indirect_probes)
+        self.members = Membership(
+            params.uuv_id,
+            suspicion_timeout_s=params.suspicion_timeout_s,
+            indirect_probes=params.indirect_probes,
+            probe_interval_s=params.ping_interval_s,
+            ack_timeout_s=params.ack_timeout_s,
+            fleet_size=len(params.fleet),
+            per_period=params.probes_per_period,
+        )
         self.last_stop: Stop | None = None
         self.stop_hops = 0  # forwards the stop of this epoch had made when I heard it
         self.prev_hops: float = INF  # my hop count in the previous tree
@@ -280,6 +288,8 @@ class UUVAgent:
         return self.params.p_e_db + self.p0_of.get(emitter, self.params.p0_db) - self.params.p0_db
 
     def _msg(self, cls, to: int | None = None, **fields) -> Message:
+        if self.params.detect_faults:  # membership news rides on every message (Lifeguard)
+            fields["gossip"] = self.members.piggyback()
         return cls(sender=self.id, epoch=self.epoch, p0_db=self.p0_db, to=to, **fields)
 
     def _send(self, cls, to: int | None = None, **fields) -> None:
@@ -308,6 +318,10 @@ class UUVAgent:
             if not self.alive:
                 continue
             self.p0_of[msg.sender] = msg.p0_db
+            if self.params.detect_faults:
+                self.members.heard_from(msg.sender, self.env.now)  # evidence: it is alive
+                if msg.gossip and self._merge_claims(msg.gossip, msg.sender):
+                    self._check_complete()  # a confirmation I had not heard of
             if msg.epoch < self.epoch and not isinstance(msg, membership):
                 self._resend_stop(msg.sender)
                 continue  # a message of an abandoned tree
@@ -372,6 +386,8 @@ class UUVAgent:
             and self.members.status(e) != Status.FAULTY
         }
         self.discovered = True
+        self.members.forget_readings()  # (I may have moved since my last sample)
+        self.members.expect(self.heard)
         if self.is_root:
             self._broadcast_hops()
         for msg in self.buffer:
@@ -591,7 +607,6 @@ class UUVAgent:
                 if reply is not None and self.env.now - asked_at >= p.encounter_timeout_s:
                     reply = None  # no reply at all
                     self._encounter_reply = None
-                    self.encounter_retries += 1
                     unanswered += 1
                     if p.detect_faults and unanswered >= p.missed_acks:
                         if p.approach == "waypoint" and target != self.root:
@@ -667,7 +682,6 @@ class UUVAgent:
                     self.body.halt()
                     return None
         self.body.halt()
-        self.probe_rounds += 1
         return None
 
     def _request_encounter(self, target: int) -> simpy.Event:
@@ -765,25 +779,25 @@ class UUVAgent:
         if claim:
             self._send(Ping, to=member, seq=0, claims=claim)
 
-    def _merge_claims(self, claims) -> None:
+    def _merge_claims(self, claims, sender: int = -1) -> bool:
         """Merge claims carried by a message; a claim against me is refuted at once. A
-        suspicion of another UUV is not taken over (only its raiser confirms it)."""
-        ups = (Update(m, i, Status(st)) for m, i, st in claims)
-        ups = [u for u in ups if u.member == self.id or u.status != Status.SUSPECT]
-        for c in self.members.merge(ups, self.env.now):
+        suspicion of another UUV is not taken over (only its raiser confirms it); one I
+        hold too counts as ``sender``'s independent confirmation (Lifeguard). True when
+        another member is now held faulty (my wait list may have shrunk)."""
+        faulty = False
+        for c in self.members.receive(claims, sender, self.env.now):
             if c.member == self.id:
                 self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
                 self._announce((c,))
             elif c.status == Status.ALIVE:
                 self._suspect_how.pop(c.member, None)
+            elif c.status == Status.FAULTY:
+                faulty = True
+        return faulty
 
     def _local_evidence(self, member: int) -> None:
         """A direct answer from ``member`` clears a suspicion I raised myself."""
-        if self.members.status(member) == Status.SUSPECT and member in self._suspect_how:
-            inc = self.members.incarnation_of(member)
-            self.members.view[member] = Update(member, inc, Status.ALIVE)
-            self.members.suspected_at.pop(member, None)
-            self.members.cleared += 1
+        if member in self._suspect_how and self.members.clear_suspicion(member, self.env.now):
             self._suspect_how.pop(member, None)
             self.telemetry.emit("suspicion_refuted", self.id, member=member)
 
@@ -809,15 +823,12 @@ class UUVAgent:
         """Indirect probe paths to ``member``: for a descendant, down the tree (my child
         on its branch relays hop by hop: they stand and wait for it); then neighbours
         that heard it at their discovery (their hop counts said so), then the UUVs I
-        heard last, loudest first."""
-        latest = self.body.latest
-        heard = sorted(latest, key=lambda e: -float(latest[e].mean()))
+        heard loudest in my last sample (no ranking of the whole fleet)."""
         near = [n for n, h in sorted(self.neighbour_heard.items()) if member in h]
         route = self._route_child(member)
         down = [] if route is None or route == member else [route]
-        out = list(dict.fromkeys(down + near + heard))
-        ok = [e for e in out if self.members.status(e) == Status.ALIVE and e != member]
-        return [e for e in ok if e not in self.waypoints and e not in self.faulty]
+        skip = self.waypoints | self.faulty | {member}
+        return self.members.helpers(down + near, exclude=skip)
 
     def _probe(
         self, member: int, helpers: list[int], timeout_s: float | None = None, heard: bool = False
@@ -825,12 +836,12 @@ class UUVAgent:
         """SWIM: a direct ping; after a round trip (twice ack_timeout), ping-req through
         helpers (two round trips). ``heard``: I hear it above P_thres as I probe (if it
         fails, that is evidence of a beacon that does not answer)."""
-        pr = self.members.probe(member, self.env.now, timeout_s)
+        pr = self.members.probe(member, self.env.now, timeout_s, heard=heard)
         self._failed_heard.discard(member)
         if heard:
             self._probe_heard.add(pr.seq)
         self._send(Ping, to=member, seq=pr.seq, claims=self._claims_about(member))
-        timer = self.env.timeout(2 * self.params.ack_timeout_s)
+        timer = self.env.timeout(self.members.direct_wait_s)
         timer.callbacks.append(lambda _ev: self._probe_timeout(pr.seq, member, helpers))
 
     def _probe_timeout(self, seq: int, member: int, helpers: list[int]) -> None:
@@ -844,7 +855,7 @@ class UUVAgent:
             claims = self._claims_about(member)
             for h in value:
                 self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
-            timer = self.env.timeout(4 * self.params.ack_timeout_s)
+            timer = self.env.timeout(self.members.indirect_wait_s)
             timer.callbacks.append(lambda _ev: self._probe_timeout(seq, member, helpers))
         else:
             if seq in self._probe_heard:
@@ -902,6 +913,9 @@ class UUVAgent:
         self._local_evidence(msg.subject)
         if was_faulty and self.members.status(msg.subject) == Status.ALIVE:
             self._revived(msg.subject)
+        elif msg.subject in self._cut and self.members.can_probe(msg.subject):
+            # a link in question is checked again at once, while both still stand
+            self._probe(msg.subject, self._helpers(msg.subject))
 
     def _revived(self, member: int) -> None:
         """A UUV confirmed faulty answered at a higher incarnation: it is healthy. If the
@@ -942,71 +956,101 @@ class UUVAgent:
         self._learn_waypoints(msg.waypoints)
 
     def _membership_loop(self):
-        """Every ``ping_interval_s``: confirm suspicions that timed out, and, while I wait
-        for descendants (Algorithm 2, line 8), probe those nobody else watches."""
+        """Every probe interval (stretched by Lifeguard's health multiplier): confirm the
+        suspicions that timed out (woken at the earliest expiry too), and, while I stand
+        and someone depends on a member, probe one member whose evidence is old. During
+        the build: my children that accepted me and have not reported. While I wait for
+        my descendants (Algorithm 2, line 8): a sample of every signal gives motion
+        evidence and silences; see :meth:`_watched`."""
         p = self.params
         n = len(p.fleet)
         # staggered phases: probes of neighbours at the same instant would collide
         yield self.env.timeout(p.ping_interval_s * (self.id % n) / n)
+        tick = self.env.now + self.members.interval_s
         while self.alive:
-            yield self.env.timeout(p.ping_interval_s)
+            wake = tick
+            expiry = self.members.next_expiry()
+            if expiry is not None and expiry < wake:
+                wake = expiry
+            yield self.env.timeout(max(0.0, wake - self.env.now))
             if not self.alive:
                 return
+            yield from self._expire()
+            if not self.alive:
+                return
+            if self.env.now < tick - 1e-9:
+                continue  # woken for an expiry only
+            tick = self.env.now + self.members.interval_s
             epoch = self.epoch
             if self._outside is not None:
                 yield from self._listen_outside()
                 continue
-            for m in self.members.expired(self.env.now):
-                yield self.body.sense((m,))  # is its beacon still on?
-                if not self.alive:
-                    return
-                got = self.body.latest.get(m)
-                heard_now = got is not None and float(got.mean()) > self.params.p_thres_db
-                # a beacon heard at the modem's range that answered no probe while heard
-                beacon = heard_now and m in self._failed_heard
-                how = self._suspect_how.pop(m, "probe")
-                self.members.suspected_at.pop(m, None)
-                self.members.timeouts.pop(m, None)
-                if heard_now and not beacon:
-                    # it failed out of my range and is heard now: probe it afresh
-                    self.members.view[m] = Update(m, self.members.incarnation_of(m), Status.ALIVE)
-                    self._probe(m, self._helpers(m), None, heard=True)
-                    continue
-                if not beacon and self._is_far_descendant(m):
-                    # no answer on any probe path, and out of my range below a faulty UUV:
-                    # confirmed faulty here (off my wait list, told to the UUVs above me
-                    # when I reach them); no rebuild (it cannot bring a static UUV nearer),
-                    # no waypoint (nobody met it); a message from it takes it back
-                    self.members.confirm(m, self.env.now)
-                    self.reported_faulty = self.reported_faulty | {m}
-                    self.telemetry.emit(
-                        "fault_detected", self.id, faulty=m, how=how, waypoint=False
-                    )
-                    self._maybe_release()
-                    continue
-                self._fault_detected(m, how, beacon=beacon)
-            if self.epoch != epoch or self._released.triggered or not self.discovered:
+            if self._released.triggered or not self.discovered:
                 continue
+            now = self.env.now
             if not self.started.triggered:
                 # building the tree: a child that accepted me but broke before its
                 # report would hold the convergecast (and the whole fleet) for good
-                for c in sorted(self.children - set(self.reports)):
-                    if self.members.can_probe(c):
-                        self._probe(c, self._helpers(c))
+                for m in self.members.next_probes(now, self.children - set(self.reports)):
+                    self._probe(m, self._helpers(m))
                 continue
+            pending = self.wait_list - self.encountered
+            if not pending and not self.members.faulty():
+                continue  # nobody to wait for, nobody to recheck: no sample needed
             yield self.body.sense(None)
-            if self.epoch != epoch or not self.alive:
+            if self.epoch != epoch or not self.alive or self._released.triggered:
                 continue
+            means = self._means()
+            self.members.observe(means, self.env.now, self.params.p_thres_db)
+            silenced = set(self.members.silent)  # fell silent, not heard nor answered since
             # heard above P_thres: a detection near the floor may be noise (model §2),
             # not a UUV the modem can reach
             p_thres = self.params.p_thres_db
-            heard = self._heard_above(p_thres)
-            for m in sorted(self._watched(heard)):
-                if self.members.can_probe(m):
-                    timeout = self._suspicion_timeout(m, heard)
-                    self._probe(m, self._helpers(m), timeout, heard=m in heard)
-                    self.probe_rounds += 1
+            heard = {e for e, v in means.items() if v > p_thres}
+            need = self._watched(heard, pending, silenced)
+            for m in self.members.next_probes(self.env.now, need, silenced, links=self._cut):
+                timeout = self._suspicion_timeout(m, heard)
+                self._probe(m, self._helpers(m), timeout, heard=m in heard)
             self._recheck_faulty(heard)
+
+    def _expire(self):
+        """Suspicions that timed out: confirm them, or probe afresh one heard again."""
+        for m in self.members.expired(self.env.now):
+            yield self.body.sense((m,))  # is its beacon still on?
+            if not self.alive:
+                return
+            # still within the modem's range (detected at all: a reading at the edge of
+            # P_thres is a coin toss of the noise, its detection is not)
+            detected = self.body.latest.get(m) is not None
+            # a beacon heard above P_thres when probed that answered no probe
+            beacon = detected and m in self._failed_heard
+            how = self._suspect_how.pop(m, "probe")
+            self.members.drop_suspicion(m)
+            if detected and not beacon:
+                # it failed out of my range and is detected now: probe it afresh
+                self.members.reprobe(m, self.env.now)
+                self._probe(m, self._helpers(m), None, heard=True)
+                continue
+            if not beacon and self._is_far_descendant(m):
+                # no answer on any probe path, and out of my range below a faulty UUV:
+                # confirmed faulty here (off my wait list, told to the UUVs above me
+                # when I reach them); no rebuild (it cannot bring a static UUV nearer),
+                # no waypoint (nobody met it); a message from it takes it back
+                self.members.confirm(m, self.env.now)
+                self.reported_faulty = self.reported_faulty | {m}
+                self.telemetry.emit("fault_detected", self.id, faulty=m, how=how, waypoint=False)
+                self._maybe_release()
+                continue
+            self._fault_detected(m, how, beacon=beacon)
+
+    def _means(self) -> dict[int, float]:
+        """Every emitter's mean reading (eq 6) in my last sample, in one numpy pass."""
+        latest = self.body.latest
+        if not latest:
+            return {}
+        ids = list(latest)
+        means = np.stack([latest[e] for e in ids]).mean(axis=1)
+        return dict(zip(ids, means.tolist(), strict=True))
 
     def _recheck_faulty(self, heard: set[int]) -> None:
         """A UUV I hold faulty whose beacon I hear may be healthy after all (a confirmation
@@ -1053,19 +1097,22 @@ class UUVAgent:
             self.telemetry.emit("newly_visible", self.id, heard=sorted(news))
             self.initiate_stop("newly_visible")
 
-    def _watched(self, heard: set[int]) -> set[int]:
-        """Members of my wait list I probe: my waiting children, those I hear, and the
-        deepest pending descendants (none of their own descendants still pending): a
-        member with a pending descendant is vouched for by that descendant's trip, which
-        will meet it, or name it a waypoint."""
-        pending = self.wait_list - self.encountered
+    def _watched(self, heard: set[int], pending: frozenset[int], silenced) -> set[int]:
+        """Members of my wait list I depend on, so that I watch them: the deepest pending
+        ones (none of their own descendants still pending: a member with a pending
+        descendant is vouched for by that descendant's trip, which will meet it, or name
+        it a waypoint). Discard approach: among my children only (a rebuild after any
+        detection leaves every dead UUV out, a dead one falls silent, and a mover is
+        watched by the ancestor it waits at); waypoint approach: all of them (nobody else
+        finds a static UUV below a static one). Also any pending member that just went
+        silent, and a child whose link is in question."""
+        covered = self.tree.covered(pending)
+        deepest = pending - covered
         if self.params.approach != "waypoint":
-            # discard: a rebuild after any detection leaves every dead UUV out (never
-            # heard at discovery); a far healthy one failing its probes would only cost
-            # a false rebuild. Watch my children and those I hear.
-            return (pending & self.children) | (pending & heard)
-        covered = self.tree.covered(pending)  # ancestors (below me) of a pending member
-        return (pending & self.children) | (pending - covered) | (pending & heard)
+            deepest = deepest & self.children
+        else:  # and the members I hear or wait for directly: a static one fails its probe
+            deepest = deepest | (pending & (self.children | heard))  # while I hear it
+        return deepest | (pending & silenced) | (pending & set(self._cut))
 
     def _suspicion_timeout(self, m: int, heard: set[int]) -> float | None:
         """Lifeguard: a member I cannot hear, k tree hops below me, has longer probe paths

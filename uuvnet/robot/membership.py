@@ -1,12 +1,29 @@
-"""Membership: who is alive, suspected or faulty, in the style of SWIM (docs/model.md §8).
+"""Membership: who is alive, suspected or faulty, in the style of SWIM and Lifeguard
+(docs/model.md §8).
 
-A runtime-free core (no SimPy, no clock of its own): the agent's shell feeds it what it
-observes (acknowledgements, missed acknowledgements, membership updates carried by
-messages, the time) and sends what it returns. Following SWIM (Das, Gupta, Motivala
-2002) and Lifeguard, a missed direct probe leads to indirect probes through up to
-``indirect_probes`` helpers, then to a *suspicion* that becomes a confirmation after
-``suspicion_timeout_s`` unless refuted. Every UUV owns an incarnation number; one that
-learns it is suspected or declared faulty claims *alive* at a higher incarnation.
+A runtime-free instance (no SimPy, no clock of its own) that decides; the agent's shell
+obeys. The shell feeds it events with the current time (a message from a member, a
+measurement of the members' signals, a probe's acknowledgement or time-out, a period
+tick) and carries out what it returns (send this probe with this wait, ask these helpers,
+announce this claim, confirm this member). The shell never writes the tables: every
+change of belief goes through :meth:`Membership.apply`, where the larger claim wins.
+
+* **Evidence before probes.** Every message received from a member is evidence that it
+  is alive, stamped with the time; so is a measured *motion* of its signal while this UUV
+  stands still (a broken UUV does not move; a beacon heard at a steady level shows only
+  that it is there). :meth:`next_probes` probes only members someone depends on (the
+  shell says whom) whose last evidence is older than the probe interval: one probe per
+  period, round robin, a member whose signal just went silent first (memberlist).
+* **SWIM.** A missed direct probe leads to indirect probes through up to
+  ``indirect_probes`` helpers, then to a *suspicion* that becomes a confirmation after
+  its timeout unless refuted. Every UUV owns an incarnation number; one that learns it is
+  suspected or declared faulty claims *alive* at a higher incarnation.
+* **Lifeguard.** A local health multiplier stretches this UUV's probe interval and probe
+  waits while it is itself slow (its probes go unanswered directly, it had to refute);
+  a suspicion's timeout starts at ``suspicion_timeout_s`` and shrinks towards a quarter
+  of it as independent suspicions of the same member arrive; suspicions, refutations and
+  confirmations are piggybacked on the protocol's own messages, each a bounded number
+  of times (:meth:`piggyback`).
 
 Updates are ordered by ``(incarnation, status)`` with ALIVE < SUSPECT < FAULTY, and the
 larger always wins, so merging updates is a max (they commute and converge):
@@ -18,8 +35,28 @@ incarnation (a signal lost behind an obstacle is not a fault, docs/model.md §8)
 
 from __future__ import annotations
 
+import heapq
+import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
+
+#: A change of a member's mean reading (eq 6) of at least this many dB between two
+#: samples taken while I stand still is motion, which no broken UUV shows. The noise of
+#: a six-sensor mean is 1/sqrt(6) dB (sigma = 1 dB per sensor), so a difference of two
+#: samples has sigma 0.58 dB: 3 dB is over five sigma.
+MOTION_DB = 3.0
+#: Lifeguard's local health score saturates here (the multiplier is 1 + score).
+MAX_HEALTH = 8
+#: Independent suspicions that shrink a suspicion's timeout to its minimum (Lifeguard K).
+CONFIRMATIONS_K = 3
+#: The shortest a suspicion's timeout shrinks to, as a share of ``suspicion_timeout_s``.
+MIN_SUSPICION_SHARE = 0.25
+#: Probes started per period at the most by default (memberlist: one; a UUV that waits
+#: for several members after a mass failure needs a few in parallel).
+PER_PERIOD = 3
+#: Piggybacked claims per message at the most.
+PIGGYBACK_MAX = 4
 
 
 class Status(IntEnum):
@@ -42,6 +79,10 @@ class Update:
     def rank(self) -> tuple[int, int]:
         return (self.incarnation, int(self.status))
 
+    def row(self) -> tuple[int, int, int]:
+        """The claim as a message carries it."""
+        return (self.member, self.incarnation, int(self.status))
+
 
 @dataclass(slots=True)
 class Probe:
@@ -53,20 +94,34 @@ class Probe:
     indirect: bool = False
     helpers: tuple[int, ...] = ()
     timeout_s: float | None = None  # suspicion timeout if it fails (None: the default)
+    heard: bool = False  # I heard the member as I probed it: it should answer me directly
 
 
 @dataclass(slots=True)
 class Membership:
-    """One UUV's view of the fleet: statuses, incarnations, probes and suspicions."""
+    """One UUV's view of the fleet: statuses, incarnations, evidence, probes, suspicions."""
 
     me: int
     suspicion_timeout_s: float = 4.0
     indirect_probes: int = 3
+    probe_interval_s: float = 2.0
+    ack_timeout_s: float = 1.0
+    fleet_size: int = 50
+    per_period: int = PER_PERIOD
     incarnation: int = 0
     view: dict[int, Update] = field(default_factory=dict)
     suspected_at: dict[int, float] = field(default_factory=dict)
-    timeouts: dict[int, float] = field(default_factory=dict)  # longer ones (Lifeguard)
+    timeouts: dict[int, float] = field(default_factory=dict)  # longer ones (far members)
     probes: dict[int, Probe] = field(default_factory=dict)  # seq -> probe
+    evidence: dict[int, float] = field(default_factory=dict)  # member -> last evidence, s
+    health: int = 0  # Lifeguard's local health score
+    health_cap: int = MAX_HEALTH
+    confirmations: dict[int, set[int]] = field(default_factory=dict)  # suspect -> suspecters
+    _reading: dict[int, float] = field(default_factory=dict)  # reference mean reading
+    _heard: frozenset[int] = frozenset()  # members heard loud in my last sample
+    silent: dict[int, float] = field(default_factory=dict)  # fell silent at, not heard since
+    _gossip: dict[int, tuple[Update, int]] = field(default_factory=dict)  # member -> (claim, left)
+    _last_probed: int = -1  # round-robin cursor
     _seq: int = 0
     refuted: int = 0  # suspicions of me I answered with a higher incarnation
     raised: int = 0  # suspicions I raised
@@ -85,13 +140,10 @@ class Membership:
         """Members confirmed faulty (never me)."""
         return frozenset(m for m, u in self.view.items() if u.status == Status.FAULTY)
 
-    def suspects(self) -> frozenset[int]:
-        return frozenset(m for m, u in self.view.items() if u.status == Status.SUSPECT)
-
     def table(self) -> tuple[Update, ...]:
         """Confirmed faults and alive claims above incarnation 0, for a stop flood (sorted:
-        equal tables compare equal). Suspicions stay local: each is confirmed by the UUV
-        that raised it, or refuted to it, never by a UUV that only heard of it."""
+        equal tables compare equal). Suspicions are not in it: each is confirmed by the UUV
+        that raised it, or refuted to it (they travel as piggybacked claims instead)."""
         mine = Update(self.me, self.incarnation, Status.ALIVE)
         rows = {
             m: u
@@ -102,6 +154,26 @@ class Membership:
             rows[self.me] = mine
         return tuple(sorted(rows.values()))
 
+    @property
+    def multiplier(self) -> int:
+        """Lifeguard's local health multiplier: 1 when healthy, up to 1 + MAX_HEALTH."""
+        return 1 + self.health
+
+    @property
+    def interval_s(self) -> float:
+        """The probe interval, stretched while I am slow myself."""
+        return self.probe_interval_s * self.multiplier
+
+    @property
+    def direct_wait_s(self) -> float:
+        """How long a direct probe waits for its acknowledgement (a round trip)."""
+        return 2 * self.ack_timeout_s * self.multiplier
+
+    @property
+    def indirect_wait_s(self) -> float:
+        """How long indirect probes wait (two round trips)."""
+        return 4 * self.ack_timeout_s * self.multiplier
+
     # ------------------------------------------------------------ the merge
     def apply(self, update: Update, now: float) -> Update | None:
         """Merge one claim. About me and not alive: refute (returns my alive claim).
@@ -110,7 +182,10 @@ class Membership:
             if update.status != Status.ALIVE and update.incarnation >= self.incarnation:
                 self.incarnation = update.incarnation + 1
                 self.refuted += 1
-                return Update(self.me, self.incarnation, Status.ALIVE)
+                self._worse()  # Lifeguard: having to refute says I am slow to answer
+                mine = Update(self.me, self.incarnation, Status.ALIVE)
+                self._spread(mine)
+                return mine
             return None
         old = self.view.get(update.member)
         if old is not None and update.rank <= old.rank:
@@ -123,22 +198,44 @@ class Membership:
         else:
             cleared = self.suspected_at.pop(update.member, None) is not None
             self.timeouts.pop(update.member, None)
+            self.confirmations.pop(update.member, None)
             if cleared and update.status == Status.ALIVE:
                 self.cleared += 1
         return update
 
-    def merge(self, updates, now: float) -> list[Update]:
+    def merge(self, updates: Iterable[Update], now: float) -> list[Update]:
         """Merge many claims; returns those that changed my view (and my refutations)."""
         return [c for u in updates if (c := self.apply(u, now)) is not None]
 
+    def receive(
+        self, rows: Iterable[tuple[int, int, int]], sender: int, now: float
+    ) -> list[Update]:
+        """Claims a message carried (``sender``'s). A suspicion of another member is not
+        taken over (only its raiser confirms it) but counts as an independent
+        confirmation of mine; a claim against me is refuted. Returns what changed."""
+        out = []
+        for m, inc, st in rows:
+            u = Update(m, inc, Status(st))
+            if u.status == Status.SUSPECT and m != self.me:
+                mine = self.view.get(m)
+                if mine is not None and mine.status == Status.SUSPECT and inc >= mine.incarnation:
+                    self.confirmations.setdefault(m, set()).add(sender)
+                continue
+            c = self.apply(u, now)
+            if c is not None:
+                out.append(c)
+        return out
+
     def alive(self, member: int, incarnation: int, now: float) -> Update | None:
         """Direct evidence (an acknowledgement, any message from it) at its incarnation."""
+        self.evidence[member] = now
         return self.apply(Update(member, incarnation, Status.ALIVE), now)
 
     def suspect(self, member: int, now: float, timeout_s: float | None = None) -> Update | None:
         """No answer on any probe path: suspect it at its current incarnation. A member
         whose probe paths are longer (far below me in the tree) may get a longer
-        ``timeout_s`` before confirmation (Lifeguard's dynamic suspicion timeout)."""
+        ``timeout_s`` before confirmation. The suspicion is piggybacked, so the suspect
+        can refute and other suspecters count it."""
         if self.status(member) != Status.ALIVE:
             return None
         u = self.apply(Update(member, self.incarnation_of(member), Status.SUSPECT), now)
@@ -146,29 +243,157 @@ class Membership:
             self.raised += 1
             if timeout_s is not None:
                 self.timeouts[member] = timeout_s
+            self._spread(u)
         return u
+
+    def clear_suspicion(self, member: int, now: float) -> bool:
+        """A direct answer from a member I suspect myself: my suspicion was wrong (the
+        answer proves it alive at the incarnation I suspected). True if one was cleared."""
+        if self.status(member) != Status.SUSPECT or member not in self.suspected_at:
+            return False
+        self.view[member] = Update(member, self.incarnation_of(member), Status.ALIVE)
+        self.drop_suspicion(member)
+        self._gossip.pop(member, None)
+        self.cleared += 1
+        self.evidence[member] = now
+        return True
 
     def confirm(self, member: int, now: float) -> Update | None:
         """Proof of a fault (a silent suspicion timed out, or a beacon heard at encounter
         range that never answers): faulty at its current incarnation."""
         if self.status(member) == Status.FAULTY:
             return None
-        return self.apply(Update(member, self.incarnation_of(member), Status.FAULTY), now)
+        u = self.apply(Update(member, self.incarnation_of(member), Status.FAULTY), now)
+        if u is not None:
+            self._spread(u)
+        return u
+
+    def suspicion_timeout(self, member: int) -> float:
+        """Lifeguard's dynamic suspicion timeout: from its full length, shrinking with the
+        logarithm of the independent suspicions of the same member, to a quarter of it."""
+        full = self.timeouts.get(member, self.suspicion_timeout_s)
+        c = len(self.confirmations.get(member, ()))
+        if c == 0:
+            return full
+        low = full * MIN_SUSPICION_SHARE
+        frac = min(1.0, math.log(c + 1) / math.log(CONFIRMATIONS_K + 1))
+        return max(low, full - (full - low) * frac)
 
     def expired(self, now: float) -> list[int]:
-        """Suspicions older than the suspicion timeout (to be confirmed by the caller)."""
-        t = self.suspicion_timeout_s
+        """Suspicions older than their timeout (to be confirmed by the shell)."""
         return sorted(
             m
             for m, since in self.suspected_at.items()
-            if now - since >= self.timeouts.get(m, t) - 1e-9
+            if now - since >= self.suspicion_timeout(m) - 1e-9
         )
 
+    def next_expiry(self) -> float | None:
+        """When the earliest of my suspicions times out (the shell wakes me then)."""
+        if not self.suspected_at:
+            return None
+        return min(since + self.suspicion_timeout(m) for m, since in self.suspected_at.items())
+
+    def drop_suspicion(self, member: int) -> None:
+        """The shell handled an expired suspicion (confirmed it, or probes it afresh)."""
+        self.suspected_at.pop(member, None)
+        self.timeouts.pop(member, None)
+        self.confirmations.pop(member, None)
+
+    def reprobe(self, member: int, now: float) -> None:
+        """An expired suspicion of a member I hear again: back to alive at its
+        incarnation, to be probed afresh (a suspicion never outlives its timeout)."""
+        self.drop_suspicion(member)
+        self.view[member] = Update(member, self.incarnation_of(member), Status.ALIVE)
+
+    # ------------------------------------------------------------ evidence
+    def heard_from(self, member: int, now: float) -> None:
+        """A message from ``member`` itself: evidence that it is alive now."""
+        self.evidence[member] = now
+
+    def stale(self, member: int, now: float) -> bool:
+        """No evidence of ``member`` within the probe interval."""
+        return now - self.evidence.get(member, -math.inf) >= self.interval_s - 1e-9
+
+    def observe(
+        self, means: Mapping[int, float], now: float, loud_db: float = -math.inf
+    ) -> frozenset[int]:
+        """One sample of every emitter's mean reading (eq 6), taken standing still. A
+        reading that moved by MOTION_DB from its reference is evidence (the member
+        moves). Returns the members heard above ``loud_db`` in my previous sample and not
+        detected at all in this one: a reason to probe now, never proof (a member at the
+        edge of detection comes and goes with the noise, and is not counted). A silenced
+        member stays in :attr:`silent` until it is detected again or answers a probe."""
+        ref = self._reading
+        for m, v in means.items():
+            old = ref.get(m)
+            if old is None:
+                ref[m] = v
+            elif abs(v - old) >= MOTION_DB:
+                ref[m] = v
+                self.evidence[m] = now
+        silenced = frozenset(m for m in self._heard if m not in means)
+        for m in silenced:
+            ref.pop(m, None)
+        self._heard = frozenset(m for m, v in means.items() if v > loud_db)
+        self.silent = {m: t for m, t in self.silent.items() if m not in means}
+        for m in silenced:
+            self.silent[m] = now
+        return silenced
+
+    def expect(self, members: Iterable[int]) -> None:
+        """The members I heard above P_thres at my discovery: one of them not detected at
+        all in my first sample while I wait has fallen silent since."""
+        self._heard = frozenset(members)
+
+    def forget_readings(self) -> None:
+        """I moved: my reference readings say nothing about the members' motion."""
+        self._reading.clear()
+        self._heard = frozenset()
+        self.silent.clear()
+
     # ------------------------------------------------------------ probes
-    def probe(self, member: int, now: float, timeout_s: float | None = None) -> Probe:
-        """Start a direct probe of ``member`` (the shell sends a ping with this seq)."""
+    def next_probes(
+        self,
+        now: float,
+        needed: Iterable[int],
+        urgent: Iterable[int] = (),
+        links: Iterable[int] = (),
+    ) -> list[int]:
+        """The members to probe this period (at most ``per_period``). Among the members
+        someone depends on (``needed``), believed alive and not under a probe: those
+        without evidence within the probe interval, those whose link to me is in question
+        (``links``: evidence of life says nothing of the link), and those that fell
+        silent after their last evidence (:attr:`silent`: the silence is the newer news);
+        the silent first (``urgent``), then round robin by id (memberlist)."""
+        links = set(links)
+        ev = self.evidence
+        due = sorted(
+            m
+            for m in needed
+            if self.can_probe(m)
+            and (
+                m in links
+                or self.stale(m, now)
+                or (m in self.silent and ev.get(m, -math.inf) < self.silent[m])
+            )
+        )
+        if not due:
+            return []
+        hot = set(urgent)
+        k = next((i for i, m in enumerate(due) if m > self._last_probed), 0)
+        ring = due[k:] + due[:k]
+        ring = [m for m in ring if m in hot] + [m for m in ring if m not in hot]
+        picks = ring[: self.per_period]
+        self._last_probed = picks[-1]
+        return picks
+
+    def probe(
+        self, member: int, now: float, timeout_s: float | None = None, heard: bool = False
+    ) -> Probe:
+        """Start a direct probe of ``member`` (the shell sends a ping with this seq and
+        waits ``direct_wait_s``); ``heard``: I hear it, so it should answer me directly."""
         self._seq += 1
-        p = Probe(member, self._seq, now, timeout_s=timeout_s)
+        p = Probe(member, self._seq, now, timeout_s=timeout_s, heard=heard)
         self.probes[p.seq] = p
         return p
 
@@ -180,13 +405,19 @@ class Membership:
         return self.status(member) == Status.ALIVE and not self.probing(member)
 
     def acked(self, seq: int, incarnation: int, now: float) -> Update | None:
-        """An acknowledgement (direct, or relayed by a helper) closes the probe."""
+        """An acknowledgement (direct, or relayed by a helper) closes the probe; the
+        incarnation it carries is merged either way (a relayed one can revive)."""
         p = self.probes.pop(seq, None)
         if p is None:
             return None
+        self.silent.pop(p.member, None)  # it answered: alive (its link is the shell's matter)
+        if not p.indirect:
+            self._better()
+        elif p.heard:
+            self._worse()  # Lifeguard: others reached a member I hear, my probe did not
         return self.alive(p.member, incarnation, now)
 
-    def timed_out(self, seq: int, candidates: list[int], now: float):
+    def timed_out(self, seq: int, candidates: Iterable[int], now: float):
         """The probe's wait ended without an acknowledgement. After the direct probe:
         returns ``("indirect", helpers)`` (up to ``indirect_probes`` of ``candidates``);
         after the indirect probes (or with no helper): ``("suspect", update)``."""
@@ -202,6 +433,61 @@ class Membership:
         del self.probes[seq]
         return ("suspect", self.suspect(p.member, now, p.timeout_s))
 
+    def helpers(self, first: Iterable[int], exclude: Iterable[int] = ()) -> list[int]:
+        """Up to ``indirect_probes`` helpers for an indirect probe: ``first`` (the tree
+        route, the neighbours that heard the member) in order, then the loudest members of
+        my last sample; only members believed alive. No sort of the whole fleet."""
+        k = self.indirect_probes
+        skip = set(exclude) | {self.me}
+        out: list[int] = []
+        for m in first:
+            if m not in skip and self.status(m) == Status.ALIVE:
+                out.append(m)
+                skip.add(m)
+                if len(out) >= k:
+                    return out
+        loud = heapq.nlargest(k + len(skip), self._reading.items(), key=lambda kv: kv[1])
+        for m, _v in loud:
+            if m not in skip and self.status(m) == Status.ALIVE:
+                out.append(m)
+                if len(out) >= k:
+                    break
+        return out
+
     def forget_probes(self) -> None:
-        """A rebuild: outstanding probes belong to the old tree."""
+        """A rebuild: outstanding probes belong to the old tree; I may have moved."""
         self.probes.clear()
+        self.forget_readings()
+
+    # ------------------------------------------------------------ Lifeguard
+    def _worse(self) -> None:
+        self.health = min(self.health_cap, self.health + 1)
+
+    def _better(self) -> None:
+        self.health = max(0, self.health - 1)
+
+    def _spread(self, update: Update) -> None:
+        """Queue a claim for piggybacking: about 3 log10(N + 1) transmissions."""
+        n = max(1, math.ceil(3 * math.log10(self.fleet_size + 1)))
+        self._gossip[update.member] = (update, n)
+
+    def piggyback(self) -> tuple[tuple[int, int, int], ...]:
+        """Claims to attach to my next message (most transmissions left first), each
+        counted down; a claim overtaken by my view is dropped."""
+        if not self._gossip:
+            return ()
+        out = []
+        for m, (u, left) in sorted(self._gossip.items(), key=lambda kv: -kv[1][1])[:PIGGYBACK_MAX]:
+            current = (
+                Update(self.me, self.incarnation, Status.ALIVE)
+                if m == self.me
+                else self.view.get(m)
+            )
+            if current != u or left <= 1:
+                del self._gossip[m]
+                if current != u:
+                    continue
+            else:
+                self._gossip[m] = (u, left - 1)
+            out.append(u.row())
+        return tuple(out)
