@@ -4,7 +4,10 @@
 
 Runs paper, paper-discard, paper-waypoint and paper on a lossy channel with
 ``uuvnet.app.batch.run_batch`` on 2 workers and prints one line per scenario: success,
-median rendezvous time, healthy UUVs left out, suspicions raised and refuted.
+median rendezvous time, healthy UUVs left out, suspicions raised and refuted, detection
+latency (a fault to its first detection: over every detected fault, and per run the
+fault-to-first-detection of any; median and p90) and the message budget (messages per
+run, the share of pings, ping-acks and ping-reqs).
 """
 
 from __future__ import annotations
@@ -26,6 +29,38 @@ STUDIES = {
     "paper-waypoint": ("paper-waypoint", {}),
     "paper-lossy": ("paper", LOSSY),
 }
+
+
+def _p50_p90(values: list[float]) -> list[float] | None:
+    if not values:
+        return None
+    if len(values) == 1:
+        return [round(values[0], 1)] * 2
+    return [round(median(values), 1), round(quantiles(values, n=10)[-1], 1)]
+
+
+def detection_latency(recs: list[dict]) -> dict:
+    """Fault-to-detection latency of the true faults: per fault, and per run the first."""
+    per_fault, first = [], []
+    for r in recs:
+        lat = [d["latency_s"] for d in (r.get("detections") or {}).values()
+               if d.get("latency_s") is not None and d.get("healthy") is False]  # fmt: skip
+        per_fault += lat
+        if lat:
+            first.append(min(lat))
+    return {"latency_per_fault_p50_p90_s": _p50_p90(per_fault),
+            "latency_first_p50_p90_s": _p50_p90(first)}  # fmt: skip
+
+
+def message_budget(recs: list[dict]) -> dict:
+    """Messages sent per run (median) and the share of membership probes among them."""
+    totals, pings = [], 0
+    for r in recs:
+        sent = r.get("messages_sent") or {}
+        totals.append(sum(sent.values()))
+        pings += sum(v for k, v in sent.items() if k.startswith("ping"))
+    return {"messages_median": median(totals) if totals else None,
+            "ping_share": round(pings / sum(totals), 3) if sum(totals) else None}  # fmt: skip
 
 
 def main() -> None:
@@ -56,6 +91,7 @@ def main() -> None:
             "suspicions_raised": sum(r.get("suspicions_raised", 0) or 0 for r in recs),
             "suspicions_refuted": sum(r.get("suspicions_refuted", 0) or 0 for r in recs),
             "rebuilds_median": median(r.get("rebuilds", 0) or 0 for r in recs) if recs else None,
+            **detection_latency(recs), **message_budget(recs),
         }))  # fmt: skip
 
 

@@ -146,3 +146,18 @@ def test_the_isolation_delay_follows_the_rebuild_not_a_fixed_time():
     assert isolation_delay(True, float("inf"), 2, 50, 0.5) == 0.5 * (2 * 52 + 4)
     # grows with the stop's progress: a far UUV waits longer than a near one
     assert isolation_delay(True, 2, 9, 50, 0.5) > isolation_delay(True, 2, 1, 50, 0.5)
+
+
+def test_covered_is_remembered_only_while_pending_and_shape_stand():
+    """The memo of covered(): the same answer for the same pending set and tree shape, a
+    new answer when someone arrives or a report changes the shape (a stale memo would
+    keep a member vouched for by a descendant that has arrived)."""
+    t = TreeState(0, True)
+    t.reported(1, frozenset({2, 3}), ((2, 1), (3, 2)))
+    assert t.covered({3}) == {1, 2}
+    assert t.covered(frozenset({3})) == {1, 2}  # remembered
+    assert t.covered({2}) == {1}  # u3 arrived: pending changed
+    t.reported(1, frozenset({2, 3, 4}), ((2, 1), (3, 2), (4, 3)))
+    assert t.covered({4}) == {1, 2, 3}
+    t.reported(5, frozenset({4}), ((4, 5),))  # u4 re-reported under u5: the shape changed
+    assert t.covered({4}) == {5}

@@ -246,16 +246,20 @@ def _connectable_reference(positions, healthy, obstacles, signal, p_link, p_max)
     return nx.is_connected(g)
 
 
+@pytest.mark.parametrize("n", [12, 80])
 @pytest.mark.parametrize("seed", range(8))
-def test_healthy_connectable_matches_networkx(seed):
+def test_healthy_connectable_matches_networkx(seed, n):
+    """The frontier search against networkx on every pair, connected fleets and split
+    ones, sparse and cluttered (12 and 80 UUVs)."""
     sc = load_scenario("paper")
     sig = SignalModel(sc.signal)
     p_link = thresholds(sig, sc.fleet).p_thres_db
     rng = np.random.default_rng(seed)
     spread = [20.0, 60.0, 150.0, 250.0][seed % 4]
-    pos = rng.uniform(0, spread, size=(12, 3))
-    obstacles = ObstacleField([SphereSet(rng.uniform(0, spread, (6, 3)), rng.uniform(2, 8, 6))])
-    healthy = rng.uniform(size=12) > 0.3
+    pos = rng.uniform(0, spread, size=(n, 3))
+    k = n // 2
+    obstacles = ObstacleField([SphereSet(rng.uniform(0, spread, (k, 3)), rng.uniform(2, 8, k))])
+    healthy = rng.uniform(size=n) > 0.3
     for p_max in (100.0, 120.0):
         ref = _connectable_reference(pos, healthy, obstacles, sig, p_link, p_max)
         assert healthy_connectable(pos, healthy, obstacles, sig, p_link, p_max) == ref

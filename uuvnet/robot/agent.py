@@ -242,7 +242,7 @@ class UUVAgent:
         return frozenset(m for m, inc in self.wp.items() if not self._wp_refuted(m, inc))
 
     def _wp_refuted(self, member: int, inc: int) -> bool:
-        u = self.members.view.get(member)
+        u = self.members.claim(member)
         return u is not None and u.status == Status.ALIVE and u.incarnation > inc
 
     def _wp_claims(self, members) -> frozenset[tuple[int, int]]:
@@ -750,7 +750,7 @@ class UUVAgent:
 
     # ------------------------------------------------------------ membership (SWIM)
     def _claims_about(self, member: int) -> tuple[tuple[int, int, int], ...]:
-        u = self.members.view.get(member)
+        u = self.members.claim(member)
         return () if u is None else ((u.member, u.incarnation, int(u.status)),)
 
     def _own_claims(self) -> tuple[tuple[int, int, int], ...]:
@@ -903,7 +903,7 @@ class UUVAgent:
                 incarnation=msg.incarnation, standing=msg.standing,
             )  # fmt: skip
             return
-        probe = self.members.probes.get(msg.seq)
+        probe = self.members.outstanding(msg.seq)
         if probe is None or probe.member != msg.subject:
             self.members.alive(msg.subject, msg.incarnation, self.env.now)
             return

@@ -136,6 +136,14 @@ class Membership:
         u = self.view.get(member)
         return 0 if u is None else u.incarnation
 
+    def claim(self, member: int) -> Update | None:
+        """What I hold of ``member`` (None: the default belief, alive at 0)."""
+        return self.view.get(member)
+
+    def outstanding(self, seq: int) -> Probe | None:
+        """The probe with this seq, if it still waits for an answer."""
+        return self.probes.get(seq)
+
     def faulty(self) -> frozenset[int]:
         """Members confirmed faulty (never me)."""
         return frozenset(m for m, u in self.view.items() if u.status == Status.FAULTY)

@@ -41,6 +41,8 @@ class TreeState:
     descendants: frozenset[int] = frozenset()
     tree_parent: dict[int, int] = field(default_factory=dict)  # each descendant's parent
     neighbour_heard: dict[int, frozenset[int]] = field(default_factory=dict)
+    _shape: int = 0  # bumped whenever tree_parent changes (the covered memo's key)
+    _covered: tuple[object, set[int]] | None = None
 
     def __post_init__(self) -> None:
         if self.is_root:
@@ -83,6 +85,7 @@ class TreeState:
         self.reports[child] = descendants
         self.tree_parent.update(edges)
         self.tree_parent[child] = self.me
+        self._shape += 1
 
     # ------------------------------------------------------------ convergecast
     def convergecast(self, discovered: bool = True) -> frozenset[int] | None:
@@ -122,13 +125,19 @@ class TreeState:
 
     def covered(self, pending: set[int] | frozenset[int]) -> set[int]:
         """UUVs (below me) with a pending member in their subtree: that member's trip
-        will meet them, or name them waypoints."""
+        will meet them, or name them waypoints. Remembered for the last (pending, tree
+        shape): a waiting UUV asks every probe period, and the answer changes only when
+        someone arrives or a report comes (the root of 1000 UUVs walks 1000 paths)."""
+        key = (frozenset(pending), self._shape)
+        if self._covered is not None and self._covered[0] == key:
+            return self._covered[1]
         out: set[int] = set()
         for m in pending:
             a = self.tree_parent.get(m)
             while a is not None and a != self.me and a not in out:
                 out.add(a)
                 a = self.tree_parent.get(a)
+        self._covered = (key, out)
         return out
 
 

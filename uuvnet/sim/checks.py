@@ -53,14 +53,39 @@ def healthy_connectable(
 ) -> bool:
     """Can the healthy UUVs at ``positions`` form one connected graph when every one emits
     at full power ``power_max_db`` (true-link rule at ``p_link_db``, model §3, 8)? Healthy
-    UUVs left out are a failure of the protocol only when this holds."""
+    UUVs left out are a failure of the protocol only when this holds.
+
+    A breadth-first search that tests only links from the frontier to UUVs not reached
+    yet: at full power one UUV often hears most of the fleet, so this asks about N lines
+    of sight where every pair in range would be N^2 / 2 (the same answer:
+    tests/sim/test_dynamic.py checks it against networkx)."""
     members = np.asarray(healthy, dtype=bool)
     ids = np.flatnonzero(members)
     if ids.size <= 1:
         return True
+    pos = positions[ids]
     p0 = np.full(len(positions), float(power_max_db))
-    pairs = link_pairs(positions, p0, members, obstacles, signal, p_link_db)
-    return bool(connected_to(int(ids[0]), len(positions), pairs)[members].all())
+    r = float(signal.range_for_power(p_link_db, float(power_max_db)))
+    r = min(r, float(np.ptp(pos, axis=0).max()) * 2 + 1.0)
+    tree = cKDTree(pos)
+    blocked = segment_test(obstacles, positions)
+    todo = np.ones(len(ids), dtype=bool)  # not reached yet (local indices)
+    todo[0] = False
+    frontier = np.array([0])
+    while frontier.size and todo.any():
+        near = tree.query_ball_point(pos[frontier], r)
+        a = [np.full(len(c), u) for u, c in zip(frontier.tolist(), near, strict=True)]
+        i = np.concatenate(a)
+        j = np.fromiter(chain.from_iterable(near), dtype=np.intp, count=len(i))
+        keep = todo[j]
+        i, j = i[keep], j[keep]
+        if i.size == 0:
+            break
+        ok = linked(signal, positions, p0, ids[i], ids[j], p_link_db, blocked)
+        reached = np.unique(j[ok])
+        todo[reached] = False
+        frontier = reached
+    return not todo.any()
 
 
 def reachable(start: int, a: list[int], b: list[int]) -> set[int]:
