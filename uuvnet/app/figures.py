@@ -12,16 +12,17 @@ dead and discarded, or static beacons used as waypoints (docs/model.md §8, §9)
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
 
-from uuvnet.app.plotting import draw, figure_time, from_result
+from uuvnet.app.plotting import FORMATS, draw, figure_time, from_result
 from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path
 from uuvnet.core.config import Scenario
+from uuvnet.core.observe import Observer
 from uuvnet.sim.simulation import Simulation
 
 #: Paper 5.1, 5.2: when the faults happen.
@@ -33,7 +34,7 @@ PAPER_FIGURES: tuple[tuple[int, str, str, str], ...] = (
     (6, "no faults", "t20", "Manoeuvres until t = 20 s, no faults"),
     (7, "no faults", "trajectories", "Trajectories until rendezvous, no faults"),
     (8, "no faults", "final", "Final positions, no faults"),
-    (9, "discard", "t20", "The broken UUVs and the rebuilt tree at the fault (discard)"),
+    (9, "discard", "t20", "The broken UUVs and the tree rebuilt after the fault (discard)"),
     (10, "discard", "trajectories", "Trajectories until rendezvous, broken UUVs discarded"),
     (11, "discard", "final", "Final positions, broken UUVs discarded"),
     (12, "waypoint", "trajectories", "Trajectories until rendezvous, broken UUVs as waypoints"),
@@ -92,21 +93,28 @@ def make_paper_figures(
     out_dir: str | Path,
     seed: int | None = None,
     overrides: Mapping[str, Any] | None = None,
+    fmt: str = "png",
+    observe: Callable[[str, Scenario], Sequence[Observer]] | None = None,
 ) -> list[MadeFigure]:
-    """Run the three variants with ``seed`` and write Figures 5-13 and ``index.md``."""
+    """Run the three variants with ``seed`` and write Figures 5-13 (as ``fmt``: png, svg
+    or pdf) and ``index.md``. ``observe(variant, scenario)`` gives extra observers for a
+    variant's run (the command line's progress line)."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r}: choose one of {', '.join(FORMATS)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs = {}
     for name, (sc, path) in variants(scenario, overrides).items():
-        result = Simulation(sc, seed, base_dir=path.parent).run()
+        extra = list(observe(name, sc)) if observe is not None else []
+        result = Simulation(sc, seed, base_dir=path.parent, observers=extra).run()
         runs[name] = (from_result(result), result)
     made = []
     for number, variant, which, caption in PAPER_FIGURES:
         data, result = runs[variant]
         fig = draw(data, which)
-        p = out / f"fig{number:02d}_{variant.replace(' ', '_')}_{which}.png"
+        p = out / f"fig{number:02d}_{variant.replace(' ', '_')}_{which}.{fmt}"
         try:
-            fig.savefig(p, format="png")
+            fig.savefig(p, format=fmt)
         finally:
             plt.close(fig)
         made.append(

@@ -33,6 +33,9 @@ import numpy as np
 from uuvnet.core.observe import UUVStatus
 
 FIGURES = ("initial", "t20", "trajectories", "final")
+#: File formats a figure can be written in (matplotlib's names; the command line's
+#: ``--format``).
+FORMATS = ("png", "svg", "pdf")
 GREEN = "#1ebe32"
 RED = "#e11e1e"
 BLUE = "#1e50eb"
@@ -42,6 +45,15 @@ MAX_PATH_POINTS = 40_000  # manoeuvre circles drawn per figure, at most
 #: MARGIN_MIN_M metres.
 MARGIN_FRACTION = 0.08
 MARGIN_MIN_M = 4.0
+
+#: UUVs closer to the root than this fraction of the view's largest side hide behind its
+#: marker: they are counted in the title and drawn again in a zoomed inset.
+GATHER_FRACTION = 0.02
+#: The zoomed panel: its width in inches (right of the 8-inch main view), its margin
+#: around the gathered UUVs (fraction of their extent) and its least half side in metres.
+INSET_WIDTH_IN = 3.2
+INSET_MARGIN = 0.15
+INSET_MIN_HALF_M = 0.05
 
 BROKEN = (int(UUVStatus.DEAD), int(UUVStatus.BEACON))
 #: Drawing order (the 3D axes keep it: computed_zorder is off), back to front.
@@ -72,6 +84,22 @@ class PlotData:
         """Index of the first frame at or after ``t`` (the last frame if none)."""
         k = int(np.searchsorted(self.times, t - 1e-9, side="left"))
         return min(k, len(self.times) - 1)
+
+    def frame_of(self, tree: dict[str, Any]) -> int:
+        """The frame a tree is drawn on: the last tick at or before the time it was built
+        (the fleet it was built on; UUVs move only at ticks)."""
+        return self.index_at(float(tree["t"]))
+
+    def answer_tree(self) -> dict[str, Any] | None:
+        """The first rebuilt tree with an edge built after the first fault (the tree
+        that answers it), or ``None``."""
+        fault = self.fault_time()
+        if fault is None:
+            return None
+        for tree in self.trees:
+            if tree["rebuilt"] and tree["edges"] and tree["t"] >= fault - 1e-9:
+                return tree
+        return None
 
     def fault_time(self) -> float | None:
         """Time of the first frame with a broken UUV (``None`` when nobody broke)."""
@@ -347,24 +375,35 @@ def _draw_marks(ax: Any, start: np.ndarray, end: np.ndarray | None, t_end: float
 
 
 def _draw_fleet(
-    ax: Any, pos: np.ndarray, status: np.ndarray, root: int, healthy: bool = True
+    ax: Any,
+    pos: np.ndarray,
+    status: np.ndarray,
+    root: int,
+    healthy: bool = True,
+    labels: bool = True,
 ) -> None:
+    """Healthy UUVs green, broken red, the root a star (legend labels unless ``labels``
+    is off, as in the inset)."""
     broken = np.isin(status, BROKEN)
     ok = ~broken
+
+    def label(text: str) -> str:
+        return text if labels else f"_{text}"  # a leading underscore: not in the legend
+
     if healthy and ok.any():
         ax.scatter(
             *pos[ok].T, s=42, facecolors="none", edgecolors=GREEN, linewidths=1.6,
-            depthshade=False, label="UUV", zorder=Z_FLEET,
+            depthshade=False, label=label("UUV"), zorder=Z_FLEET,
         )  # fmt: skip
     if broken.any():
         ax.scatter(
             *pos[broken].T, s=42, facecolors="none", edgecolors=RED, linewidths=1.6,
-            depthshade=False, label="broken UUV", zorder=Z_FLEET,
+            depthshade=False, label=label("broken UUV"), zorder=Z_FLEET,
         )  # fmt: skip
     if 0 <= root < len(pos):
         ax.scatter(
-            *pos[root], s=160, marker="*", color="#ffaa00", edgecolors="k", linewidths=0.6,
-            depthshade=False, label=f"root u{root}", zorder=Z_FLEET + 1,
+            *pos[root], s=160 if labels else 70, marker="*", color="#ffaa00", edgecolors="k",
+            linewidths=0.6, depthshade=False, label=label(f"root u{root}"), zorder=Z_FLEET + 1,
         )  # fmt: skip
 
 
@@ -382,14 +421,63 @@ def _setup_axes(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
 
 
 def figure_time(data: PlotData, which: str, t: float | None = None) -> tuple[float, int]:
-    """The requested time of figure ``which`` and the frame drawn for it."""
+    """The requested time of figure ``which`` and the frame drawn for it.
+
+    ``t20`` without ``t``: the tree rebuilt in answer to the first fault, on the frame it
+    was built on (so that tree and fleet are one moment), else the first tick at or
+    after the fault, else at or after 20 s."""
     if which == "initial":
         return float(data.times[0]), 0
     if which == "t20":
+        if t is None:
+            answer = data.answer_tree()
+            if answer is not None:
+                return float(answer["t"]), data.frame_of(answer)
         t_fig = float(t) if t is not None else (data.fault_time() or 20.0)
         return t_fig, data.index_from(t_fig)
     t_fig = float(data.times[-1]) if t is None else float(t)
     return t_fig, data.index_at(t_fig)
+
+
+def root_crowd(pos: np.ndarray, root: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Ids of the UUVs (not the root) whose markers would cover the root's at the scale
+    of the view [lo, hi]: closer to it than :data:`GATHER_FRACTION` of the view's
+    largest side."""
+    if not 0 <= root < len(pos):
+        return np.zeros(0, dtype=int)
+    radius = GATHER_FRACTION * float((np.asarray(hi) - np.asarray(lo)).max())
+    near = np.linalg.norm(pos - pos[root], axis=1) <= radius
+    near[root] = False
+    return np.flatnonzero(near)
+
+
+def inset_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A cube around ``points`` (K, 3) with a margin: the zoomed inset's view."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    half = 0.5 * float((hi - lo).max()) * (1.0 + 2 * INSET_MARGIN) + INSET_MIN_HALF_M
+    mid = (lo + hi) / 2.0
+    return mid - half, mid + half
+
+
+def _draw_inset(
+    fig: Any, where: Any, pos: np.ndarray, status: np.ndarray, root: int, crowd: np.ndarray
+) -> Any:
+    """A zoomed 3D panel (at the grid cell ``where``) of the root and the UUVs gathered
+    at it."""
+    ids = np.concatenate([[root], crowd]).astype(int)
+    lo, hi = inset_box(pos[ids])
+    ax = fig.add_subplot(where, projection="3d", computed_zorder=False)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(hi[2], lo[2])
+    ax.set_box_aspect((1.0, 1.0, 1.0))
+    ax.view_init(elev=22, azim=-58)
+    ax.tick_params(labelsize=5.5, pad=0)
+    ax.set_title(f"zoom: {len(crowd)} UUVs at the root\n({hi[0] - lo[0]:.2g} m box)", fontsize=8)
+    sub_root = 0  # the root is the first of ids
+    _draw_fleet(ax, pos[ids], status[ids], sub_root, labels=False)
+    return ax
 
 
 def draw(data: PlotData, which: str, t: float | None = None) -> Any:
@@ -398,79 +486,87 @@ def draw(data: PlotData, which: str, t: float | None = None) -> Any:
         raise ValueError(f"unknown figure {which!r}; choose one of {', '.join(FIGURES)}")
     if len(data.times) == 0:
         raise ValueError("no trajectory to draw (was the run recorded without trajectories?)")
-    _, k = figure_time(data, which, t)
+    t_fig, k = figure_time(data, which, t)
     t_k = float(data.times[k])
+    t_trees = max(t_fig, t_k)  # trees built by then (the answer tree's own time included)
     pos_t = data.trajectory[k]
     status_t = data.status[k]
-    root = data.root_at(t_k)
+    root = data.root_at(t_trees)
     first = [tr for tr in data.trees if not tr["rebuilt"]]
-    rebuilt = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] <= t_k + 1e-9]
-    # the next rebuilt tree with an edge (a rebuild that left the root alone draws nothing)
-    later = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] > t_k + 1e-9 and tr["edges"]]
-    fault_t = data.fault_time()
-
-    def tree_frame(tree: dict[str, Any]) -> int:
-        return data.index_at(tree["t"])
+    rebuilt = [tr for tr in data.trees if tr["rebuilt"] and tr["t"] <= t_trees + 1e-9]
 
     # the drawn interval (Fig. 5: until the initial tree) decides the view
     k_view = k
     if which == "initial":
-        k_view = tree_frame(first[0]) if first else 0
+        k_view = data.frame_of(first[0]) if first else 0
     lo, hi = view_box(data.trajectory[: k_view + 1], data.workspace_m)
 
-    fig = _pyplot().figure(figsize=(8.0, 7.0), dpi=120)
-    ax = fig.add_subplot(projection="3d", computed_zorder=False)
+    if which == "initial":
+        pos_t, status_t = data.trajectory[0], data.status[0]
+        root = data.root_at(0.0)
+    crowd = root_crowd(pos_t, root, lo, hi)
+    # UUVs gathered at the root get a zoomed panel on the right, so none is hidden
+    fig = _pyplot().figure(figsize=(8.0 + INSET_WIDTH_IN * bool(len(crowd)), 7.0), dpi=120)
+    grid = fig.add_gridspec(1, 2, width_ratios=(8.0, INSET_WIDTH_IN)) if len(crowd) else None
+    ax = fig.add_subplot(grid[0] if grid else 111, projection="3d", computed_zorder=False)
     _setup_axes(ax, lo, hi)
     _draw_spheres(ax, data.sphere_centers, data.sphere_radii, lo, hi)
     _draw_meshes(ax, data.meshes, lo, hi)
 
-    def draw_first_tree() -> None:
-        if first:
-            tr = first[0]
-            _draw_tree(ax, data.trajectory[tree_frame(tr)], tr["edges"], BLUE,
-                       f"tree T (t = {tr['t']:.1f} s)")  # fmt: skip
+    def draw_tree(tree: dict[str, Any], color: str, label: str, rebuilt: bool = False) -> None:
+        # every tree on the fleet of the moment it was built (never another frame's)
+        _draw_tree(ax, data.trajectory[data.frame_of(tree)], tree["edges"], color, label,
+                   rebuilt=rebuilt)  # fmt: skip
 
     if which == "initial":
-        draw_first_tree()
-        _draw_fleet(ax, data.trajectory[0], data.status[0], data.root_at(0.0))
+        if first:
+            draw_tree(first[0], BLUE, f"tree T (t = {first[0]['t']:.1f} s)")
+        _draw_fleet(ax, pos_t, status_t, root)
         title = "Initial positions (green) and tree T (blue)"
     elif which in ("t20", "trajectories"):
         _draw_paths(ax, data, k)
-        draw_first_tree()
+        if first:
+            draw_tree(first[0], BLUE, f"tree T (t = {first[0]['t']:.1f} s)")
         if rebuilt:
             last = rebuilt[-1]
-            _draw_tree(ax, data.trajectory[tree_frame(last)], last["edges"], RED,
-                       f"rebuilt tree (t = {last['t']:.1f} s)", rebuilt=True)  # fmt: skip
-        elif which == "t20" and later and fault_t is not None and fault_t <= t_k + 1e-9:
-            # the tree rebuilt in answer to the fault, on the fleet as it is at the fault
-            nxt = later[0]
-            label = f"rebuilt tree (built t = {nxt['t']:.1f} s)"
-            _draw_tree(ax, pos_t, nxt["edges"], RED, label, rebuilt=True)
+            draw_tree(last, RED, f"rebuilt tree (built t = {last['t']:.1f} s)", rebuilt=True)
         _draw_marks(ax, data.trajectory[0], pos_t if which == "trajectories" else None, t_k)
         # broken UUVs in red; in t20 also the healthy ones where they are now
         _draw_fleet(ax, pos_t, status_t, root, healthy=(which == "t20"))
         title = f"Manoeuvres until t = {t_k:.1f} s"
+        fault = data.fault_time()
+        if which == "t20" and fault is not None and fault <= t_k + 1e-9:
+            title += f", fault at {fault:.1f} s"
     else:
         _draw_fleet(ax, pos_t, status_t, root)
         title = f"Positions at t = {t_k:.1f} s"
     n_broken = int(np.isin(status_t, BROKEN).sum())
     if n_broken and which != "initial":
         title += f" ({n_broken} broken, red)"
+    if len(crowd):
+        title += f"; {len(crowd)} UUVs at the root u{root} (zoom)"
     ax.set_title(f"{title}\n{data.title}", fontsize=10)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper left", fontsize=7.5, framealpha=0.85)
+    if grid is not None:
+        _draw_inset(fig, grid[1], pos_t, status_t, root, crowd)
     fig.tight_layout()
     return fig
 
 
-def figure(source: Any, which: str, out: str | Path, t: float | None = None) -> Path:
-    """Draw figure ``which`` of ``source`` (RunResult, .json or .rrd) to the PNG ``out``."""
+def figure(
+    source: Any, which: str, out: str | Path, t: float | None = None, fmt: str = "png"
+) -> Path:
+    """Draw figure ``which`` of ``source`` (RunResult, .json or .rrd) to ``out`` as
+    ``fmt`` (one of :data:`FORMATS`)."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r}: choose one of {', '.join(FORMATS)}")
     data = load_plot_data(source)
     fig = draw(data, which, t)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        fig.savefig(out, format="png")
+        fig.savefig(out, format=fmt)
     finally:
         _pyplot().close(fig)
     return out

@@ -8,23 +8,36 @@ import click
 from rich.console import Console
 
 from uuvnet.app.cli.common import scenario_options
+from uuvnet.app.cli.formats import format_option
+from uuvnet.app.progress import run_progress
 from uuvnet.app.scenarios import parse_set_options
+from uuvnet.core.config import Scenario
+from uuvnet.core.observe import Observer
 
 
 @click.command("figures")
 @scenario_options
 @click.option(
     "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
-    help="Folder for the PNGs and index.md.",
+    help="Folder for the figures and index.md.",
 )  # fmt: skip
-def figures_command(scenario: str, sets: tuple[str, ...], seed: int | None, out: Path) -> None:
+@format_option()
+@click.option("--quiet", "-q", is_flag=True, help="No progress lines.")
+def figures_command(
+    scenario: str, sets: tuple[str, ...], seed: int | None, out: Path, fmt: str, quiet: bool
+) -> None:
     """Run SCENARIO (fault-free, e.g. paper) and its discard and waypoint variants with one
     seed, and draw the paper's Figures 5-13 into OUT with an index.md."""
-    console = Console(stderr=True)
-    with console.status(f"running {scenario} and its fault variants..."):
-        from uuvnet.app.figures import make_paper_figures  # matplotlib: on use
+    from uuvnet.app.figures import make_paper_figures  # matplotlib: on use
 
-        made = make_paper_figures(scenario, out, seed=seed, overrides=parse_set_options(sets))
+    with run_progress(Console(stderr=True), enabled=not quiet) as lines:  # a terminal only
+
+        def observe(variant: str, sc: Scenario) -> list[Observer]:
+            return lines.observers(f"{variant}: {sc.name}", sc)
+
+        made = make_paper_figures(
+            scenario, out, seed=seed, overrides=parse_set_options(sets), fmt=fmt, observe=observe
+        )
     for m in made:
         click.echo(f"Figure {m.number:2d}: {m.path}")
     click.echo(f"index: {out / 'index.md'}")

@@ -312,7 +312,7 @@ def _summary_table(summary: dict[str, Any]) -> Table:
     "--world", "world_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
     metavar="FILE", help="Run on this world file (uuvnet show --world-json) instead of the seed's.",
 )  # fmt: skip
-@click.option("--quiet", "-q", is_flag=True, help="No summary table.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress line and no summary table.")
 def run(
     scenario: str,
     sets: tuple[str, ...],
@@ -363,7 +363,10 @@ def run(
             )
         )
     console = Console(stderr=json_out == "-")
-    with console.status(f"running {sc.name} (seed {sc.run.seed}, {sc.fleet.n_uuvs} UUVs)..."):
+    from uuvnet.app.progress import run_progress
+
+    with run_progress(Console(stderr=True), enabled=not quiet) as lines:  # a terminal only
+        observers += lines.observers(f"{sc.name} seed {sc.run.seed}", sc)
         result = Simulation(sc, base_dir=path.parent, observers=observers, world=world).run()
     if json_out == "-":
         try:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from uuvnet.app.cli.formats import format_for, format_option
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.plotting import FIGURES, figure
 
@@ -25,8 +26,9 @@ from uuvnet.app.plotting import FIGURES, figure
     "--out",
     type=click.Path(path_type=Path),
     required=True,
-    help="PNG file to write.",
+    help="Figure file to write (png, svg or pdf: --format, else the suffix, else png).",
 )
+@format_option(default=None)
 @click.option(
     "--time",
     "t",
@@ -35,11 +37,16 @@ from uuvnet.app.plotting import FIGURES, figure
     help="Time of the figure in s (t20: default the first fault, else 20, drawn at the first "
     "tick at or after it; trajectories/final: default the end).",
 )
-def plot_command(source: Path, which: str, out: Path, t: float | None) -> None:
+def plot_command(source: Path, which: str, out: Path, t: float | None, fmt: str | None) -> None:
     """Draw a paper-style figure of RUN.rrd or a results.json (with trajectory)."""
+    try:
+        fmt = format_for(out, fmt)
+    except click.UsageError as exc:
+        click.echo(f"uuvnet: plot: {exc.message}", err=True)
+        raise SystemExit(2) from None
     writable_file(out, "--out")  # before the (slow) reading and drawing
     try:
-        path = figure(source, which, out, t)
+        path = figure(source, which, out, t, fmt=fmt)
     except (ValueError, OSError) as exc:
         click.echo(f"uuvnet: plot: {exc}", err=True)
         raise SystemExit(2) from None
