@@ -40,7 +40,26 @@ def test_figures_command_writes_figures_5_to_13_and_an_index(tmp_path):
         assert f"]({p.name})" in index
         img = np.round(matplotlib.image.imread(p)[..., :3] * 255).astype(int)
         assert len(np.unique(img.reshape(-1, 3), axis=0)) > 300, p.name  # not blank
-    # Fig. 9 is drawn at the fault (first tick at or after 20 s), not before it
-    m = re.search(r"## Figure 9:.*?drawn at t = ([\d.]+) s", index, re.S)
-    assert m and 20.0 <= float(m.group(1)) < 20.0 + 0.31
+    # Fig. 6 at 20 s; Fig. 9 after the fault at 20 s, on the tree rebuilt in answer to it
+    t6, t9 = (
+        float(re.search(rf"## Figure {n}:.*?drawn at t = ([\d.]+) s", index, re.S).group(1))
+        for n in (6, 9)
+    )
+    assert 20.0 <= t6 < 20.0 + 0.31 and t9 > 20.0 + 0.31
     assert "| discard | quick | 2 | yes |" in index or "| discard | quick | 2 | no |" in index
+
+
+def test_figures_format_and_bad_format(tmp_path):
+    out = tmp_path / "svg"
+    small = ["--set", "fleet.n_uuvs=6", "--seed", "1", "--out", str(out), "-q"]
+    res = CliRunner().invoke(main, ["figures", "quick", *small, "--format", "svg"])
+    assert res.exit_code == 0, res.output
+    svgs = sorted(out.glob("fig*"))
+    assert len(svgs) == 9 and all(p.suffix == ".svg" for p in svgs)
+    assert all(p.read_bytes().startswith(b"<?xml") for p in svgs)
+    assert all(f"]({p.name})" in (out / "index.md").read_text() for p in svgs)
+    res = CliRunner().invoke(
+        main, ["figures", "quick", "--out", str(tmp_path / "x"), "--format", "gif"]
+    )
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1
+    assert "--format" in res.output and not (tmp_path / "x").exists()

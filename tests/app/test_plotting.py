@@ -287,16 +287,21 @@ def test_trajectories_mark_starts_and_ends():
         matplotlib.pyplot.close(fig)
 
 
-def test_t20_is_drawn_at_the_first_tick_at_or_after_the_fault(fault_sources):
+def test_t20_is_drawn_at_the_tree_rebuilt_after_the_fault(fault_sources):
     data = load_plot_data(fault_sources["rrd"])
     fault = data.fault_time()
     assert fault is not None and fault >= QUICK_FAULTS["faults.schedule"][0]["time_s"]
+    answer = data.answer_tree()
+    assert answer is not None and answer["rebuilt"] and answer["t"] > fault
     t, k = plotting.figure_time(data, "t20")
-    assert data.times[k] == fault  # the first tick that shows the broken UUVs
+    assert t == answer["t"] and k == data.frame_of(answer)  # the tree's own fleet
     assert np.isin(data.status[k], plotting.BROKEN).any()
-    # negative control: the last tick at or before the fault time shows nobody broken
+    # with --time at the fault: the first tick at or after it shows the broken UUVs ...
+    _, k_fault = plotting.figure_time(data, "t20", fault)
+    assert data.times[k_fault] == fault and np.isin(data.status[k_fault], plotting.BROKEN).any()
+    # ... and the last tick at or before the scheduled time shows nobody broken
     before = data.index_at(QUICK_FAULTS["faults.schedule"][0]["time_s"])
-    assert before < k and not np.isin(data.status[before], plotting.BROKEN).any()
+    assert before < k_fault and not np.isin(data.status[before], plotting.BROKEN).any()
     fig = draw(data, "t20")
     try:
         labels = [c.get_label() for c in fig.axes[0].collections]
@@ -304,5 +309,44 @@ def test_t20_is_drawn_at_the_first_tick_at_or_after_the_fault(fault_sources):
         rebuilt = [c for c in fig.axes[0].collections if c.get_label().startswith("rebuilt")]
         assert len(rebuilt) == 1  # the tree rebuilt in answer to the fault, in red
         assert tuple(rebuilt[0].get_colors()[0]) == to_rgba(plotting.RED)
+        e = np.asarray(answer["edges"])
+        np.testing.assert_allclose(
+            rebuilt[0]._segments3d,
+            np.stack([data.trajectory[k][e[:, 0]], data.trajectory[k][e[:, 1]]], 1),
+        )
     finally:
         matplotlib.pyplot.close(fig)
+    fig = draw(data, "t20", fault)  # at the fault, before the rebuild: no red tree yet
+    try:
+        assert not [c for c in fig.axes[0].collections if c.get_label().startswith("rebuilt")]
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+@pytest.mark.parametrize("fmt", ["svg", "pdf"])
+def test_plot_format(sources, tmp_path, fmt):
+    """--format writes that format (read back by its magic bytes), from the suffix too."""
+    magic = {"svg": b"<?xml", "pdf": b"%PDF-"}[fmt]
+    runner = CliRunner()
+    for args, out in (
+        (["--format", fmt], tmp_path / "a.fig"),
+        ([], tmp_path / f"b.{fmt}"),
+        (["--format", fmt.upper()], tmp_path / f"c.{fmt}"),
+    ):
+        res = runner.invoke(plot_command, [str(sources["json"]), "--out", str(out), *args])
+        assert res.exit_code == 0, res.output
+        assert out.read_bytes().startswith(magic), args
+    # negative control: the default is PNG
+    res = runner.invoke(plot_command, [str(sources["json"]), "--out", str(tmp_path / "d.fig")])
+    assert (tmp_path / "d.fig").read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.mark.parametrize(
+    "args", [["--format", "jpg"], ["--format", ""], ["--format", "svg", "--out", "x.png"]]
+)
+def test_plot_bad_format_is_one_line(sources, tmp_path, args):
+    out = ["--out", str(tmp_path / "x.png")] if "--out" not in args else []
+    res = CliRunner().invoke(plot_command, [str(sources["json"]), *out, *args])
+    assert res.exit_code == 2
+    assert len(res.output.strip().splitlines()) == 1 and "Traceback" not in res.output
+    assert "--format" in res.output and not list(tmp_path.iterdir())
