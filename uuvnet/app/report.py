@@ -10,7 +10,8 @@ or a JSONL batch file (``uuvnet mc``). A cell is one combination of the swept pa
 interval, medians with the distribution-free order-statistic interval
 (:func:`scipy.stats.quantile_test`) and means with Student t intervals, all at
 ``confidence`` (0.95). Files written: ``report.md``, ``summary.csv``, ``summary.json``,
-``ecdf_rendezvous_time.png``, ``metrics.png`` and ``messages_by_kind.png``.
+``ecdf_rendezvous_time.png``, ``metrics.png`` and ``messages_by_kind.png`` (or ``.svg``,
+``.pdf`` with ``fmt``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from textwrap import fill
 from typing import Any
 
 import matplotlib
@@ -38,6 +40,8 @@ from uuvnet.app.batch.table import record_row, rows_to_table, table_params  # no
 
 #: Confidence level of every interval.
 CONFIDENCE = 0.95
+#: Formats the plots can be written in (matplotlib's names).
+PLOT_FORMATS = ("png", "svg", "pdf")
 
 
 @dataclass(frozen=True)
@@ -221,10 +225,17 @@ def _label(params: dict[str, Any], varying: Sequence[str]) -> str:
 
 
 def make_report(
-    source: str | Path, out_dir: str | Path, confidence: float = CONFIDENCE, plots: bool = True
+    source: str | Path,
+    out_dir: str | Path,
+    confidence: float = CONFIDENCE,
+    plots: bool = True,
+    fmt: str = "png",
 ) -> Report:
     """Summarise ``source`` (see :func:`load_results`) per cell and write the report
-    (``plots=False``: the numbers and report.md only, no PNGs)."""
+    (``plots=False``: the numbers and report.md only, no figures; ``fmt``: the figures'
+    format, png, svg or pdf)."""
+    if fmt not in PLOT_FORMATS:
+        raise ValueError(f"format {fmt!r}: choose one of {', '.join(PLOT_FORMATS)}")
     table, params = load_results(source)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -247,9 +258,9 @@ def make_report(
     files["summary.csv"] = out / "summary.csv"
     pacsv.write_csv(_summary_table(cells, params), files["summary.csv"])
     if plots:
-        files["ecdf"] = _plot_ecdf(groups, varying, out / "ecdf_rendezvous_time.png")
-        files["metrics"] = _plot_metrics(cells, varying, out / "metrics.png", confidence)
-        files["messages"] = _plot_messages(table, groups, varying, out / "messages_by_kind.png")
+        files["ecdf"] = _plot_ecdf(groups, varying, out / f"ecdf_rendezvous_time.{fmt}")
+        files["metrics"] = _plot_metrics(cells, varying, out / f"metrics.{fmt}", confidence)
+        files["messages"] = _plot_messages(table, groups, varying, out / f"messages_by_kind.{fmt}")
     report = Report(params, cells, files, Path(source))
     files["report.md"] = out / "report.md"
     files["report.md"].write_text(_markdown(report, table, varying, confidence, plots))
@@ -311,11 +322,40 @@ def _numeric(values: list[Any]) -> bool:
     )
 
 
+def metric_varies(m: Metric, cells: list[dict[str, Any]]) -> bool:
+    """Whether metric ``m`` takes more than one value in the data: its value differs
+    between cells, or some cell's runs differ (a success rate strictly between 0 and 1,
+    an interval wider than a point)."""
+    values = {json.dumps(c["stats"][m.name]["value"]) for c in cells}
+    if len(values) > 1:
+        return True
+    for c in cells:
+        s = c["stats"][m.name]
+        if m.kind == "rate":
+            if 0 < s["k"] < s["n"]:
+                return True
+        elif s["low"] is not None and s["high"] is not None and s["high"] > s["low"]:
+            return True
+    return False
+
+
 def _plot_metrics(
     cells: list[dict[str, Any]], varying: Sequence[str], path: Path, confidence: float
 ) -> Path:
-    """Every metric against the first varying parameter (one line per combination of the
-    others), with its interval as error bars."""
+    """Write :func:`metrics_figure` to ``path`` (its suffix names the format)."""
+    fig = metrics_figure(cells, varying, confidence)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def metrics_figure(
+    cells: list[dict[str, Any]], varying: Sequence[str], confidence: float = CONFIDENCE
+) -> Any:
+    """Every metric that varies (:func:`metric_varies`; the constant ones are named under
+    the plots) against the first varying parameter, one series per combination of the
+    others, with its interval as error bars. Lines join numeric x values only; a
+    categorical x (or a single cell) gets markers alone."""
     x_key = varying[0] if varying else None
     series: dict[str, list[dict[str, Any]]] = {}
     for c in cells:
@@ -324,14 +364,18 @@ def _plot_metrics(
     xs_all = [c["params"][x_key] for c in cells] if x_key else []
     numeric = bool(x_key) and _numeric(xs_all)
     categories = list(dict.fromkeys(json.dumps(v, default=str) for v in xs_all)) or ["all"]
-    n = len(METRICS)
-    ncols = 3
-    nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(12, 3.0 * nrows), dpi=110, squeeze=False)
+    shown = [m for m in METRICS if metric_varies(m, cells)]
+    constant = [m for m in METRICS if m not in shown]
+    n = len(shown)
+    ncols = min(3, max(1, n))
+    nrows = max(1, math.ceil(n / ncols))
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(4 * ncols, 3.0 * nrows + 0.9), dpi=110, squeeze=False
+    )
     colours = _colours(len(series))
     span = np.ptp([float(v) for v in xs_all]) if numeric and xs_all else float(len(categories))
     dodge = 0.012 * (span or 1.0)  # series side by side, so equal values stay visible
-    for ax, m in zip(axes.flat, METRICS, strict=False):
+    for ax, m in zip(axes.flat, shown, strict=False):
         for j, ((name, cs), colour) in enumerate(zip(series.items(), colours, strict=True)):
             shift = (j - (len(series) - 1) / 2) * dodge
             if numeric:
@@ -349,7 +393,8 @@ def _plot_metrics(
             err = np.nan_to_num(err)
             order = np.argsort(xs)
             ax.errorbar(xs[order], v[order], yerr=err[:, order], marker="o", capsize=3,
-                        color=colour, label=name or None)  # fmt: skip
+                        linestyle="-" if numeric else "none", color=colour,
+                        label=name or None)  # fmt: skip
         ax.set_title(f"{m.label} ({m.kind})", fontsize=9)
         if m.kind == "rate" or m.name == "arrived_fraction":
             ax.set_ylim(-0.03, 1.05)
@@ -361,8 +406,13 @@ def _plot_metrics(
             ax.set_xticks(ticks, [f"{v:g}" for v in ticks], fontsize=8)
         elif not numeric:
             ax.set_xticks(range(len(categories)), categories, fontsize=7)
+            ax.set_xlim(-0.6, len(categories) - 0.4)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
+    if not shown:
+        axes.flat[0].set_visible(True)
+        axes.flat[0].set_axis_off()
+        axes.flat[0].text(0.5, 0.5, "no metric varies", ha="center", va="center")
     handles, labels = axes.flat[0].get_legend_handles_labels()
     if labels:
         fig.legend(handles, labels, loc="upper right", fontsize=8, ncol=min(4, len(labels)))
@@ -373,10 +423,13 @@ def _plot_metrics(
         x=0.02,
         ha="left",
     )
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    if constant:
+        text = "; ".join(f"{m.label} = {_fmt(cells[0]['stats'][m.name]['value'])}"
+                         for m in constant)  # fmt: skip
+        fig.text(0.02, 0.01, fill(f"The same in every run (not drawn): {text}", 150),
+                 fontsize=7, va="bottom", ha="left")  # fmt: skip
+    fig.tight_layout(rect=(0, 0.09 if constant else 0, 1, 0.95))
+    return fig
 
 
 def _nan(v: float | None) -> float:
@@ -500,15 +553,15 @@ def _markdown(
             "",
             "## Rendezvous time",
             "",
-            "![ECDF of the rendezvous time](ecdf_rendezvous_time.png)",
+            f"![ECDF of the rendezvous time]({report.files['ecdf'].name})",
             "",
             "## Metrics per cell" + (f" against `{varying[0]}`" if varying else ""),
             "",
-            "![metrics](metrics.png)",
+            f"![metrics]({report.files['metrics'].name})",
             "",
             "## Messages by kind",
             "",
-            "![messages by kind](messages_by_kind.png)",
+            f"![messages by kind]({report.files['messages'].name})",
         ]
     lines += ["", "Numbers: `summary.csv`, `summary.json`.", ""]
     return "\n".join(lines)

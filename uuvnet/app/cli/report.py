@@ -6,25 +6,30 @@ from pathlib import Path
 
 import click
 
+from uuvnet.app.cli.formats import format_option
+
 
 @click.command("report")
 @click.argument("results", type=click.Path(exists=True, path_type=Path))
 @click.option(
     "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
-    help="Folder for report.md, summary.csv/json and the PNG plots.",
+    help="Folder for report.md, summary.csv/json and the plots.",
 )  # fmt: skip
+@format_option()
 @click.option(
     "--confidence", type=click.FloatRange(0.5, 0.999), default=0.95, show_default=True,
     help="Confidence level of every interval.",
 )  # fmt: skip
 @click.pass_context
-def report_command(ctx: click.Context, results: Path, out: Path, confidence: float) -> None:
+def report_command(
+    ctx: click.Context, results: Path, out: Path, confidence: float, fmt: str
+) -> None:
     """Summarise RESULTS (a sweep folder, its results.parquet, or an mc JSONL file) per
     cell with confidence intervals, and write OUT/report.md with its plots."""
     try:
         from uuvnet.app.report import make_report  # matplotlib and pyarrow: on use
 
-        report = make_report(results, out, confidence)
+        report = make_report(results, out, confidence, fmt=fmt)
     except (ValueError, FileNotFoundError) as e:
         click.echo(f"uuvnet: {e}", err=True)
         ctx.exit(2)
