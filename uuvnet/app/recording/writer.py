@@ -66,6 +66,14 @@ FLEET_MARGIN = 0.15
 FLEET_MARGIN_MIN_M = 5.0
 #: The first camera's distance from the framed box's centre, in bounding-sphere radii.
 EYE_DISTANCE_RADII = 2.0
+#: UUV points are drawn at this fraction of the largest side of the box the first camera
+#: frames (:func:`fleet_view`), so they read at the fleet's scale, but at most
+#: UUV_RADIUS_SPACING times the median distance between deployed neighbours (they stay
+#: apart); tree segments and trails are drawn at fixed fractions of that radius.
+UUV_RADIUS_FRACTION = 0.0125
+UUV_RADIUS_SPACING = 0.3
+TREE_RADIUS_FRACTION = 0.2
+TRAIL_RADIUS_FRACTION = 1.0 / 6.0
 
 
 def fleet_view(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,6 +83,22 @@ def fleet_view(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = p.min(axis=0), p.max(axis=0)
     margin = max(FLEET_MARGIN_MIN_M, FLEET_MARGIN * float((hi - lo).max()))
     return (lo + hi) / 2.0, (hi - lo) + 2.0 * margin
+
+
+def uuv_radius(positions: np.ndarray) -> float:
+    """The radius UUV points are drawn at for a fleet deployed at ``positions`` (N, 3):
+    :data:`UUV_RADIUS_FRACTION` of the framed box's largest side, capped by
+    :data:`UUV_RADIUS_SPACING` times the median nearest-neighbour distance."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(positions, dtype=float).reshape(-1, 3)
+    radius = UUV_RADIUS_FRACTION * float(fleet_view(p)[1].max())
+    if len(p) > 1:
+        nearest = cKDTree(p).query(p, k=2)[0][:, 1]
+        spacing = float(np.median(nearest))
+        if spacing > 0:
+            radius = min(radius, UUV_RADIUS_SPACING * spacing)
+    return radius
 
 
 def make_blueprint(
@@ -161,7 +185,8 @@ class RerunRecorder(Observer):
         With a live viewer, pace the run on the wall clock: one simulation second takes
         ``1 / realtime_factor`` wall seconds (``None``: as fast as possible).
     uuv_radius_m:
-        Radius of the UUV points (the root's box is about twice as large).
+        Radius of the UUV points (the root's box is about twice as large); ``None``: from
+        the deployed fleet's extent (:func:`uuv_radius`), so the points read at its scale.
     chunk_ticks:
         Ticks buffered before a columnar send (fewer for big fleets, so that at most
         :data:`MAX_BUFFERED_POINTS` positions wait; a live recorder sends every
@@ -182,7 +207,7 @@ class RerunRecorder(Observer):
         show_messages: bool = False,
         trail_s: float = 10.0,
         realtime_factor: float | None = None,
-        uuv_radius_m: float = 0.6,
+        uuv_radius_m: float | None = None,
         chunk_ticks: int = 1000,
         live_flush_s: float = 0.1,
         recording_name: str | None = None,
@@ -203,7 +228,7 @@ class RerunRecorder(Observer):
         self.wants_messages = self.show_messages
         self.trail_s = float(trail_s)
         self.realtime_factor = realtime_factor
-        self.uuv_radius_m = float(uuv_radius_m)
+        self.uuv_radius_m = None if uuv_radius_m is None else float(uuv_radius_m)
         self.chunk_ticks = max(1, int(chunk_ticks))
         self.live_flush_s = float(live_flush_s)
         self.recording_name = recording_name
@@ -222,6 +247,11 @@ class RerunRecorder(Observer):
         self._last_flush_wall = 0.0
         self._message_kinds: dict[str, int] = {}
         self._prev_pos: np.ndarray | None = None
+
+    @property
+    def _radius(self) -> float:
+        """The UUV radius in use (set at the latest in ``on_setup``)."""
+        return 0.6 if self.uuv_radius_m is None else self.uuv_radius_m
 
     # ----------------------------------------------------------------- buffers
     def _reset_buffers(self) -> None:
@@ -283,6 +313,8 @@ class RerunRecorder(Observer):
         self._setup = setup
         self._root = int(setup.root)
         self._palette = uuv_palette(setup.n_uuvs)
+        if self.uuv_radius_m is None:
+            self.uuv_radius_m = uuv_radius(setup.initial_positions)
         # big fleets send smaller chunks: at most about MAX_BUFFERED_POINTS positions buffered
         self._chunk = max(1, min(self.chunk_ticks, MAX_BUFFERED_POINTS // max(1, setup.n_uuvs)))
         self._open_sinks(make_blueprint(self.trail_s, setup.workspace_m, setup.initial_positions))
@@ -484,7 +516,7 @@ class RerunRecorder(Observer):
             columns=rr.LineStrips3D.columns(
                 strips=strips,
                 colors=np.tile(np.array(color, np.uint8), (len(edges), 1)),
-                radii=np.full(len(edges), 0.12, np.float32),
+                radii=np.full(len(edges), TREE_RADIUS_FRACTION * self._radius, np.float32),
             ).partition([len(edges)]),
         )
         self.rec.send_columns(
@@ -530,7 +562,7 @@ class RerunRecorder(Observer):
         index = [rr.TimeColumn(TIMELINE, duration=times)]
 
         colors = STATUS_COLORS[status].reshape(-1, 4)
-        radii = np.full((T, N), self.uuv_radius_m, dtype=np.float32)
+        radii = np.full((T, N), self._radius, dtype=np.float32)
         has_root = (roots >= 0) & (roots < N)
         radii[np.nonzero(has_root)[0], roots[has_root]] *= 1.4
         rec.send_columns(
@@ -551,7 +583,7 @@ class RerunRecorder(Observer):
                 indexes=[rr.TimeColumn(TIMELINE, duration=times[root_rows])],
                 columns=rr.Boxes3D.columns(
                     centers=pos[root_rows, roots[root_rows]],
-                    half_sizes=np.full((len(root_rows), 3), 2.0 * self.uuv_radius_m),
+                    half_sizes=np.full((len(root_rows), 3), 2.0 * self._radius),
                     colors=np.tile(np.array(ROOT_COLOR, np.uint8), (len(root_rows), 1)),
                     radii=np.full(len(root_rows), 0.08, np.float32),
                     fill_mode=[rr.components.FillMode.MajorWireframe] * len(root_rows),
@@ -616,7 +648,7 @@ class RerunRecorder(Observer):
                 columns=rr.LineStrips3D.columns(
                     strips=strips,
                     colors=colors,
-                    radii=np.full(len(uu), 0.1, np.float32),
+                    radii=np.full(len(uu), TRAIL_RADIUS_FRACTION * self._radius, np.float32),
                 ).partition(counts[keep]),
             )
 
