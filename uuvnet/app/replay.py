@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shlex
 import shutil
 import signal
 import socket
@@ -43,6 +44,16 @@ def rerun_executable() -> str:
     return found
 
 
+def tool_path(name: str) -> str:
+    """The ``name`` command installed with uuvnet, by its real path, for hints the user
+    copies: the one next to this Python (a venv's ``bin``, active or not), else the one
+    on ``PATH``, else the bare name."""
+    here = Path(sys.executable).parent / name
+    if here.is_file() and os.access(here, os.X_OK):
+        return str(here)
+    return shutil.which(name) or name
+
+
 def has_display() -> bool:
     """True when a native window can be opened (X11/Wayland on Linux; always elsewhere)."""
     if sys.platform.startswith("linux") or "bsd" in sys.platform:
@@ -64,14 +75,16 @@ def web_viewer_url(web_port: int, grpc_port: int, host: str = "127.0.0.1") -> st
 
 
 def instructions(path: str | Path) -> str:
-    """How to open a recording by hand."""
-    p = str(path)
+    """How to open a recording by hand (the commands by their real paths, so they run
+    as printed without an activated venv)."""
+    p = shlex.quote(str(path))
+    rerun, uuvnet = shlex.quote(tool_path("rerun")), shlex.quote(tool_path("uuvnet"))
     return (
         f"No display available to open the Rerun viewer on {p}.\n"
-        f"On a machine with a display:   rerun {p}\n"
-        f"In a browser (served here):    rerun --serve-web --bind 127.0.0.1 {p}\n"
+        f"On a machine with a display:   {rerun} {p}\n"
+        f"In a browser (served here):    {rerun} --serve-web --bind 127.0.0.1 {p}\n"
         "  then open http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy\n"
-        f"  (or: uuvnet replay {p} --web); forward the ports 9090 and 9876 with ssh -L\n"
+        f"  (or: {uuvnet} replay {p} --web); forward the ports 9090 and 9876 with ssh -L\n"
         "  to view it from another machine."
     )
 

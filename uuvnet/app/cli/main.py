@@ -385,7 +385,10 @@ def run(
         if json_out not in (None, "-"):
             console.print(f"results: {json_out}")
         if record is not None:
-            console.print(f"recording: {record}  (replay: uuvnet replay {record})")
+            from uuvnet.app.replay import tool_path
+
+            hint = f"recording: {record}  (replay: {tool_path('uuvnet')} replay {record})"
+            console.print(hint, soft_wrap=True)  # one line, to copy as it is
     if not result.success:
         raise SystemExit(1)
 
