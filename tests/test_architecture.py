@@ -24,7 +24,13 @@ LAYERS: list[tuple[str, ...]] = [
     ("uuvnet.acoustics",),
     ("uuvnet.robot",),
     ("uuvnet.sim",),
-    ("uuvnet.app.errors", "uuvnet.app.scenarios", "uuvnet.app.outputs", "uuvnet.app.signals"),
+    (
+        "uuvnet.app.errors",
+        "uuvnet.app.scenarios",
+        "uuvnet.app.outputs",
+        "uuvnet.app.signals",
+        "uuvnet.app.progress",
+    ),
     (
         "uuvnet.app.replay",
         "uuvnet.app.recording",
