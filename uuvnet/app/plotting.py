@@ -10,11 +10,16 @@ Figures (``which``):
 
 * ``initial`` (Fig. 5): positions at t = 0 and the initial tree.
 * ``t20`` (Figs. 6, 9): manoeuvres until the first tick at or after ``t`` (default: the
-  first fault, else 20 s), the initial tree, broken UUVs and the tree rebuilt after the
-  fault (drawn on the fleet at that tick, labelled with the time it was built).
+  tick the tree rebuilt after the first fault was built on, else the fault, else 20 s),
+  the initial tree, broken UUVs and the last tree rebuilt by then (labelled with the
+  time it was built).
 * ``trajectories`` (Figs. 7, 10, 12): manoeuvres until the end (or ``t``), start and end
   of every path marked.
 * ``final`` (Figs. 8, 11, 13): positions at the end (or ``t``), broken UUVs red.
+
+Every tree is drawn on the fleet of the moment it was built (:meth:`PlotData.frame_of`).
+UUVs gathered at the root (closer than :data:`GATHER_FRACTION` of the view) are counted
+in the title and drawn again in a zoomed panel on the right.
 
 The axes frame the fleet, not the workspace: the extent of every UUV over the drawn
 interval ([0, t]; Fig. 5: until the initial tree) plus a margin (:func:`view_box`), in true

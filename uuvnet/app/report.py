@@ -369,9 +369,20 @@ def metrics_figure(
     n = len(shown)
     ncols = min(3, max(1, n))
     nrows = max(1, math.ceil(n / ncols))
-    fig, axes = plt.subplots(
-        nrows, ncols, figsize=(4 * ncols, 3.0 * nrows + 0.9), dpi=110, squeeze=False
+    same = [f"{m.label} = {_fmt(cells[0]['stats'][m.name]['value'])}" for m in constant
+            if cells[0]["stats"][m.name]["value"] is not None]  # fmt: skip
+    empty = [m.label for m in constant if cells[0]["stats"][m.name]["value"] is None]
+    note = "\n".join(
+        fill(text, 40 * ncols)
+        for text in (
+            f"The same in every run (not drawn): {'; '.join(same)}." if same else "",
+            f"No values (not drawn): {'; '.join(empty)}." if empty else "",
+        )
+        if text
     )
+    note_in = 0.17 * (note.count("\n") + 1) + 0.1 if note else 0.0  # inches under the plots
+    height = 3.0 * nrows + 0.9 + note_in
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, height), dpi=110, squeeze=False)
     colours = _colours(len(series))
     span = np.ptp([float(v) for v in xs_all]) if numeric and xs_all else float(len(categories))
     dodge = 0.012 * (span or 1.0)  # series side by side, so equal values stay visible
@@ -423,12 +434,9 @@ def metrics_figure(
         x=0.02,
         ha="left",
     )
-    if constant:
-        text = "; ".join(f"{m.label} = {_fmt(cells[0]['stats'][m.name]['value'])}"
-                         for m in constant)  # fmt: skip
-        fig.text(0.02, 0.01, fill(f"The same in every run (not drawn): {text}", 150),
-                 fontsize=7, va="bottom", ha="left")  # fmt: skip
-    fig.tight_layout(rect=(0, 0.09 if constant else 0, 1, 0.95))
+    if note:
+        fig.text(0.02, 0.05 / height, note, fontsize=7, va="bottom", ha="left")
+    fig.tight_layout(rect=(0, note_in / height, 1, 1 - 0.35 / height))
     return fig
 
 

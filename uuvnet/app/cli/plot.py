@@ -34,8 +34,9 @@ from uuvnet.app.plotting import FIGURES, figure
     "t",
     type=float,
     default=None,
-    help="Time of the figure in s (t20: default the first fault, else 20, drawn at the first "
-    "tick at or after it; trajectories/final: default the end).",
+    help="Time of the figure in s (t20: drawn at the first tick at or after it; default the "
+    "tree rebuilt after the first fault, else the fault, else 20; trajectories/final: "
+    "default the end).",
 )
 def plot_command(source: Path, which: str, out: Path, t: float | None, fmt: str | None) -> None:
     """Draw a paper-style figure of RUN.rrd or a results.json (with trajectory)."""
