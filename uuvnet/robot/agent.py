@@ -188,6 +188,7 @@ class UUVAgent:
         self._suspect_how: dict[int, str] = {}
         self._recheck: dict[int, tuple[float, float]] = {}  # faulty heard: next probe, gap
         self._carry = None  # next target's readings from the tick that confirmed the last
+        self._idle: simpy.Event | None = None  # the membership loop sleeps on it, idle
         self._reset_tree()
         self.receiver = env.process(self._receive())
         self.pilot = env.process(self._pilot())
@@ -345,6 +346,7 @@ class UUVAgent:
         if self.params.detect_faults and not self.is_root:
             if not self.heard and self.epoch == 0:
                 self._outside = frozenset()  # hidden at the start? listen while I wait
+                self._nudge()
             timer = self.env.timeout(self._isolation_delay())
             epoch = self.epoch
             timer.callbacks.append(lambda _ev: self._check_isolated(epoch))
@@ -812,6 +814,7 @@ class UUVAgent:
                 self._probe(member, self._helpers(member))
             return
         if self.members.suspect(member, self.env.now) is not None:
+            self._nudge()
             self._failed_heard.add(member)  # heard above P_e, my requests unanswered
             self._suspect_how[member] = how
             self.telemetry.emit("suspected", self.id, member=member, how=how)
@@ -861,6 +864,7 @@ class UUVAgent:
             if seq in self._probe_heard:
                 self._failed_heard.add(member)
             if value is not None:
+                self._nudge()
                 how = self._suspect_how.setdefault(member, "probe")
                 self.telemetry.emit("suspected", self.id, member=member, how=how)
         if kind != "indirect":
@@ -968,6 +972,11 @@ class UUVAgent:
         yield self.env.timeout(p.ping_interval_s * (self.id % n) / n)
         tick = self.env.now + self.members.interval_s
         while self.alive:
+            if self._nothing_to_watch():
+                self._idle = self.env.event()
+                yield self._idle  # until a rebuild, a suspicion or the outside wakes me
+                self._idle = None
+                tick = self.env.now
             wake = tick
             expiry = self.members.next_expiry()
             if expiry is not None and expiry < wake:
@@ -1012,6 +1021,25 @@ class UUVAgent:
                 timeout = self._suspicion_timeout(m, heard)
                 self._probe(m, self._helpers(m), timeout, heard=m in heard)
             self._recheck_faulty(heard)
+
+    def _nothing_to_watch(self) -> bool:
+        """Moving (released), or standing with nobody to wait for and nobody to recheck,
+        no suspicion of mine running, not outside the tree: the loop has nothing to do
+        until one of those changes (each change nudges it)."""
+        if not self.started.triggered or self._outside is not None:
+            return False
+        if self.members.suspecting():
+            return False
+        if self._released.triggered:
+            return True
+        return not (self.wait_list - self.encountered) and not self.members.faulty()
+
+    def _nudge(self) -> None:
+        """Wake the idle membership loop (a rebuild began, a suspicion was raised, I am
+        outside the tree)."""
+        ev = self._idle
+        if ev is not None and not ev.triggered:
+            ev.succeed()
 
     def _expire(self):
         """Suspicions that timed out: confirm them, or probe afresh one heard again."""
@@ -1149,6 +1177,7 @@ class UUVAgent:
         power = min(self.p0_db + p.power_step_db, p.power_max_db)
         if power <= self.p0_db:
             self._outside = frozenset(self.heard)  # at the maximum: stay, and listen
+            self._nudge()
             return
         self.telemetry.emit("power_raised", self.id, p0_db=power, epoch=self.epoch + 1)
         self.initiate_stop("not in the tree", power_db=power)
@@ -1263,6 +1292,7 @@ class UUVAgent:
         self._probe_heard.clear()
         self._carry = None
         self._reset_tree()
+        self._nudge()
         if self.pilot.is_alive and self.pilot is not self.env.active_process:
             self.pilot.interrupt("rebuild")
 

@@ -295,6 +295,10 @@ class Membership:
             if now - since >= self.suspicion_timeout(m) - 1e-9
         )
 
+    def suspecting(self) -> bool:
+        """A suspicion of mine is running (its expiry must be watched)."""
+        return bool(self.suspected_at)
+
     def next_expiry(self) -> float | None:
         """When the earliest of my suspicions times out (the shell wakes me then)."""
         if not self.suspected_at:

@@ -43,6 +43,10 @@ def link_pairs(
     return pairs[linked(signal, positions, p0_db, pairs[:, 0], pairs[:, 1], p_link_db, blocked)]
 
 
+#: pairs whose lines of sight are tested between two relabellings of the components
+CONNECT_CHUNK = 4096
+
+
 def healthy_connectable(
     positions: np.ndarray,
     healthy: np.ndarray,
@@ -55,37 +59,51 @@ def healthy_connectable(
     at full power ``power_max_db`` (true-link rule at ``p_link_db``, model §3, 8)? Healthy
     UUVs left out are a failure of the protocol only when this holds.
 
-    A breadth-first search that tests only links from the frontier to UUVs not reached
-    yet: at full power one UUV often hears most of the fleet, so this asks about N lines
-    of sight where every pair in range would be N^2 / 2 (the same answer:
-    tests/sim/test_dynamic.py checks it against networkx)."""
+    Kruskal's order without the weights: candidate pairs in shells of growing distance,
+    nearest first, and a line of sight is tested only for a pair that would join two
+    components not joined yet. At full power one UUV hears most of the fleet, so testing
+    every pair in range asks N^2 / 2 lines of sight; this asks about N for a connected
+    fleet (the same answer: tests/sim/test_dynamic.py checks it against networkx)."""
     members = np.asarray(healthy, dtype=bool)
     ids = np.flatnonzero(members)
-    if ids.size <= 1:
+    n = ids.size
+    if n <= 1:
         return True
     pos = positions[ids]
     p0 = np.full(len(positions), float(power_max_db))
-    r = float(signal.range_for_power(p_link_db, float(power_max_db)))
-    r = min(r, float(np.ptp(pos, axis=0).max()) * 2 + 1.0)
+    r_max = float(signal.range_for_power(p_link_db, float(power_max_db)))
+    r_max = min(r_max, float(np.ptp(pos, axis=0).max()) * 2 + 1.0)
     tree = cKDTree(pos)
     blocked = segment_test(obstacles, positions)
-    todo = np.ones(len(ids), dtype=bool)  # not reached yet (local indices)
-    todo[0] = False
-    frontier = np.array([0])
-    while frontier.size and todo.any():
-        near = tree.query_ball_point(pos[frontier], r)
-        a = [np.full(len(c), u) for u, c in zip(frontier.tolist(), near, strict=True)]
-        i = np.concatenate(a)
-        j = np.fromiter(chain.from_iterable(near), dtype=np.intp, count=len(i))
-        keep = todo[j]
-        i, j = i[keep], j[keep]
-        if i.size == 0:
-            break
-        ok = linked(signal, positions, p0, ids[i], ids[j], p_link_db, blocked)
-        reached = np.unique(j[ok])
-        todo[reached] = False
-        frontier = reached
-    return not todo.any()
+    nearest = tree.query(pos, k=2)[0][:, 1]
+    r = min(r_max, max(float(np.median(nearest)) * 4.0, 1e-6))
+    labels = np.arange(n)
+    edges: list[np.ndarray] = []
+    inner = -1.0
+    while True:
+        pairs = tree.query_pairs(r, output_type="ndarray")
+        if pairs.size:
+            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+            shell = d > inner
+            pairs, d = pairs[shell], d[shell]
+            pairs = pairs[np.argsort(d, kind="stable")]
+        for k in range(0, len(pairs), CONNECT_CHUNK):
+            chunk = pairs[k : k + CONNECT_CHUNK]
+            chunk = chunk[labels[chunk[:, 0]] != labels[chunk[:, 1]]]
+            if chunk.size == 0:
+                continue
+            a, b = ids[chunk[:, 0]], ids[chunk[:, 1]]
+            ok = linked(signal, positions, p0, a, b, p_link_db, blocked)
+            if ok.any():
+                edges.append(chunk[ok])
+                e = np.concatenate(edges)
+                adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+                count, labels = connected_components(adj, directed=False)
+                if count == 1:
+                    return True
+        if r >= r_max:
+            return False
+        inner, r = r, min(2.0 * r, r_max)
 
 
 def reachable(start: int, a: list[int], b: list[int]) -> set[int]:
