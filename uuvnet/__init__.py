@@ -27,13 +27,16 @@ def run(
     record_trajectory: bool = True,
     world: str | Path | None = None,
     stream_trajectory: bool | None = None,
+    allow_import: bool = False,
 ) -> RunResult:
     """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once.
 
     ``world``: on this world file (docs/world-file.md) instead of the seed's world;
     ``stream_trajectory``: keep the trajectory on disk as it grows (True), in memory
-    (False), or by its projected size (None).
+    (False), or by its projected size (None); ``allow_import``: honour channel import
+    paths ``"package.module:Name"`` (they run code; docs/channel.md, "Trust").
     """
+    from uuvnet.acoustics.registry import import_permission
     from uuvnet.app.scenarios import load_scenario_with_path
     from uuvnet.core.config import Scenario
     from uuvnet.sim.simulation import Simulation
@@ -41,19 +44,20 @@ def run(
 
     base_dir = None
     if not isinstance(scenario, Scenario):
-        scenario, path = load_scenario_with_path(scenario, overrides)
+        scenario, path = load_scenario_with_path(scenario, overrides, allow_import)
         base_dir = path.parent
     elif overrides:
         raise ValueError("overrides apply to scenario files; pass a modified Scenario instead")
-    sim = Simulation(
-        scenario,
-        seed,
-        observers,
-        base_dir=base_dir,
-        record_trajectory=record_trajectory,
-        world=None if world is None else read_world(world, scenario),
-        stream_trajectory=stream_trajectory,
-    )
+    with import_permission(allow_import):
+        sim = Simulation(
+            scenario,
+            seed,
+            observers,
+            base_dir=base_dir,
+            record_trajectory=record_trajectory,
+            world=None if world is None else read_world(world, scenario),
+            stream_trajectory=stream_trajectory,
+        )
     return sim.run()
 
 

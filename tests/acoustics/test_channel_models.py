@@ -37,7 +37,7 @@ from uuvnet.acoustics.noise import WenzNoise
 from uuvnet.acoustics.profiles import PROFILE_KEYS, PROFILES, resolve
 from uuvnet.acoustics.propagation import NoDelay, SoundSpeedProfile
 from uuvnet.acoustics.reception import LinkBudget, bit_error_rate, packet_error_rate
-from uuvnet.acoustics.registry import ModelError, build_all
+from uuvnet.acoustics.registry import ModelError, build_all, import_permission
 from uuvnet.app.scenarios import ScenarioError, load_scenario
 from uuvnet.core.config import ChannelConfig
 
@@ -101,7 +101,8 @@ def channel(positions, hears=None, seed=0, medium=None, **cfg):
     env = simpy.Environment()
     medium = medium if medium is not None else FakeMedium(positions, hears)
     log = Log()
-    ch = AcousticChannel(env, ChannelConfig(**cfg), medium, np.random.default_rng(seed), [log])
+    with import_permission():  # the tests' own models, by import path
+        ch = AcousticChannel(env, ChannelConfig(**cfg), medium, np.random.default_rng(seed), [log])
     return env, ch, medium, log, [ch.modem(i) for i in range(len(medium.positions))]
 
 
@@ -125,7 +126,7 @@ def test_delay_model_is_called_once_per_receiver_per_transmission(user_models: s
 def test_world_run_asks_the_model_once_per_reception(user_models: str) -> None:
     """In a whole run every reception's delay comes from exactly one model evaluation."""
     res = uuvnet.run(
-        "quick", seed=1, record_trajectory=False,
+        "quick", seed=1, record_trajectory=False, allow_import=True,
         overrides={"channel.propagation": f"{user_models}:CountingDelay"},
     )  # fmt: skip
     calls = sys.modules[user_models].CountingDelay.calls
@@ -409,7 +410,7 @@ def test_extending_paper_with_the_modem_profile_gets_the_modem() -> None:
 def test_a_user_reception_model_by_import_path_changes_the_run(user_models: str) -> None:
     base = uuvnet.run("quick", seed=0, record_trajectory=False)
     deaf = uuvnet.run(
-        "quick", seed=0, record_trajectory=False,
+        "quick", seed=0, record_trajectory=False, allow_import=True,
         overrides={"channel.reception": f"{user_models}:DeafBeyond",
                    "channel.model_options": {"range_m": 8.0}},
     )  # fmt: skip
@@ -435,7 +436,7 @@ def test_bad_model_names_are_one_line_scenario_errors(
 ) -> None:
     value = value.format(mod=user_models)
     with pytest.raises(ScenarioError) as e:
-        load_scenario("quick", {key: value})
+        load_scenario("quick", {key: value}, allow_import=True)
     msg = str(e.value)
     assert "\n" not in msg and why in msg
     assert msg.startswith(f'scenarios/quick.toml (--set {key}): {key} = "{value}": ')

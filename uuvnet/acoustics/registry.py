@@ -1,17 +1,25 @@
-"""Channel models by name: the built-ins and user models given by import path.
+"""Channel models by name: the built-ins, installed plug-ins and (when allowed) import paths.
 
 Each slot (``channel.propagation``, ``channel.reception``, ``channel.noise``,
-``channel.mac``, ``channel.duplex``) takes a built-in name or an import path
-``"package.module:Name"`` (resolved with :mod:`importlib`). A user's ``Name`` is called
-with the resolved :class:`~uuvnet.core.config.ChannelConfig` (its own parameters are in
-``cfg.model_options``) and must return an object of the slot's protocol. Every problem is
-a :class:`ModelError` naming the key.
+``channel.mac``, ``channel.duplex``) takes a built-in name, the name of a plug-in an
+installed package registers in the entry-point group ``uuvnet.channel`` (the way pytest
+and Jupyter find theirs), or an import path ``"package.module:Name"``. A scenario file is
+data: an import path runs code, so it is honoured only with the user's permission
+(``allow_import=True``, the CLI's ``--allow-import``), and nothing is imported without it.
+A model's factory must be a class or a Python function; it is called with the resolved
+:class:`~uuvnet.core.config.ChannelConfig` (its own parameters are in
+``cfg.model_options``) and must return an object of the slot's protocol. Every problem
+is a :class:`ModelError` naming the key (docs/channel.md, "Trust").
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+import inspect
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
+from importlib.metadata import entry_points
 from typing import Any
 
 from uuvnet.acoustics.duplex import DuplexRule, FullDuplex, HalfDuplex
@@ -30,13 +38,22 @@ from uuvnet.core.config import ChannelConfig
 
 __all__ = [
     "BUILTINS",
+    "ENTRY_POINT_GROUP",
     "PROTOCOLS",
     "ChannelModels",
     "ModelError",
     "build",
     "build_all",
     "check_channel",
+    "import_permission",
+    "is_builtin",
+    "plugin_names",
 ]
+
+#: The entry-point group in which installed packages register channel models.
+ENTRY_POINT_GROUP = "uuvnet.channel"
+#: Whether import paths are allowed now (set by :func:`import_permission`).
+_ALLOW_IMPORT: ContextVar[bool] = ContextVar("uuvnet_allow_import", default=False)
 
 Factory = Callable[[ChannelConfig], Any]
 
@@ -113,7 +130,65 @@ PROTOCOLS: dict[str, type] = {
 }
 
 
+@contextmanager
+def import_permission(allow: bool = True) -> Iterator[None]:
+    """Allow (or not) import paths in the scenarios loaded and the channels built inside."""
+    token = _ALLOW_IMPORT.set(bool(allow) or _ALLOW_IMPORT.get())
+    try:
+        yield
+    finally:
+        _ALLOW_IMPORT.reset(token)
+
+
+def plugin_names() -> list[str]:
+    """Names registered in :data:`ENTRY_POINT_GROUP` (read from metadata, nothing imported)."""
+    return sorted({ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
+
+
+def is_builtin(model: object) -> bool:
+    """Whether ``model`` is an instance of one of uuvnet's own classes (whose outputs need
+    no checking on the hot path)."""
+    return type(model).__module__.startswith("uuvnet.")
+
+
+def _allowed(slot: str) -> str:
+    """What a slot takes, for messages: the built-ins, the plug-ins, the permission."""
+    plugins = ", ".join(plugin_names()) or "none"
+    return (
+        f"built in: {', '.join(BUILTINS[slot])}; installed plug-ins (entry-point group "
+        f"{ENTRY_POINT_GROUP!r}): {plugins}; an import path 'package.module:Name' only with "
+        "--allow-import (allow_import=True in Python)"
+    )
+
+
+def _protocol_methods(protocol: type) -> list[str]:
+    return [k for k, v in vars(protocol).items() if callable(v) and not k.startswith("_")]
+
+
+def _check_factory(slot: str, obj: Any, shown: str) -> None:
+    """Refuse what is not a model factory before calling it: a class must define the
+    slot's methods, anything else must be a Python function taking the config."""
+    protocol = PROTOCOLS[slot]
+    if isinstance(obj, type):
+        missing = [m for m in _protocol_methods(protocol) if not callable(getattr(obj, m, None))]
+        if missing:
+            raise ValueError(
+                f"class {shown} does not implement {protocol.__name__} (no {', '.join(missing)})"
+            )
+        return
+    if not inspect.isfunction(obj):
+        raise ValueError(
+            f"{shown} is a {type(obj).__name__}, not a model class or a Python function "
+            "returning one"
+        )
+    try:
+        inspect.signature(obj).bind(None)
+    except TypeError:
+        raise ValueError(f"{shown} does not take one argument (the channel config)") from None
+
+
 def _import(path: str) -> Any:
+    """The object an import path names (only called with the user's permission)."""
     module_name, sep, attr = path.partition(":")
     if not sep or not module_name or not attr:
         raise ValueError("expected an import path 'package.module:Name'")
@@ -126,25 +201,53 @@ def _import(path: str) -> Any:
             obj = getattr(obj, part)
         except AttributeError:
             raise ValueError(f"module {module_name!r} has no {attr!r}") from None
-    if not callable(obj):
-        raise ValueError(f"{path!r} is not callable")
     return obj
 
 
-def build(slot: str, cfg: ChannelConfig) -> Any:
-    """The model of ``slot`` for a config resolved by :func:`~uuvnet.acoustics.profiles.resolve`."""
+def _plugin(name: str) -> Any:
+    """The object the installed plug-in ``name`` registers, or None if there is none."""
+    found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
+    if not found:
+        return None
+    try:
+        return found[0].load()
+    except Exception as e:  # a broken installed package: report it on the key
+        raise ValueError(f"plug-in {name!r} ({found[0].value}) does not load: {e}") from None
+
+
+def _trusted(cfg: ChannelConfig) -> frozenset[str]:
+    return getattr(cfg, "_trusted_imports", frozenset())
+
+
+def build(slot: str, cfg: ChannelConfig, allow_import: bool = False) -> Any:
+    """The model of ``slot`` for a config resolved by :func:`~uuvnet.acoustics.profiles.resolve`.
+
+    An import path is honoured with ``allow_import``, inside :func:`import_permission`, or
+    when the config was checked with permission (:func:`check_channel` marks it, so that
+    worker processes build the same models); otherwise nothing is imported."""
+    if allow_import and not _ALLOW_IMPORT.get():  # also for the models a model builds
+        with import_permission():
+            return build(slot, cfg)
     key = f"channel.{slot}"
     name = getattr(cfg, slot)
     builtins = BUILTINS[slot]
     try:
         if name in builtins:
             return builtins[name](cfg)
-        if ":" not in name:
-            raise ValueError(
-                f"unknown {slot} model; built in: {', '.join(builtins)}, "
-                "or an import path 'package.module:Name'"
-            )
-        model = _import(name)(cfg)
+        if ":" in name:
+            if not (allow_import or _ALLOW_IMPORT.get() or name in _trusted(cfg)):
+                raise ValueError(
+                    f"import paths run code and are not allowed; {_allowed(slot)}"
+                )
+            factory = _import(name)
+            shown = repr(name)
+        else:
+            factory = _plugin(name)
+            if factory is None:
+                raise ValueError(f"unknown {slot} model; {_allowed(slot)}")
+            shown = f"plug-in {name!r}"
+        _check_factory(slot, factory, shown)
+        model = factory(cfg)
     except ModelError:
         raise
     except Exception as e:  # a user's model may fail in any way: report it on the key
@@ -160,21 +263,26 @@ class ChannelModels:
 
     __slots__ = ("cfg", "duplex", "mac", "propagation", "reception")
 
-    def __init__(self, cfg: ChannelConfig) -> None:
+    def __init__(self, cfg: ChannelConfig, allow_import: bool = False) -> None:
         self.cfg = cfg
-        self.propagation: PropagationModel = build("propagation", cfg)
-        self.reception: ReceptionModel = build("reception", cfg)
-        self.mac: MediumAccess = build("mac", cfg)
-        self.duplex: DuplexRule = build("duplex", cfg)
+        self.propagation: PropagationModel = build("propagation", cfg, allow_import)
+        self.reception: ReceptionModel = build("reception", cfg, allow_import)
+        self.mac: MediumAccess = build("mac", cfg, allow_import)
+        self.duplex: DuplexRule = build("duplex", cfg, allow_import)
 
 
-def build_all(cfg: ChannelConfig) -> ChannelModels:
+def build_all(cfg: ChannelConfig, allow_import: bool = False) -> ChannelModels:
     """Resolve the profile and build every model (raises :class:`ModelError`)."""
-    return ChannelModels(resolve(cfg))
+    return ChannelModels(resolve(cfg), allow_import)
 
 
-def check_channel(cfg: ChannelConfig) -> None:
+def check_channel(cfg: ChannelConfig, allow_import: bool = False) -> None:
     """Build every model once (the noise model too), so that a bad name, path or parameter
-    fails before a run starts (raises :class:`ModelError`)."""
-    models = build_all(cfg)
-    build("noise", models.cfg)
+    fails before a run starts (raises :class:`ModelError`). With permission the import
+    paths it names are recorded on ``cfg``, which carries them to worker processes."""
+    allow = allow_import or _ALLOW_IMPORT.get()
+    models = build_all(cfg, allow)
+    build("noise", models.cfg, allow)
+    if allow:
+        paths = {getattr(models.cfg, slot) for slot in PROTOCOLS} - set().union(*BUILTINS.values())
+        cfg._trusted_imports = frozenset(p for p in paths if ":" in p) | _trusted(cfg)

@@ -28,7 +28,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from uuvnet.acoustics.registry import ModelError, check_channel
+from uuvnet.acoustics.registry import ModelError, check_channel, import_permission
 from uuvnet.app.errors import OVERRIDE_SOURCE, format_key_error, format_validation, literal
 from uuvnet.core.config import Scenario, config_hash
 
@@ -322,10 +322,12 @@ def _set_child(node: Any, part: str, value: Any, key: str, file: str) -> None:
 
 
 def load_scenario_with_path(
-    name_or_path: str | Path, overrides: dict[str, Any] | None = None
+    name_or_path: str | Path,
+    overrides: dict[str, Any] | None = None,
+    allow_import: bool = False,
 ) -> tuple[Scenario, Path]:
     """Load and validate a scenario; also return its file (mesh paths are relative to
-    ``path.parent``)."""
+    ``path.parent``). ``allow_import``: honour channel import paths (they run code)."""
     path = find_scenario(name_or_path)
     raw, origin_paths = _load_tree(path, ())
     shown = _show_path(path)
@@ -343,7 +345,8 @@ def load_scenario_with_path(
         raise ScenarioError(format_validation(e, raw, origin, shown)) from None
     _check_meshes(scenario, path.parent, origin.get("obstacles.meshes", shown))
     try:  # the channel's models by name or import path, before any work starts
-        check_channel(scenario.channel)
+        with import_permission(allow_import):
+            check_channel(scenario.channel)
     except ModelError as e:
         raise ScenarioError(format_key_error(e.key, e.value, e.why, origin, shown)) from None
     return scenario, path
@@ -390,10 +393,13 @@ def scenario_warnings(scenario: Scenario) -> list[str]:
     return out
 
 
-def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+def load_scenario(
+    name_or_path: str | Path, overrides: dict[str, Any] | None = None, allow_import: bool = False
+) -> Scenario:
     """Load a scenario by name (``"paper"``) or path, merge ``extends``, apply dotted
-    ``overrides`` and validate. Raises :class:`ScenarioError`."""
-    return load_scenario_with_path(name_or_path, overrides)[0]
+    ``overrides`` and validate (``allow_import``: honour channel import paths). Raises
+    :class:`ScenarioError`."""
+    return load_scenario_with_path(name_or_path, overrides, allow_import)[0]
 
 
 def scenario_hash(scenario: Scenario) -> str:

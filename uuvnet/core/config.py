@@ -11,7 +11,14 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    field_validator,
+    model_validator,
+)
 from pydantic_core import PydanticCustomError
 
 PositiveFloat = Annotated[float, Field(gt=0)]
@@ -22,6 +29,8 @@ Vec3 = Annotated[tuple[float, float, float], Field(strict=False)]
 #: Above this many ticks (``run.t_max_s / motion.dt_s``) a run is refused: it would not end
 #: in reasonable time (the paper's runs have 10,000).
 MAX_TICKS = 10_000_000
+#: The largest seed: seeds are stored as signed 64-bit integers (Parquet, NumPy).
+MAX_SEED = 2**63 - 1
 #: free water between a hiding sphere and each of the anchor and the hidden UUV, m
 HIDE_GAP_M = 1.0
 
@@ -263,6 +272,9 @@ class ChannelConfig(Section):
     comm_margin_db: NonNegFloat = 3.0
     ack_timeout_s: PositiveFloat = 1.0
     max_retries: int = Field(3, ge=0, le=100)
+    #: import paths the user allowed when this config was checked (never read from a
+    #: file: set by :func:`uuvnet.acoustics.registry.check_channel`, pickled to workers)
+    _trusted_imports: frozenset[str] = PrivateAttr(default_factory=frozenset)
 
 
 class FaultEvent(Section):
@@ -359,7 +371,7 @@ class RunConfig(Section):
     """Run control and the per-run checks (model §7)."""
 
     t_max_s: PositiveFloat = 3000.0
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     theorem1_margin_db: NonNegFloat = 1.0
     theorem1_every_ticks: int = Field(1, ge=1, description="check Theorem 1 every k ticks")
 

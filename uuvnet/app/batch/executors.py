@@ -272,6 +272,7 @@ def run_batch(
     retry_errors: bool = False,
     cluster_options: Mapping[str, Any] | None = None,
     console: Console | None = None,
+    allow_import: bool = False,
 ) -> BatchSummary:
     """Run ``scenario`` once per seed and append every run to the JSONL file ``out``.
 
@@ -281,10 +282,12 @@ def run_batch(
     With ``resume`` (default) seeds already in ``out`` for the same scenario hash are
     skipped (with ``retry_errors`` runs recorded with an ``error`` are run again);
     ``resume=False`` starts the file afresh. A bad scenario raises
-    :class:`~uuvnet.app.scenarios.ScenarioError` before anything runs. Returns the summary of
-    the requested seeds.
+    :class:`~uuvnet.app.scenarios.ScenarioError` before anything runs; ``allow_import``
+    honours channel import paths (they run code). Returns the summary of the requested
+    seeds.
     """
-    sc, path = load_scenario_with_path(scenario, dict(overrides) if overrides else None)
+    ov = dict(overrides) if overrides else None
+    sc, path = load_scenario_with_path(scenario, ov, allow_import)
     base_dir = path.parent
     check_packing(sc)  # a fleet that fits no box fails every seed: say so once, now
     if workers < 1:

@@ -16,7 +16,7 @@ from uuvnet.app.scenarios import (
     parse_set_options,
     scenario_warnings,
 )
-from uuvnet.core.config import Scenario
+from uuvnet.core.config import MAX_SEED, Scenario
 from uuvnet.sim.deployment import DeploymentError
 
 #: Exceptions that are the user's input, not a bug: reported briefly, exit code 2.
@@ -45,10 +45,25 @@ def format_user_error(e: Exception) -> str:
     return f"uuvnet: {kind}: {len(lines)} problems:\n" + "\n".join(f"  {x}" for x in lines)
 
 
+def allow_import_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``--allow-import``: honour channel import paths in the scenario (they run code)."""
+    return click.option(
+        "--allow-import",
+        is_flag=True,
+        help="Let the scenario name channel models by import path 'pkg.mod:Name' "
+        "(this imports and runs that code; installed plug-ins need no permission).",
+    )(f)
+
+
 def scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    """The SCENARIO argument with ``--set KEY=VALUE`` (repeatable) and ``--seed N``."""
+    """The SCENARIO argument with ``--set KEY=VALUE`` (repeatable), ``--seed N`` and
+    ``--allow-import``."""
+    f = allow_import_option(f)
     f = click.option(
-        "--seed", type=click.IntRange(min=0), default=None, help="Seed (overrides run.seed)."
+        "--seed",
+        type=click.IntRange(min=0, max=MAX_SEED),
+        default=None,
+        help="Seed (overrides run.seed).",
     )(f)
     f = click.option(
         "--set",
@@ -61,13 +76,16 @@ def scenario_options(f: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def load_from_cli(
-    scenario: str, sets: tuple[str, ...] = (), seed: int | None = None
+    scenario: str,
+    sets: tuple[str, ...] = (),
+    seed: int | None = None,
+    allow_import: bool = False,
 ) -> tuple[Scenario, Path]:
     """The scenario with ``--set`` overrides and ``--seed`` (as ``run.seed``) applied."""
     overrides: dict[str, Any] = parse_set_options(sets)
     if seed is not None:
         overrides["run.seed"] = seed
-    sc, path = load_scenario_with_path(scenario, overrides)
+    sc, path = load_scenario_with_path(scenario, overrides, allow_import)
     for text in scenario_warnings(sc):
         click.echo(f"uuvnet: warning: {text}", err=True)
     return sc, path

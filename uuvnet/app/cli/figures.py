@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 from rich.console import Console
 
+from uuvnet.acoustics.registry import import_permission
 from uuvnet.app.cli.common import scenario_options
 from uuvnet.app.scenarios import parse_set_options
 
@@ -17,14 +18,17 @@ from uuvnet.app.scenarios import parse_set_options
     "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
     help="Folder for the PNGs and index.md.",
 )  # fmt: skip
-def figures_command(scenario: str, sets: tuple[str, ...], seed: int | None, out: Path) -> None:
+def figures_command(
+    scenario: str, sets: tuple[str, ...], seed: int | None, allow_import: bool, out: Path
+) -> None:
     """Run SCENARIO (fault-free, e.g. paper) and its discard and waypoint variants with one
     seed, and draw the paper's Figures 5-13 into OUT with an index.md."""
     console = Console(stderr=True)
     with console.status(f"running {scenario} and its fault variants..."):
         from uuvnet.app.figures import make_paper_figures  # matplotlib: on use
 
-        made = make_paper_figures(scenario, out, seed=seed, overrides=parse_set_options(sets))
+        with import_permission(allow_import):
+            made = make_paper_figures(scenario, out, seed=seed, overrides=parse_set_options(sets))
     for m in made:
         click.echo(f"Figure {m.number:2d}: {m.path}")
     click.echo(f"index: {out / 'index.md'}")

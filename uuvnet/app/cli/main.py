@@ -181,9 +181,15 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
     "--world-json", "world_json", type=click.Path(dir_okay=False, path_type=Path), default=None,
     metavar="FILE", help="Also write the deployed world as JSON (docs/world-file.md).",
 )  # fmt: skip
-def show(scenario: str, sets: tuple[str, ...], seed: int | None, world_json: Path | None) -> None:
+def show(
+    scenario: str,
+    sets: tuple[str, ...],
+    seed: int | None,
+    allow_import: bool,
+    world_json: Path | None,
+) -> None:
     """Print SCENARIO's resolved config, thresholds and one deployed world's stats."""
-    sc, path = load_from_cli(scenario, sets, seed)
+    sc, path = load_from_cli(scenario, sets, seed, allow_import)
     signal = SignalModel(sc.signal)
     th = thresholds(signal, sc.fleet)
     comm_floor = th.p_thres_db - sc.channel.comm_margin_db
@@ -317,6 +323,7 @@ def run(
     scenario: str,
     sets: tuple[str, ...],
     seed: int | None,
+    allow_import: bool,
     json_out: str | None,
     out_dir: Path | None,
     record: Path | None,
@@ -331,7 +338,7 @@ def run(
     from uuvnet.sim.simulation import Simulation
 
     user_json, user_record = json_out is not None, record is not None
-    sc, path = load_from_cli(scenario, sets, seed)
+    sc, path = load_from_cli(scenario, sets, seed, allow_import)
     world = None
     if world_file is not None:
         from uuvnet.sim.world_file import WorldFileError, read_world

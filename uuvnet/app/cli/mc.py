@@ -8,7 +8,12 @@ from pathlib import Path
 import click
 from rich.console import Console
 
-from uuvnet.app.cli.common import USER_ERRORS, dask_scheduler, format_user_error
+from uuvnet.app.cli.common import (
+    USER_ERRORS,
+    allow_import_option,
+    dask_scheduler,
+    format_user_error,
+)
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
@@ -71,6 +76,7 @@ def _default_out(scenario: Scenario) -> Path:
 )
 @click.option("--retry-errors", is_flag=True, help="With --resume, run again runs that raised.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@allow_import_option
 @click.option(
     "--summary-json",
     type=click.Path(path_type=Path),
@@ -90,6 +96,7 @@ def mc_command(
     resume: bool,
     retry_errors: bool,
     progress: bool,
+    allow_import: bool,
     summary_json: Path | None,
 ) -> None:
     """Monte Carlo batch: run SCENARIO with seeds SEED_START .. SEED_START+RUNS-1.
@@ -107,7 +114,7 @@ def mc_command(
     seeds = range(seed_start, seed_start + runs)
     try:
         overrides = parse_set_options(sets)
-        sc, _ = load_scenario_with_path(scenario, overrides)
+        sc, _ = load_scenario_with_path(scenario, overrides, allow_import)
         for text in scenario_warnings(sc):
             click.echo(f"uuvnet: warning: {text}", err=True)
         out = writable_file(out or _default_out(sc), "--out")
@@ -126,6 +133,7 @@ def mc_command(
                 resume=resume,
                 retry_errors=retry_errors,
                 console=Console(stderr=True),
+                allow_import=allow_import,
             )
     except BatchLocked as e:
         click.echo(f"uuvnet: {e}", err=True)

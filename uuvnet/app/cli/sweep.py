@@ -9,7 +9,8 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from uuvnet.app.cli.common import dask_scheduler, format_user_error
+from uuvnet.acoustics.registry import import_permission
+from uuvnet.app.cli.common import allow_import_option, dask_scheduler, format_user_error
 from uuvnet.app.errors import literal
 from uuvnet.app.scenarios import ScenarioError
 from uuvnet.app.signals import sigterm_as_interrupt
@@ -51,6 +52,7 @@ if TYPE_CHECKING:
 )  # fmt: skip
 @click.option("--retry-errors", is_flag=True, help="With --resume, run again runs that raised.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@allow_import_option
 @click.pass_context
 def sweep_command(
     ctx: click.Context,
@@ -65,6 +67,7 @@ def sweep_command(
     resume: bool,
     retry_errors: bool,
     progress: bool,
+    allow_import: bool,
 ) -> None:
     """Run SCENARIO for every combination of the --set value lists (and the file's
     [sweep.grid]), the same seeds in every cell, into OUT/results.parquet."""
@@ -72,7 +75,8 @@ def sweep_command(
     try:
         from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
 
-        plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
+        with import_permission(allow_import):  # the cells' channels are checked (and marked)
+            plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
         with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
             result = run_sweep(
                 plan,
