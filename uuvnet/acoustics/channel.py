@@ -33,6 +33,7 @@ identical seeds give identical runs."""
 from __future__ import annotations
 
 import math
+import numbers
 from collections import deque
 from collections.abc import Callable, Generator, Sequence
 from typing import Any, Protocol, runtime_checkable
@@ -50,7 +51,7 @@ from uuvnet.acoustics.propagation import (
     sound_speed,
 )
 from uuvnet.acoustics.reception import BernoulliLoss, NoLoss
-from uuvnet.acoustics.registry import ChannelModels, build_all
+from uuvnet.acoustics.registry import ChannelModels, ModelOutputError, build_all, is_builtin
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
 
@@ -173,6 +174,10 @@ class AcousticChannel:
         sl = cfg.source_level_db
         self._sl_offset = 0.0 if sl is None else float(sl) - float(nominal_power_db)
         self._uses_depth = bool(getattr(self.propagation, "uses_depth", False))
+        # a plug-in's outputs are checked where they enter; the built-ins' need no check
+        self._check_delays = not is_builtin(self.propagation)
+        self._check_per = not is_builtin(rec)
+        self._check_mac = not is_builtin(self.mac)
         self._depth0 = float(cfg.depth_m)
         self._rng = rng
         self._bitrate = float(cfg.bitrate_bps)  # type: ignore[arg-type]
@@ -294,6 +299,8 @@ class AcousticChannel:
             return
         dur = msg.bits / self._bitrate
         start = self.mac.first_attempt(now, self._rng)
+        if self._check_mac:
+            start = self._checked_time("first_attempt", start, now, True)
         if self._sensing:
             queue = self._queue.get(sender)
             if queue is None:
@@ -322,8 +329,7 @@ class AcousticChannel:
         queue = self._queue[sender]
         later = self.mac.retry(now, self._busy_until(sender, now), self._rng)
         if later is not None:
-            if not later > now:
-                raise ValueError(f"{type(self.mac).__name__}.retry must return a time > now")
+            later = self._checked_time("retry", later, now, False)
             self._attempt_at(sender, later)
             return
         msg, t_sent, _ = queue.popleft()
@@ -334,6 +340,19 @@ class AcousticChannel:
         self._emit(sender, msg, t_sent, 0.0, dur)
         if queue:
             self._attempt_at(sender, max(now + dur, queue[0][2]))
+
+    def _checked_time(self, method: str, value: Any, now: float, now_ok: bool) -> float:
+        """A MAC's time: a finite number >= now (``first_attempt``) or > now (``retry``)."""
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        t = float(value) if ok else math.nan
+        if not (math.isfinite(t) and (t >= now if now_ok else t > now)):
+            rule = ">= now" if now_ok else "> now, or None"
+            raise ModelOutputError(
+                "channel.mac",
+                self.cfg.mac,
+                f"{method} returned {value!r} at t = {now:g} s: expected a finite time {rule}",
+            )
+        return t
 
     def _busy_until(self, uuv: int, t: float) -> float:
         """End of the receptions ``uuv`` hears at ``t`` (``t`` when it hears none)."""
@@ -352,8 +371,40 @@ class AcousticChannel:
         """The propagation model's delays, one call for every receiver of a transmission."""
         if self._uses_depth:
             z = self.medium.positions[:, 2]  # type: ignore[attr-defined]
-            return self.propagation.delay(dists, self._depth0 + z[sender], self._depth0 + z[ids])
-        return self.propagation.delay(dists, None, None)
+            out = self.propagation.delay(dists, self._depth0 + z[sender], self._depth0 + z[ids])
+        else:
+            out = self.propagation.delay(dists, None, None)
+        if self._check_delays:
+            return self._checked(
+                "propagation", "delay", out, len(ids), 0.0, math.inf, "finite delays >= 0 s"
+            )
+        return out
+
+    def _checked(
+        self, slot: str, method: str, value: Any, n: int, lo: float, hi: float, rule: str
+    ) -> np.ndarray:
+        """A plug-in's batch of ``n`` values (one value for all is allowed only for the
+        PER) as a float array, or :class:`ModelOutputError` naming the key and the value."""
+        name = getattr(self.cfg, slot)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelOutputError(
+                f"channel.{slot}", name, f"{method} returned {value!r}: expected {rule}"
+            ) from None
+        if arr.shape != (n,) and not (arr.shape == () and slot == "reception"):
+            raise ModelOutputError(
+                f"channel.{slot}",
+                name,
+                f"{method} returned shape {arr.shape} for {n} receivers: expected {n} values",
+            )
+        bad = ~(np.isfinite(arr) & (arr >= lo) & (arr <= hi))
+        if bad.any():
+            v = float(arr.flat[int(np.flatnonzero(bad)[0])])
+            raise ModelOutputError(
+                f"channel.{slot}", name, f"{method} returned {v!r}: expected {rule}"
+            )
+        return arr
 
     def _emit(self, sender: int, msg: Message, t_sent: float, lead: float, dur: float) -> None:
         """The packet leaves ``lead`` s from now: occupy the listeners, schedule deliveries."""
@@ -435,7 +486,13 @@ class AcousticChannel:
             return [False] * n
         sl = self.medium.power_db(sender) + self._sl_offset if self._uses_sl else math.nan
         dists = np.fromiter((p[1] for p in live), dtype=float, count=n)
-        per = np.asarray(self.reception.packet_error_rate(sl, dists, msg.bits), dtype=float)
+        per = self.reception.packet_error_rate(sl, dists, msg.bits)
+        if self._check_per:
+            per = self._checked(
+                "reception", "packet_error_rate", per, n, 0.0, 1.0, "probabilities in [0, 1]"
+            )
+        else:
+            per = np.asarray(per, dtype=float)
         if not np.any(per > 0.0):
             return [False] * n
         return (self._rng.random(n) < per).tolist()

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import math
+import numbers
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
@@ -42,6 +44,7 @@ __all__ = [
     "PROTOCOLS",
     "ChannelModels",
     "ModelError",
+    "ModelOutputError",
     "build",
     "build_all",
     "check_channel",
@@ -62,10 +65,18 @@ class ModelError(ValueError):
     """A channel model that cannot be built: ``key`` is the dotted scenario key."""
 
     def __init__(self, key: str, value: object, why: str) -> None:
-        super().__init__(f"{key} = {value!r}: {why}")
+        super().__init__(key, value, why)  # rebuilt from its args (SimPy, pickling)
         self.key = key
         self.value = value
         self.why = why
+
+    def __str__(self) -> str:
+        return f"{self.key} = {self.value!r}: {self.why}"
+
+
+class ModelOutputError(ModelError):
+    """A plug-in model returned a value outside its contract while a run was going on
+    (a NaN delay, a probability of 1.7, an array of the wrong length)."""
 
 
 def _mackenzie(cfg: ChannelConfig) -> PropagationDelay:
@@ -87,14 +98,23 @@ def _profile(cfg: ChannelConfig) -> SoundSpeedProfile:
 
 
 def _link_budget(cfg: ChannelConfig) -> LinkBudget:
-    return LinkBudget(
-        build("noise", cfg),
+    noise = build("noise", cfg)
+    budget = LinkBudget(
+        noise,
         carrier_khz=float(cfg.carrier_khz),  # type: ignore[arg-type]
         bandwidth_khz=float(cfg.bandwidth_khz),  # type: ignore[arg-type]
         bitrate_bps=float(cfg.bitrate_bps),  # type: ignore[arg-type]
         modulation=str(cfg.modulation),
         spreading_k=cfg.spreading_k,
     )
+    nl = budget.noise_db  # a plug-in noise model's value enters here, once
+    if isinstance(nl, bool) or not isinstance(nl, numbers.Real) or not math.isfinite(nl):
+        raise ModelError(
+            "channel.noise",
+            cfg.noise,
+            f"band_level_db returned {nl!r}: must be a finite number (dB re 1 uPa^2)",
+        )
+    return budget
 
 
 #: slot -> built-in name -> factory of the resolved config
@@ -236,9 +256,7 @@ def build(slot: str, cfg: ChannelConfig, allow_import: bool = False) -> Any:
             return builtins[name](cfg)
         if ":" in name:
             if not (allow_import or _ALLOW_IMPORT.get() or name in _trusted(cfg)):
-                raise ValueError(
-                    f"import paths run code and are not allowed; {_allowed(slot)}"
-                )
+                raise ValueError(f"import paths run code and are not allowed; {_allowed(slot)}")
             factory = _import(name)
             shown = repr(name)
         else:

@@ -9,6 +9,7 @@ from typing import Any
 
 import click
 
+from uuvnet.acoustics.registry import ModelOutputError
 from uuvnet.app.outputs import OutputError
 from uuvnet.app.scenarios import (
     ScenarioError,
@@ -24,7 +25,8 @@ USER_ERRORS: tuple[type[Exception], ...] = (ScenarioError, DeploymentError, Outp
 
 
 class UUVNetGroup(click.Group):
-    """A click group whose commands report :data:`USER_ERRORS` without a traceback."""
+    """A click group whose commands report :data:`USER_ERRORS` without a traceback (exit
+    2), and a plug-in model's bad output during a run in one line too (exit 1)."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -32,6 +34,9 @@ class UUVNetGroup(click.Group):
         except USER_ERRORS as e:
             click.echo(format_user_error(e), err=True)
             ctx.exit(2)
+        except ModelOutputError as e:
+            click.echo(f"uuvnet: model error: {e}", err=True)
+            ctx.exit(1)
 
 
 def format_user_error(e: Exception) -> str:
