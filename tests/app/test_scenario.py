@@ -338,7 +338,28 @@ def test_error_in_parent_names_the_parent(tmp_path):
     _write(tmp_path / "parent.toml", "[fleet]\nwalk_step_min = 1.5\n")
     child = _write(tmp_path / "child.toml", 'extends = "parent.toml"\n[fleet]\nn_uuvs = 4\n')
     msg = _error(child)
-    assert "parent.toml: fleet.walk_step_min = 1.5: must be <= 1" in msg
+    assert "parent.toml: fleet.walk_step_min: must be <= 1" in msg
+    assert "1.5" not in msg  # a file the user did not name is never quoted
+
+
+def test_a_parent_file_is_never_quoted(tmp_path):
+    """``extends`` reaching another TOML file: its keys and file are named, its values
+    (strings, numbers, rules quoting them) never are; the named file's values are."""
+    other = tmp_path / "elsewhere"
+    _write(other / "secret.toml", 'api_token = "hunter2"\n[channel]\nmac = "s3cr3t"\n'
+           "[fleet]\nn_uuvs = 4\nroot = 77\n")  # fmt: skip
+    child = _write(tmp_path / "child.toml", 'extends = "elsewhere/secret.toml"\n')
+    msg = _error(child)
+    assert "secret.toml: api_token: unknown key" in msg
+    assert "fleet.root" in msg or "fleet" in msg
+    for value in ("hunter2", "77"):
+        assert value not in msg, msg
+    _write(other / "secret.toml", '[channel]\nmac = "s3cr3t"\n')
+    msg = _error(child)
+    assert "secret.toml: channel.mac: unknown mac model" in msg and "s3cr3t" not in msg
+    # negative control: the same values in the file the user names are quoted
+    own = _write(tmp_path / "own.toml", 'api_token = "hunter2"\n')
+    assert 'api_token = "hunter2"' in _error(own)
 
 
 def test_model_level_errors(tmp_path):

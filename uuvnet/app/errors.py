@@ -230,15 +230,32 @@ def format_validation(
         key = _dotted(loc) or "(top level)"
         present, value = _lookup(raw, loc)
         what = _explain(err, tuple(err["loc"]))
-        shown = f" = {literal(value)}" if present and not isinstance(value, dict) else ""
-        line = f"{_origin_of(loc, origin, default)}: {key}{shown}: {what}"
+        source = _origin_of(loc, origin, default)
+        named = _named(source, default)
+        show = present and not isinstance(value, dict) and named
+        shown = f" = {literal(value)}" if show else ""
+        if not named and err["type"] in ("value_error", "scenario_rule"):
+            what = (  # these explanations quote values: not those of a file not named
+                "refused by a rule between keys (values of a file you did not name are "
+                f"not quoted: run `uuvnet show {source}` to see them)"
+            )
+        line = f"{source}: {key}{shown}: {what}"
         if line not in seen:
             seen.add(line)
             lines.append(line)
     return "\n".join(lines)
 
 
+def _named(source: str, default: str) -> bool:
+    """Whether ``source`` is the file the user named (``default``) or a ``--set`` on it:
+    values from any other file (an ``extends`` parent) are never quoted in messages."""
+    return source == default or source.startswith(f"{default} ({OVERRIDE_SOURCE} ")
+
+
 def format_key_error(key: str, value: Any, why: str, origin: dict[str, str], default: str) -> str:
-    """One line for a problem found after validation (e.g. a channel model name)."""
+    """One line for a problem found after validation (e.g. a channel model name); the
+    value is quoted only when the user's own file or ``--set`` gave it."""
     loc = tuple(key.split("."))
-    return f"{_origin_of(loc, origin, default)}: {key} = {literal(value)}: {why}"
+    source = _origin_of(loc, origin, default)
+    shown = f" = {literal(value)}" if _named(source, default) else ""
+    return f"{source}: {key}{shown}: {why}"

@@ -31,6 +31,7 @@ from pydantic import ValidationError
 from uuvnet.acoustics.registry import ModelError, check_channel, import_permission
 from uuvnet.app.errors import OVERRIDE_SOURCE, format_key_error, format_validation, literal
 from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.files import file_problem
 
 __all__ = [
     "ScenarioError",
@@ -95,6 +96,9 @@ def find_scenario(name_or_path: str | Path, relative_to: Path | None = None) -> 
         candidates += [d / with_toml.name for d in scenario_dirs()]
     for c in candidates:
         if c.is_file():
+            why = file_problem(c, None, "a scenario file")
+            if why is not None:
+                raise ScenarioError(f"{_show_path(c)}: {why}")
             return c.resolve()
     for c in candidates:
         if c.exists():
@@ -106,6 +110,36 @@ def find_scenario(name_or_path: str | Path, relative_to: Path | None = None) -> 
         f"scenario search path ({where}; add directories with ${ENV_VAR}). "
         f"Available scenarios: {avail}."
     )
+
+
+def _find_parent(ref: str, child: Path) -> Path:
+    """The file ``extends = ref`` names in ``child``: a scenario name (``"paper"``: the
+    child's folder, then the search path) or a ``.toml`` path relative to the child's
+    folder (or absolute). Anything else is refused before it is read."""
+    p = Path(ref).expanduser()
+    bare = not p.is_absolute() and len(p.parts) == 1
+    if p.suffix.lower() != ".toml" and not bare:
+        raise ScenarioError(
+            "not a scenario: extends takes a scenario name or a path ending in .toml"
+        )
+    name = p.name if p.suffix.lower() == ".toml" else f"{p.name}.toml"
+    if bare:
+        candidates = [child.parent / name, *(d / name for d in scenario_dirs())]
+    else:
+        candidates = [p if p.is_absolute() else child.parent / p]
+    for c in candidates:
+        if os.path.lexists(c):
+            why = file_problem(c, (".toml",), "a scenario file")
+            if why is not None:
+                raise ScenarioError(f"{_show_path(c)}: {why}")
+            return c.resolve()
+    if bare:
+        avail = ", ".join(available_scenarios()) or "(none)"
+        raise ScenarioError(
+            f"no {name} next to this file or in the scenario search path; available "
+            f"scenarios: {avail}"
+        )
+    raise ScenarioError(f"no such file ({_show_path(candidates[0])})")
 
 
 def describe_scenarios() -> list[tuple[str, str, Path]]:
@@ -134,10 +168,12 @@ def _show_path(p: Path) -> str:
 # --------------------------------------------------------------------------- raw TOML
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
-    """The TOML document of ``path``: UTF-8 text (TOML's encoding) with at least one key."""
-    if not path.is_file():
-        raise ScenarioError(f"{_show_path(path)}: not a scenario file (a directory or device)")
+def _read_toml(path: Path, named: bool = True) -> dict[str, Any]:
+    """The TOML document of ``path``: UTF-8 text (TOML's encoding) with at least one key.
+    A file the user did not name (``named=False``: an ``extends`` parent) is never quoted."""
+    why = file_problem(path, None, "a scenario file")
+    if why is not None:
+        raise ScenarioError(f"{_show_path(path)}: {why}")
     if path.stat().st_size > MAX_FILE_BYTES:
         raise ScenarioError(
             f"{_show_path(path)}: {path.stat().st_size} bytes: not a scenario file "
@@ -151,8 +187,9 @@ def _read_toml(path: Path) -> dict[str, Any]:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         line = data[: e.start].count(b"\n") + 1
+        byte = f"byte 0x{data[e.start]:02x} " if named else ""
         raise ScenarioError(
-            f"{_show_path(path)}: not UTF-8 text (byte 0x{data[e.start]:02x} at line {line}): "
+            f"{_show_path(path)}: not UTF-8 text ({byte}at line {line}): "
             "a TOML scenario file must be UTF-8"
         ) from None
     try:
@@ -213,22 +250,24 @@ def _load_tree(path: Path, chain: tuple[Path, ...]) -> tuple[dict[str, Any], dic
     if path in chain:
         cycle = " -> ".join(_show_path(p) for p in (*chain, path))
         raise ScenarioError(f"{_show_path(path)}: extends cycle: {cycle}")
-    raw = _read_toml(path)
+    named = not chain  # the file the user named; its ancestors are never quoted
+    raw = _read_toml(path, named)
     parent_ref = raw.pop("extends", None)
     raw.pop("sweep", None)  # a study's [sweep] table (uuvnet.app.batch.sweep), not a scenario key
     own_name = raw.get("name")
     merged: dict[str, Any] = {}
     origin: dict[str, Path] = {}
     if parent_ref is not None:
+        shown = f" = {literal(parent_ref)}" if named else ""
         if not isinstance(parent_ref, str):
             raise ScenarioError(
-                f"{_show_path(path)}: extends = {literal(parent_ref)}: expected a string "
+                f"{_show_path(path)}: extends{shown}: expected a string "
                 "(a scenario name or a path relative to this file)"
             )
         try:
-            parent = find_scenario(parent_ref, relative_to=path.parent)
+            parent = _find_parent(parent_ref, path)
         except ScenarioError as e:
-            raise ScenarioError(f"{_show_path(path)}: extends = {parent_ref!r}: {e}") from None
+            raise ScenarioError(f"{_show_path(path)}: extends{shown}: {e}") from None
         merged, origin = _load_tree(parent, (*chain, path))
         merged = _rebase_meshes(merged, parent.parent, path.parent)
     merged = _deep_merge(merged, raw)
@@ -355,13 +394,13 @@ def load_scenario_with_path(
 def _check_meshes(scenario: Scenario, base_dir: Path, where: str) -> None:
     """Load every mesh obstacle once now, so that a missing or unreadable mesh file is
     reported with its key before any work starts (not as a failure of every run)."""
-    from uuvnet.physics.obstacles import load_mesh
+    from uuvnet.physics.obstacles import load_mesh, mesh_file_problem
 
     for i, m in enumerate(scenario.obstacles.meshes):
         p = base_dir / m.path
         key = f"obstacles.meshes[{i}].path = {literal(m.path)}"
-        if not p.is_file():
-            why = "no such file" if not p.exists() else "not a file"
+        why = mesh_file_problem(p)  # the kind of file, before it is opened
+        if why is not None:
             raise ScenarioError(f"{where}: {key}: {why} ({_show_path(p)})")
         try:
             load_mesh(p, m.scale, m.translate_m)

@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from uuvnet.core.files import file_problem
+
 if TYPE_CHECKING:
     import trimesh
 
@@ -37,6 +39,8 @@ __all__ = [
     "SphereSet",
     "build_obstacles",
     "load_mesh",
+    "mesh_file_problem",
+    "mesh_suffixes",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -623,6 +627,19 @@ class ObstacleField(Obstacle):
         return out
 
 
+def mesh_suffixes() -> tuple[str, ...]:
+    """The file suffixes of the mesh formats trimesh reads (no archives, no point clouds)."""
+    from trimesh.exchange.load import mesh_formats
+
+    return tuple(sorted(f".{f}" for f in mesh_formats() if f not in ("xyz", "stl_ascii")))
+
+
+def mesh_file_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` is not a mesh file to read (the wrong suffix, not a regular file, a
+    system file), or None; checked before the file is opened."""
+    return file_problem(path, mesh_suffixes(), "a mesh file")
+
+
 def load_mesh(
     path: str | os.PathLike[str], scale: float = 1.0, translate_m: ArrayLike = (0.0, 0.0, 0.0)
 ) -> trimesh.Trimesh:
@@ -633,12 +650,17 @@ def load_mesh(
     import trimesh  # imported on use: only mesh scenarios need it
 
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"mesh file not found: {path}")
+    why = mesh_file_problem(path)
+    if why is not None:
+        raise ValueError(f"mesh file {path}: {why}")
     try:
         mesh = trimesh.load(path, force="mesh")
     except Exception as exc:  # trimesh raises many kinds for bad files
-        raise ValueError(f"cannot read mesh file {path}: {exc}") from exc
+        # the reader's words may quote the file: name the file and the kind of failure only
+        raise ValueError(
+            f"cannot read mesh file {path} as {path.suffix.lstrip('.').upper()} "
+            f"({type(exc).__name__})"
+        ) from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"mesh file {path} holds no triangles")
     if not np.isfinite(mesh.vertices).all():

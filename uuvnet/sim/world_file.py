@@ -22,7 +22,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.config import MAX_SEED, Scenario, config_hash
+from uuvnet.core.files import file_problem
 from uuvnet.physics.frames import attitudes_from_rotation, random_attitudes, rotation
 from uuvnet.physics.obstacles import (
     MeshObstacle,
@@ -31,6 +32,7 @@ from uuvnet.physics.obstacles import (
     SphereSet,
     build_obstacles,
     load_mesh,
+    mesh_file_problem,
 )
 from uuvnet.sim.deployment import deploy
 from uuvnet.sim.dynamic import aimed_spheres
@@ -54,6 +56,10 @@ __all__ = [
 SCHEMA_VERSION = 1
 #: A rotation matrix is accepted when ``R R^T`` is within this of the identity.
 ROTATION_TOLERANCE = 1e-6
+#: Two UUVs closer than this (m) are one place: a world file with them is refused.
+COINCIDENT_M = 1e-6
+#: A world file larger than this is not one (50,000 UUVs take about 20 MB).
+MAX_FILE_BYTES = 500_000_000
 
 RNG_STREAMS = ("obstacles", "deployment", "attitudes", "sensing", "channel", "faults", "dynamic")
 
@@ -208,7 +214,10 @@ def deploy_world(
 
 # --------------------------------------------------------------------------- the schema
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+#: A number as a scenario file takes one: finite, never a boolean (``true`` is not 1.0).
+Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+#: An id or a count: an integer, never a boolean or 1.0.
+Count = Annotated[int, Field(strict=True, ge=0)]
 Vec3 = tuple[Finite, Finite, Finite]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 Row4 = tuple[Finite, Finite, Finite, Finite]
@@ -222,13 +231,13 @@ class SpheresModel(_Strict):
     """Static spheres: centres (S x 3, m) and radii (S, m, > 0)."""
 
     centers: list[Vec3] = []
-    radii: list[Annotated[float, Field(gt=0, allow_inf_nan=False)]] = []
+    radii: list[Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]] = []
 
 
 class MeshModel(_Strict):
     """A mesh file (relative to the world file) and its 4x4 transform (rows)."""
 
-    path: str = Field(min_length=1)
+    path: str = Field(min_length=1, strict=True)
     transform: tuple[Row4, Row4, Row4, Row4] = (
         (1.0, 0.0, 0.0, 0.0),
         (0.0, 1.0, 0.0, 0.0),
@@ -240,8 +249,8 @@ class MeshModel(_Strict):
 class FaultModel(_Strict):
     """One UUV breaking at a time (model §8)."""
 
-    uuv: int = Field(ge=0)
-    time_s: float = Field(ge=0, allow_inf_nan=False)
+    uuv: Count
+    time_s: float = Field(ge=0, allow_inf_nan=False, strict=True)
     kind: Literal["dead", "static_beacon"]
     after: Literal["time", "stop"] = "time"
 
@@ -250,11 +259,11 @@ class WorldFileModel(_Strict):
     """The JSON document of a world file (docs/world-file.md)."""
 
     schema_version: Literal[1]
-    scenario: str = ""
-    scenario_hash: str = ""
-    seed: int | None = None
+    scenario: Annotated[str, Field(strict=True)] = ""
+    scenario_hash: Annotated[str, Field(strict=True)] = ""
+    seed: Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)] | None = None
     p0_db: Finite
-    root: int = Field(ge=0)
+    root: Count
     positions: list[Vec3] = Field(min_length=2)
     rotations: list[Mat3]
     spheres: SpheresModel = SpheresModel()
@@ -372,12 +381,21 @@ def read_world(path: str | os.PathLike[str], scenario: Scenario) -> DeployedWorl
     file and the key of the first problem. The UUV count, root and nominal P0 must be
     the scenario's; the scenario's moving spheres are added to the file's obstacles."""
     path = Path(path)
-    if not path.is_file():
-        raise WorldFileError(path, "", "no such file")
+    why = file_problem(path, None, "a world file")
+    if why is not None:
+        raise WorldFileError(path, "", why)
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise WorldFileError(
+            path, "", f"{path.stat().st_size} bytes: at most {MAX_FILE_BYTES:,} for a world file"
+        )
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise WorldFileError(path, "", f"not valid JSON: {e}") from None
+    except RecursionError:
+        raise WorldFileError(path, "", "nested too deeply to be a world file") from None
+    except OSError as e:
+        raise WorldFileError(path, "", f"cannot read: {e.strerror or e}") from None
     if not isinstance(doc, dict):
         raise WorldFileError(path, "", "expected a JSON object at the top level")
     if "schema_version" in doc and doc["schema_version"] != SCHEMA_VERSION:
@@ -391,6 +409,53 @@ def read_world(path: str | os.PathLike[str], scenario: Scenario) -> DeployedWorl
     except ValidationError as e:
         raise _validation_error(path, e) from None
     return _to_world(path, model, scenario)
+
+
+def _check_places(path: Path, positions: np.ndarray) -> None:
+    """Two UUVs in one place are refused (a deployment never makes them)."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(positions).query_pairs(COINCIDENT_M, output_type="ndarray")
+    if len(pairs):
+        i, j = sorted(int(x) for x in pairs[np.lexsort(pairs.T[::-1])][0])
+        raise WorldFileError(
+            path,
+            f"positions[{j}]",
+            f"{positions[j].tolist()} is where UUV {i} is (within {COINCIDENT_M:g} m): two "
+            "UUVs cannot share a place",
+        )
+
+
+def _check_faults(path: Path, faults: Sequence[FaultModel], n: int, scenario: Scenario) -> None:
+    """The rules of a scenario's schedule: real UUVs, each breaking once, before the run
+    ends, and two healthy UUVs left to meet."""
+    seen: dict[int, int] = {}
+    for k, f in enumerate(faults):
+        if f.uuv >= n:
+            raise WorldFileError(
+                path, f"faults[{k}].uuv", f"{f.uuv} is not a UUV id (0 to {n - 1})"
+            )
+        if f.uuv in seen:
+            raise WorldFileError(
+                path,
+                f"faults[{k}].uuv",
+                f"UUV {f.uuv} already breaks in faults[{seen[f.uuv]}]: a UUV breaks once",
+            )
+        seen[f.uuv] = k
+        if f.after == "time" and f.time_s > scenario.run.t_max_s:
+            raise WorldFileError(
+                path,
+                f"faults[{k}].time_s",
+                f"{f.time_s:g} s is after run.t_max_s ({scenario.run.t_max_s:g} s): the fault "
+                "would never happen",
+            )
+    if len(seen) > n - 2:
+        raise WorldFileError(
+            path,
+            "faults",
+            f"{len(seen)} faulty UUVs of {n}: at most {n - 2}, so that two healthy UUVs are "
+            "left to meet",
+        )
 
 
 def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorld:
@@ -447,11 +512,8 @@ def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorl
         raise WorldFileError(
             path, "spheres.radii", f"{len(radii)} radii for {len(centers)} centers"
         )
-    for k, f in enumerate(m.faults):
-        if f.uuv >= n:
-            raise WorldFileError(
-                path, f"faults[{k}].uuv", f"{f.uuv} is not a UUV id (0 to {n - 1})"
-            )
+    _check_places(path, positions)
+    _check_faults(path, m.faults, n, scenario)
     parts: list[Obstacle] = []
     if len(radii):
         parts.append(SphereSet(centers, radii))
@@ -461,6 +523,9 @@ def _to_world(path: Path, m: WorldFileModel, scenario: Scenario) -> DeployedWorl
         if not np.array_equal(t[3], [0.0, 0.0, 0.0, 1.0]):
             raise WorldFileError(path, f"meshes[{k}].transform", "the last row must be 0 0 0 1")
         file = (path.parent / mesh.path).resolve()
+        why = mesh_file_problem(file)  # the kind of file, before it is opened
+        if why is not None:
+            raise WorldFileError(path, f"meshes[{k}].path", f"{mesh.path!r}: {why}")
         try:
             parts.append(_load_mesh(file, t))
         except ValueError as e:
