@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import numpy as np
@@ -157,6 +158,36 @@ BAD = [
     (lambda d: d.__setitem__("p0_db", 90.0), "p0_db", "signal.p0_db = 100"),
     (lambda d: d.__setitem__("schema_version", 2), "schema_version", "not supported"),
     (lambda d: d.__setitem__("colour", "red"), "colour", "Extra inputs"),
+    # the rules of a scenario file: no booleans for numbers or ids
+    (lambda d: d["positions"][0].__setitem__(0, True), "positions[0][0]", "valid number"),
+    (lambda d: d["rotations"][1][2].__setitem__(2, True), "rotations[1][2][2]", "valid number"),
+    (lambda d: d.__setitem__("root", True), "root", "valid integer"),
+    (lambda d: d.__setitem__("p0_db", True), "p0_db", "valid number"),
+    (lambda d: d.__setitem__("seed", 2**63), "seed", "less than or equal to 9223372036854775807"),
+    (lambda d: d["faults"].append({"uuv": True, "time_s": 1.0, "kind": "dead"}), "faults[0].uuv",
+     "valid integer"),
+    (lambda d: d["faults"].append({"uuv": 1, "time_s": False, "kind": "dead"}),
+     "faults[0].time_s", "valid number"),
+    # two UUVs in one place, a UUV broken twice, no two healthy UUVs, a fault never reached
+    (lambda d: d["positions"].__setitem__(5, list(d["positions"][2])), "positions[5]",
+     "is where UUV 2 is"),
+    (lambda d: d["positions"][5].__setitem__(0, d["positions"][2][0] + 1e-9)
+     or d["positions"][5].__setitem__(1, d["positions"][2][1])
+     or d["positions"][5].__setitem__(2, d["positions"][2][2]), "positions[5]",
+     "cannot share a place"),
+    (lambda d: d["faults"].extend([{"uuv": 2, "time_s": 1.0, "kind": "dead"},
+                                   {"uuv": 2, "time_s": 9.0, "kind": "static_beacon"}]),
+     "faults[1].uuv", "UUV 2 already breaks in faults[0]"),
+    (lambda d: d["faults"].extend({"uuv": u, "time_s": 1.0, "kind": "dead"} for u in range(12)),
+     "faults", "12 faulty UUVs of 12: at most 10"),
+    (lambda d: d["faults"].extend({"uuv": u, "time_s": 1.0, "kind": "dead"} for u in range(11)),
+     "faults", "11 faulty UUVs of 12: at most 10"),
+    (lambda d: d["faults"].append({"uuv": 3, "time_s": 1e9, "kind": "dead"}), "faults[0].time_s",
+     "after run.t_max_s"),
+    # a mesh of the wrong kind is refused before it is opened
+    (lambda d: d["meshes"].append({"path": "/etc/passwd"}), "meshes[0].path", "not a mesh file"),
+    (lambda d: d["meshes"].append({"path": "/proc/self/environ.obj"}), "meshes[0].path",
+     "under /proc"),
 ]  # fmt: skip
 
 
@@ -185,3 +216,26 @@ def test_unreadable_world_files(tmp_path):
         read_world(tmp_path / "nope.json", sc)
     r = _cli("run", "quick", "--world", tmp_path / "nope.json")
     assert r.exit_code == 2 and "no such file" in r.stderr and "Traceback" not in r.output
+
+
+def test_world_files_by_the_rules_of_scenario_files(tmp_path):
+    """Neighbours of the table above: nesting, system files, FIFOs; and the negative
+    control, ten faults of twelve (two healthy UUVs left) and UUVs 1 mm apart, accepted."""
+    sc, file = _export(tmp_path)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 200_000 + "]" * 200_000)
+    with pytest.raises(WorldFileError, match=r"deep\.json: nested too deeply"):
+        read_world(deep, sc)
+    with pytest.raises(WorldFileError, match=r"environ: under /proc"):
+        read_world("/proc/self/environ", sc)
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    with pytest.raises(WorldFileError, match="not a regular file"):
+        read_world(fifo, sc)  # never opened: a FIFO would block
+    doc = json.loads(file.read_text())
+    doc["faults"] = [{"uuv": u, "time_s": 1.0, "kind": "dead"} for u in range(10)]
+    doc["positions"][5] = [doc["positions"][2][0] + 1e-3, *doc["positions"][2][1:]]
+    ok = tmp_path / "ok.json"
+    ok.write_text(json.dumps(doc))
+    world = read_world(ok, sc)
+    assert len(world.faults) == 10
