@@ -4,6 +4,7 @@ a Scenario or a one-line error with exit code 2; outputs are checked before the 
 from __future__ import annotations
 
 import math
+import os
 import signal
 import tomllib
 from contextlib import contextmanager
@@ -352,3 +353,107 @@ def test_annotations_cover_every_key() -> None:
     """The fuzzer's key list is the schema's (a new key is fuzzed without a test edit)."""
     assert "fleet.n_uuvs" in KEYS and "channel.half_duplex" in KEYS and "faults.schedule" in KEYS
     assert len(KEYS) == len(set(KEYS)) > 60
+
+
+# --------------------------------------------------------------------------- named files
+
+
+def _show(path: Path) -> tuple[int, str]:
+    res = CliRunner().invoke(main, ["show", str(path)])
+    return res.exit_code, res.output
+
+
+@pytest.mark.parametrize(
+    ("ref", "says"),
+    [
+        ("/etc/passwd", "extends takes a scenario name or a path ending in .toml"),
+        ("../../../../../../../../etc/passwd", "path ending in .toml"),
+        ("/proc/self/environ", "path ending in .toml"),
+        ("../../../../../../../../proc/self/status", "path ending in .toml"),
+        ("proc_link", "under /proc: not a scenario file"),  # a .toml symlink into /proc
+        ("dev_link.toml", "under /dev: not a scenario file"),
+        ("fifo", "not a regular file"),  # would block a reader
+        ("folder", "not a regular file"),
+        ("text.txt", "path ending in .toml"),
+        ("missing", "no missing.toml next to this file or in the scenario search path"),
+        ("sub/missing.toml", "no such file"),
+    ],
+)
+def test_extends_reaches_only_scenario_files(tmp_path: Path, ref: str, says: str) -> None:
+    (tmp_path / "proc_link.toml").symlink_to("/proc/self/environ")
+    (tmp_path / "dev_link.toml").symlink_to("/dev/zero")
+    os.mkfifo(tmp_path / "fifo.toml")
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "text.txt").write_text('name = "x"\n')
+    f = tmp_path / "s.toml"
+    f.write_text(f"extends = {ref!r}\n")
+    with time_bound(TIME_BOUND_S):
+        code, out = _show(f)
+    _assert_clear_error(out, code)
+    assert out.count("\n") == 1 and "s.toml: extends" in out and says in out, out
+
+
+def test_extends_resolves_against_the_file_not_the_cwd(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A relative ``extends`` is the file's neighbour, wherever the command runs; and
+    ``..`` out of the folder is allowed for a .toml file (the negative control)."""
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    (tmp_path / "base.toml").write_text('extends = "quick"\n[fleet]\nn_uuvs = 7\n')
+    child = tmp_path / "a" / "b" / "child.toml"
+    child.write_text('extends = "../../base.toml"\n')
+    monkeypatch.chdir(tmp_path / "a")  # from here "../../base.toml" names nothing
+    sc, _ = load_scenario_with_path(child)
+    assert sc.fleet.n_uuvs == 7
+    (tmp_path / "a" / "base.toml").write_text('extends = "quick"\n')
+    child.write_text('extends = "base.toml"\n')  # the cwd's base.toml is not the file's
+    with pytest.raises(ScenarioError, match="no base.toml next to this file"):
+        load_scenario_with_path(child)
+
+
+@pytest.mark.parametrize(
+    ("mesh", "says"),
+    [
+        ("/etc/passwd", "not a mesh file: expected a file ending in .glb, .gltf, .obj"),
+        ("../../../../../../../../etc/hostname", "not a mesh file"),
+        ("notes.txt", "not a mesh file"),
+        ("/proc/self/environ.obj", "under /proc"),
+        ("env.obj", "under /proc"),  # a symlink into /proc
+        ("fifo.obj", "not a regular file"),
+        ("folder.stl", "not a regular file"),
+        ("missing.obj", "no such file"),
+    ],
+)
+def test_mesh_paths_reach_only_mesh_files(tmp_path: Path, mesh: str, says: str) -> None:
+    (tmp_path / "env.obj").symlink_to("/proc/self/environ")
+    os.mkfifo(tmp_path / "fifo.obj")
+    (tmp_path / "folder.stl").mkdir()
+    (tmp_path / "notes.txt").write_text("v 0 0 0\n")
+    f = tmp_path / "s.toml"
+    f.write_text(f'extends = "quick"\n[[obstacles.meshes]]\npath = {mesh!r}\n')
+    with time_bound(TIME_BOUND_S):
+        code, out = _show(f)
+    _assert_clear_error(out, code)
+    assert out.count("\n") == 1 and "obstacles.meshes[0].path" in out and says in out, out
+
+
+def test_a_mesh_reader_error_does_not_quote_the_file(tmp_path: Path) -> None:
+    """trimesh's own words may quote a file: the message names the file and the kind of
+    failure only; a good mesh of the same folder loads (the negative control)."""
+    (tmp_path / "bad.stl").write_text("solid x\nfacet normal SECRET-TOKEN-42 0 0\nendsolid\n")
+    f = tmp_path / "s.toml"
+    f.write_text('extends = "quick"\n[[obstacles.meshes]]\npath = "bad.stl"\n')
+    with pytest.raises(ScenarioError) as e:
+        load_scenario_with_path(f)
+    assert "SECRET-TOKEN-42" not in str(e.value) and "bad.stl" in str(e.value)
+    (tmp_path / "good.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    f.write_text('extends = "quick"\n[[obstacles.meshes]]\npath = "good.obj"\n')
+    load_scenario_with_path(f)
+
+
+def test_a_named_system_file_is_refused_before_it_is_read() -> None:
+    for path in ("/proc/self/environ", "/dev/zero"):
+        with time_bound(TIME_BOUND_S):
+            code, out = _show(Path(path))
+        _assert_clear_error(out, code)
+        assert "not a scenario file" in out or "never read" in out, out

@@ -118,7 +118,7 @@ def _find_parent(ref: str, child: Path) -> Path:
     folder (or absolute). Anything else is refused before it is read."""
     p = Path(ref).expanduser()
     bare = not p.is_absolute() and len(p.parts) == 1
-    if p.suffix.lower() != ".toml" and not bare:
+    if p.suffix.lower() != ".toml" and (p.suffix or not bare):
         raise ScenarioError(
             "not a scenario: extends takes a scenario name or a path ending in .toml"
         )
