@@ -38,10 +38,12 @@ def run(
     """
     from uuvnet.acoustics.registry import import_permission
     from uuvnet.app.scenarios import load_scenario_with_path
-    from uuvnet.core.config import Scenario
+    from uuvnet.core.config import MAX_SEED, Scenario
     from uuvnet.sim.simulation import Simulation
     from uuvnet.sim.world_file import read_world
 
+    if seed is not None and not (isinstance(seed, int) and 0 <= seed <= MAX_SEED):
+        raise ValueError(f"seed = {seed!r}: must be an integer in [0, 2^63 - 1 = {MAX_SEED}]")
     base_dir = None
     if not isinstance(scenario, Scenario):
         scenario, path = load_scenario_with_path(scenario, overrides, allow_import)

@@ -457,3 +457,79 @@ def test_a_named_system_file_is_refused_before_it_is_read() -> None:
             code, out = _show(Path(path))
         _assert_clear_error(out, code)
         assert "not a scenario file" in out or "never read" in out, out
+
+
+# --------------------------------------------------------------------------- sizes and seeds
+
+
+def _one_line_exit_2(args: list[str]) -> str:
+    """Run the CLI in-process: exit 2, one line, no traceback, quickly and in little memory."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        with time_bound(TIME_BOUND_S):
+            res = CliRunner().invoke(main, args)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    _assert_clear_error(res.output, res.exit_code)
+    assert res.output.count("\n") == 1, res.output
+    assert peak < 50e6, f"{peak / 1e6:.0f} MB for a refusal"
+    return res.output
+
+
+def test_huge_batches_are_refused_at_once(tmp_path: Path) -> None:
+    out = _one_line_exit_2(["mc", "quick", "--runs", str(10**12), "-o", str(tmp_path / "x.jsonl")])
+    assert "at most 1,000,000" in out and not (tmp_path / "x.jsonl").exists()
+    grid = ",".join(str(v) for v in range(2, 102))
+    out = _one_line_exit_2(
+        ["sweep", "quick", "--set", f"fleet.n_uuvs={grid}", "--set", f"run.t_max_s={grid}",
+         "--set", "signal.p0_db=90,100,110,120,130,140,150,160,170,180", "--runs", "1",
+         "-o", str(tmp_path / "sw")]
+    )  # fmt: skip
+    assert "100,000 cells" in out and "at most 10,000" in out
+    assert not (tmp_path / "sw").exists()
+
+
+def test_the_size_limits_are_where_they_say() -> None:
+    """The negative control of the refusals above: exactly at the limits is allowed."""
+    from uuvnet.app.batch.executors import MAX_RUNS, check_seeds
+    from uuvnet.app.batch.sweep import MAX_CELLS, _check_size
+    from uuvnet.core.config import MAX_SEED
+
+    check_seeds(MAX_RUNS, 0, MAX_RUNS - 1)
+    check_seeds(1, MAX_SEED, MAX_SEED)
+    with pytest.raises(ValueError, match="at most 1,000,000"):
+        check_seeds(MAX_RUNS + 1, 0, MAX_RUNS)
+    with pytest.raises(ValueError, match=r"2\^63 - 1"):
+        check_seeds(2, MAX_SEED, MAX_SEED + 1)
+    _check_size("x", {"a": list(range(100)), "b": list(range(100))}, 100, 0)
+    assert MAX_CELLS == 100 * 100
+    with pytest.raises(ScenarioError, match="10,100 cells"):
+        _check_size("x", {"a": list(range(101)), "b": list(range(100))}, 1, 0)
+    with pytest.raises(ScenarioError, match="at most 1,000,000"):
+        _check_size("x", {"a": list(range(100))}, 10_001, 0)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["run", "quick", "--seed", str(2**63)],
+        ["run", "quick", "--set", f"run.seed={2**63}"],
+        ["mc", "quick", "--runs", "2", "--seed-start", str(2**63 - 1)],
+        ["mc", "quick", "--runs", "1", "--seed-start", str(2**63)],
+        ["sweep", "quick", "--set", "fleet.n_uuvs=4,5", "--runs", "2",
+         "--seed-start", str(2**63 - 1), "-o", "never"],
+    ],
+)  # fmt: skip
+def test_seeds_beyond_2_63_are_refused_before_the_run(args: list[str]) -> None:
+    out = _one_line_exit_2(args)
+    assert "9223372036854775807" in out, out
+    assert not Path("never").exists()
+
+
+def test_the_largest_seed_runs() -> None:
+    """The negative control: seed 2^63 - 1 deploys a world."""
+    res = CliRunner().invoke(main, ["show", "quick", "--seed", str(2**63 - 1)])
+    assert res.exit_code == 0, res.output

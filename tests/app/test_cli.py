@@ -104,7 +104,7 @@ def test_new_command_gets_error_handling():
 
     @group.command()
     @scenario_options
-    def fail(scenario: str, sets: tuple[str, ...], seed: int | None) -> None:
+    def fail(scenario: str, sets: tuple[str, ...], seed: int | None, allow_import: bool) -> None:
         raise ScenarioError(f"{scenario}: nope {sets} {seed}")
 
     r = CliRunner().invoke(group, ["fail", "paper", "--set", "a=1", "--seed", "4"])

@@ -50,9 +50,12 @@ from uuvnet.app.batch.summary import BatchSummary, summarise
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.app.signals import end_with_parent
-from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.config import MAX_SEED, Scenario, config_hash
 from uuvnet.sim.deployment import check_packing
 
+#: The most runs one batch or sweep takes (its seeds are listed in memory, its results
+#: are one JSONL file): larger studies are several batches.
+MAX_RUNS = 1_000_000
 #: ``scheduler`` values that start a dask LocalCluster for the batch.
 LOCAL_DASK = ("local-dask", "local")
 #: Seconds between progress lines when stderr is not a terminal (a log file).
@@ -286,6 +289,7 @@ def run_batch(
     honours channel import paths (they run code). Returns the summary of the requested
     seeds.
     """
+    check_seeds(len(seeds), min(seeds, default=0), max(seeds, default=0), "seeds")
     ov = dict(overrides) if overrides else None
     sc, path = load_scenario_with_path(scenario, ov, allow_import)
     base_dir = path.parent
@@ -300,6 +304,18 @@ def run_batch(
             sc, base_dir, wanted, out, workers, scheduler, progress, resume, retry_errors,
             cluster_options, console,
         )  # fmt: skip
+
+
+def check_seeds(n_runs: int, first: int, last: int, what: str = "--runs") -> None:
+    """Refuse, before anything is listed or run, more than :data:`MAX_RUNS` runs or a
+    seed outside [0, 2^63 - 1] (:data:`~uuvnet.core.config.MAX_SEED`); ``ValueError``
+    with one line naming the limit."""
+    if n_runs > MAX_RUNS:
+        raise ValueError(f"{what}: {n_runs:,} runs: at most {MAX_RUNS:,} in one batch")
+    if first < 0 or last > MAX_SEED:
+        raise ValueError(
+            f"{what}: seeds {first} to {last}: seeds must be in [0, 2^63 - 1 = {MAX_SEED}]"
+        )
 
 
 def _run_locked(

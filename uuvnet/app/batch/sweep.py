@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import time
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
@@ -39,7 +40,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from uuvnet.app.batch.executors import Job, start_jobs
+from uuvnet.app.batch.executors import Job, check_seeds, start_jobs
 from uuvnet.app.batch.records import _Appender, _Outcome, _read
 from uuvnet.app.batch.table import record_row, rows_to_table
 from uuvnet.app.errors import OVERRIDE_SOURCE, literal
@@ -50,9 +51,11 @@ from uuvnet.app.scenarios import (
     find_scenario,
     load_scenario_with_path,
 )
-from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.config import MAX_SEED, Scenario, config_hash
 
 #: The results of every run, one JSON object per line.
+#: The most cells one sweep takes (each is a scenario loaded and checked before it runs).
+MAX_CELLS = 10_000
 RUNS_FILE = "runs.jsonl"
 #: One row per (cell, seed).
 RESULTS_FILE = "results.parquet"
@@ -66,7 +69,9 @@ class SweepTable(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     runs: int | None = Field(None, ge=1, le=1_000_000, description="seeds per cell")
-    seed_start: int = Field(0, ge=0, description="run i of every cell uses seed_start + i")
+    seed_start: int = Field(
+        0, ge=0, le=MAX_SEED, description="run i of every cell uses seed_start + i"
+    )
     grid: dict[str, list[Any]] = Field(default_factory=dict, description="dotted key -> values")
 
 
@@ -215,6 +220,25 @@ def _first_line_after(msg: str, marker: str) -> str:
     return line.split(marker, 1)[1] if marker in line else line
 
 
+def _check_size(shown: str, grid: Mapping[str, list[Any]], n_runs: int, start: int) -> None:
+    """At most :data:`MAX_CELLS` cells and :data:`~uuvnet.app.batch.executors.MAX_RUNS`
+    runs, seeds in [0, 2^63 - 1]: one line naming the limit, before any work."""
+    sizes = {k: len(_dedupe(v)) for k, v in grid.items()}
+    n_cells = math.prod(sizes.values())
+    if n_cells > MAX_CELLS:
+        axes = " x ".join(f"{n} {k}" for k, n in sizes.items())
+        raise ScenarioError(
+            f"{shown}: the grid has {n_cells:,} cells ({axes}): at most {MAX_CELLS:,} in one "
+            "sweep; split it into several sweeps, each into its own --out"
+        )
+    try:
+        check_seeds(
+            n_cells * n_runs, start, start + n_runs - 1, f"{n_cells:,} cells x {n_runs:,} runs"
+        )
+    except ValueError as e:
+        raise ScenarioError(f"{shown}: {e}") from None
+
+
 def plan_sweep(
     scenario: str | Path,
     grid: Mapping[str, Sequence[Any]] | None = None,
@@ -246,6 +270,7 @@ def plan_sweep(
     start = table.seed_start if seed_start is None else seed_start
     if start < 0:
         raise ScenarioError(f"seed_start = {start}: must be >= 0")
+    _check_size(shown, full, n_runs, start)  # before any cell is listed or loaded
     fixed = dict(overrides or {})
     load_scenario_with_path(path, fixed)  # the base scenario itself must load
     for key, values in full.items():

@@ -34,6 +34,10 @@ class UUVNetGroup(click.Group):
         except USER_ERRORS as e:
             click.echo(format_user_error(e), err=True)
             ctx.exit(2)
+        except click.UsageError as e:  # a bad option value: one line, not click's three
+            where = e.ctx.command_path if e.ctx is not None else "uuvnet"
+            click.echo(f"uuvnet: {e.format_message()} (see {where} --help)", err=True)
+            ctx.exit(2)
         except ModelOutputError as e:
             click.echo(f"uuvnet: model error: {e}", err=True)
             ctx.exit(1)

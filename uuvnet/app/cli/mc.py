@@ -17,7 +17,7 @@ from uuvnet.app.cli.common import (
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
-from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.config import MAX_SEED, Scenario, config_hash
 
 #: Exit codes of ``uuvnet mc`` (docs/batch.md): 0 every run completed (reached rendezvous
 #: or timed out), 1 some runs did not complete (a worker died), 2 bad input (scenario,
@@ -34,7 +34,7 @@ def _default_out(scenario: Scenario) -> Path:
 @click.option("--runs", "-n", type=click.IntRange(min=1), required=True, help="Number of runs.")
 @click.option(
     "--seed-start",
-    type=click.IntRange(min=0),
+    type=click.IntRange(min=0, max=MAX_SEED),
     default=0,
     show_default=True,
     help="Run i uses seed SEED_START + i.",
@@ -105,12 +105,19 @@ def mc_command(
     again resumes (seeds already in the file are skipped).
     """
     # the batch machinery (process pools, progress bars) is imported by this command only
-    from uuvnet.app.batch.executors import run_batch
+    from uuvnet.app.batch.executors import check_seeds, run_batch
     from uuvnet.app.batch.records import BatchLocked
     from uuvnet.app.batch.summary import summarise
 
     console = Console()
     sc: Scenario | None = None
+    try:  # sizes first: nothing is listed, loaded or run for a batch that cannot be
+        check_seeds(
+            runs, seed_start, seed_start + runs - 1, f"--runs {runs} --seed-start {seed_start}"
+        )
+    except ValueError as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(EXIT_USAGE)
     seeds = range(seed_start, seed_start + runs)
     try:
         overrides = parse_set_options(sets)

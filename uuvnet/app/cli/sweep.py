@@ -14,6 +14,7 @@ from uuvnet.app.cli.common import allow_import_option, dask_scheduler, format_us
 from uuvnet.app.errors import literal
 from uuvnet.app.scenarios import ScenarioError
 from uuvnet.app.signals import sigterm_as_interrupt
+from uuvnet.core.config import MAX_SEED
 
 if TYPE_CHECKING:
     from uuvnet.app.batch.sweep import SweepResult
@@ -30,7 +31,7 @@ if TYPE_CHECKING:
     help="Seeds per cell [default: runs in the file's [sweep] table].",
 )  # fmt: skip
 @click.option(
-    "--seed-start", type=click.IntRange(min=0), default=None,
+    "--seed-start", type=click.IntRange(min=0, max=MAX_SEED), default=None,
     help="Run i of every cell uses seed SEED_START + i [default: the file's, else 0].",
 )  # fmt: skip
 @click.option(
