@@ -8,6 +8,7 @@ True
 
 from __future__ import annotations
 
+import numbers
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,7 +43,8 @@ def run(
     from uuvnet.sim.simulation import Simulation
     from uuvnet.sim.world_file import read_world
 
-    if seed is not None and not (isinstance(seed, int) and 0 <= seed <= MAX_SEED):
+    ok = isinstance(seed, numbers.Integral) and not isinstance(seed, bool)
+    if seed is not None and not (ok and 0 <= int(seed) <= MAX_SEED):
         raise ValueError(f"seed = {seed!r}: must be an integer in [0, 2^63 - 1 = {MAX_SEED}]")
     base_dir = None
     if not isinstance(scenario, Scenario):
