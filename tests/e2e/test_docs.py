@@ -46,6 +46,8 @@ FORBIDDEN_WORD = re.compile(rf"\b{FORBIDDEN}\b")  # the word, not SPECIAL
 THIS = Path(__file__).resolve().relative_to(ROOT).as_posix()  # holds planted examples
 #: Example names that stand for the user's own files, not files of this repository.
 PLACEHOLDERS = {"scenarios/x.toml"}
+#: Dotted names that are not modules: the entry-point group of channel plug-ins.
+NOT_MODULES = {"uuvnet.channel"}
 
 # "model §3", "model §2-3", "model §1, 2, 4", "docs/model.md §9", "`docs/model.md` §6-7"
 CITATION = re.compile(r"model(?:\.md`?)?\s*§\s*(\d+(?:\s*(?:-|–|,|and)\s*\d+)*)")
@@ -179,6 +181,8 @@ def problems(root: Path) -> list[str]:
                 out.append(f"{rel}:{line}: {m.group(0)}: {why}")
         if is_doc:
             for m in DOTTED.finditer(text):
+                if m.group(1) in NOT_MODULES:
+                    continue
                 why = dotted_problem(root, m.group(1))
                 if why:
                     line = text.count("\n", 0, m.start()) + 1
