@@ -533,3 +533,21 @@ def test_the_largest_seed_runs() -> None:
     """The negative control: seed 2^63 - 1 deploys a world."""
     res = CliRunner().invoke(main, ["show", "quick", "--seed", str(2**63 - 1)])
     assert res.exit_code == 0, res.output
+
+
+def test_deep_nesting_is_one_line(tmp_path: Path) -> None:
+    """A scenario nested beyond the reader's recursion, or just below it, or a --set
+    value likewise: one line naming the limit; nesting the schema needs still loads."""
+    for depth in (100_000, 500, 33):
+        f = tmp_path / f"deep{depth}.toml"
+        f.write_text(f'extends = "quick"\n[fleet]\nn_uuvs = {"[" * depth}{"]" * depth}\n')
+        with time_bound(TIME_BOUND_S):
+            code, out = _show(f)
+        _assert_clear_error(out, code)
+        assert out.count("\n") == 1 and "nested more than 32 deep" in out, out
+    with pytest.raises(ScenarioError, match=r"--set fleet\.n_uuvs: arrays or tables nested"):
+        load_scenario_with_path("quick", {"fleet.n_uuvs": "[" * 5000 + "]" * 5000})
+    sc, _ = load_scenario_with_path(
+        "quick", {"faults.random": "[{fraction = [0.1, 0.2], window_s = [10, 20]}]"}
+    )
+    assert sc.faults.random[0].fraction == (0.1, 0.2)  # the negative control

@@ -5,17 +5,22 @@ A scenario is a TOML file whose tables are the sections of :class:`uuvnet.core.c
 search path (the directories of ``$UUVNET_SCENARIOS``, separated by ``os.pathsep``, then the
 repository's ``scenarios/`` folder); ``load_scenario("some/file.toml")`` reads that file.
 
-A file may start with ``extends = "paper"`` (a scenario name, or a path relative to the
-file): the parent is loaded first and the child's tables are deep-merged over it (tables
-merge key by key, every other value, arrays included, is replaced). Overrides such as
-``{"fleet.n_uuvs": 10}`` (the CLI's ``--set fleet.n_uuvs=10``) are applied last; string
-values are parsed as TOML literals (``10``, ``1.5``, ``true``, ``[1, 2, 3]``,
-``{time_s = 20}``) and kept as plain strings when they do not parse (``ball``).
+A file may start with ``extends = "paper"`` (a scenario name, or a ``.toml`` path
+relative to the file's folder): the parent is loaded first and the child's tables are
+deep-merged over it (tables merge key by key, every other value, arrays included, is
+replaced). Overrides such as ``{"fleet.n_uuvs": 10}`` (the CLI's ``--set
+fleet.n_uuvs=10``) are applied last; string values are parsed as TOML literals (``10``,
+``1.5``, ``true``, ``[1, 2, 3]``, ``{time_s = 20}``) and kept as plain strings when they
+do not parse (``ball``).
 
 Every problem is a :class:`ScenarioError` whose message names the file, the dotted key,
 the value and what is allowed, one line per problem, e.g.::
 
     scenarios/x.toml: fleet.n_uuvs = 1: must be >= 2
+
+A scenario is data (docs/scenarios.md, "Trust"): the files it names are checked for their
+kind before they are opened (:mod:`uuvnet.core.files`), the values of a file the user did
+not name are never quoted, and channel import paths need ``allow_import``.
 """
 
 from __future__ import annotations
@@ -52,6 +57,8 @@ ENV_VAR = "UUVNET_SCENARIOS"
 BUILTIN_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 #: A scenario file larger than this is not one (the shipped ones are a few kB).
 MAX_FILE_BYTES = 1_000_000
+#: Arrays and tables nest at most this deep in a scenario (the schema needs 4).
+MAX_DEPTH = 32
 
 
 class ScenarioError(ValueError):
@@ -196,6 +203,13 @@ def _read_toml(path: Path, named: bool = True) -> dict[str, Any]:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{_show_path(path)}: TOML syntax error: {e}") from None
+    except RecursionError:
+        doc = None
+    if doc is None or _depth(doc) > MAX_DEPTH:
+        raise ScenarioError(
+            f"{_show_path(path)}: arrays or tables nested more than {MAX_DEPTH} deep: "
+            "not a scenario file"
+        )
     if not doc:
         raise ScenarioError(
             f"{_show_path(path)}: empty scenario file (no keys); for the defaults write "
@@ -280,14 +294,36 @@ def _load_tree(path: Path, chain: tuple[Path, ...]) -> tuple[dict[str, Any], dic
 # --------------------------------------------------------------------------- overrides
 
 
-def _parse_value(value: Any) -> Any:
-    """A string is read as a TOML literal when it parses, else kept as the bare string."""
+def _parse_value(value: Any, key: str = "value") -> Any:
+    """A string is read as a TOML literal when it parses, else kept as the bare string
+    (``key`` names it in the error about a value nested too deeply)."""
     if not isinstance(value, str):
         return value
     try:
-        return tomllib.loads(f"v = {value}")["v"]
+        parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         return value
+    except RecursionError:
+        parsed = None
+    if parsed is None or _depth(parsed) > MAX_DEPTH:
+        raise ScenarioError(
+            f"{OVERRIDE_SOURCE} {key}: arrays or tables nested more than {MAX_DEPTH} deep"
+        )
+    return parsed
+
+
+def _depth(value: Any) -> int:
+    """How deeply arrays and tables nest in ``value`` (0 for a scalar), without recursion."""
+    deepest = 0
+    stack = [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        deepest = max(deepest, d)
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
+    return deepest
 
 
 def parse_set_options(items: typing.Iterable[str]) -> dict[str, Any]:
@@ -327,7 +363,7 @@ def _apply_overrides(raw: dict[str, Any], overrides: dict[str, Any], file: str) 
                     f"{file}: {OVERRIDE_SOURCE} {key}: {where} is a value, not a table"
                 )
             node = sub
-        value = _parse_value(value)
+        value = _parse_value(value, key)
         current = _child(node, parts[-1])
         if isinstance(value, dict) and isinstance(current, dict):
             value = _deep_merge(current, value)  # a table sets its keys, like `extends`
