@@ -551,3 +551,23 @@ def test_deep_nesting_is_one_line(tmp_path: Path) -> None:
         "quick", {"faults.random": "[{fraction = [0.1, 0.2], window_s = [10, 20]}]"}
     )
     assert sc.faults.random[0].fraction == (0.1, 0.2)  # the negative control
+
+
+def test_sweep_reads_a_bad_file_through_the_loader(tmp_path: Path) -> None:
+    """``sweep`` reads the file's [sweep] table first: a file too deep, not UTF-8 or
+    too large is still the loader's one line, not a traceback."""
+    files = {
+        "deep.toml": b'name = "x"\na = ' + b"[" * 100_000 + b"]" * 100_000 + b"\n",
+        "latin.toml": b'name = "caf\xe9"\n',
+        "big.toml": b"# " + b"x" * 1_100_000 + b'\nname = "x"\n',
+    }
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+        with time_bound(TIME_BOUND_S):
+            res = CliRunner().invoke(
+                main,
+                ["sweep", str(tmp_path / name), "--set", "fleet.n_uuvs=4,5", "--runs", "1",
+                 "-o", str(tmp_path / f"out-{name}")],
+            )  # fmt: skip
+        _assert_clear_error(res.output, res.exit_code)
+        assert res.output.count("\n") == 1 and name in res.output, res.output

@@ -144,7 +144,8 @@ class AcousticChannel:
     ``disabled``; a unicast with no addressee in the audience counts under ``unreachable``.
     The source level of a sender is ``channel.source_level_db + medium.power_db(sender) -
     nominal_power_db`` (a UUV that raises its power by 10 dB is 10 dB louder), or
-    ``medium.power_db(sender)`` when ``source_level_db`` is unset.
+    ``medium.power_db(sender)`` when ``source_level_db`` is unset. ``allow_import``:
+    honour import paths in ``cfg`` (docs/channel.md, "User models and trust").
     """
 
     def __init__(
@@ -156,9 +157,10 @@ class AcousticChannel:
         observers: Sequence[Observer] = (),
         nominal_power_db: float = 100.0,
         models: ChannelModels | None = None,
+        allow_import: bool = False,
     ) -> None:
         self.env = env
-        self.models = models if models is not None else build_all(cfg)
+        self.models = models if models is not None else build_all(cfg, allow_import)
         self.cfg = cfg = self.models.cfg  # the profile resolved
         self.medium = medium
         self._reach = getattr(medium, "reach", None)  # optional fast path for unicasts

@@ -45,6 +45,7 @@ from uuvnet.app.batch.records import _Appender, _Outcome, _read
 from uuvnet.app.batch.table import record_row, rows_to_table
 from uuvnet.app.errors import OVERRIDE_SOURCE, literal
 from uuvnet.app.scenarios import (
+    MAX_FILE_BYTES,
     ScenarioError,
     _parse_value,
     _show_path,
@@ -193,8 +194,10 @@ def read_sweep_table(path: str | Path) -> SweepTable | None:
     """The ``[sweep]`` table of a scenario file (``None`` when it has none)."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            return None  # not a scenario: the loader says so
         raw = tomllib.loads(path.read_text(encoding="utf-8")).get("sweep")
-    except (OSError, tomllib.TOMLDecodeError):
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
         return None  # the scenario loader reports unreadable files
     if raw is None:
         return None
