@@ -40,6 +40,11 @@ def factory(cfg):
 def no_argument():
     return Deaf(None)
 
+class Maker:
+    @classmethod
+    def make(cls, cfg):
+        return Deaf(cfg)
+
 class NoMethods:
     def __init__(self, cfg):
         raise AssertionError("a class without the protocol's methods must not be called")
@@ -133,7 +138,7 @@ def test_a_permitted_object_is_checked_before_it_is_called(
 
 def test_a_factory_function_and_a_class_are_both_models(module_dir: Path) -> None:
     _, models = _names(module_dir)
-    for target in (f"{models}:factory", f"{models}:Deaf"):
+    for target in (f"{models}:factory", f"{models}:Deaf", f"{models}:Maker.make"):
         sc = load_scenario("quick", {"channel.reception": target}, allow_import=True)
         assert type(build_all(sc.channel).reception).__name__ == "Deaf"
 

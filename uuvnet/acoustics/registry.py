@@ -152,7 +152,8 @@ PROTOCOLS: dict[str, type] = {
 
 @contextmanager
 def import_permission(allow: bool = True) -> Iterator[None]:
-    """Allow (or not) import paths in the scenarios loaded and the channels built inside."""
+    """Allow import paths in the scenarios loaded and the channels built inside (with
+    ``allow=False`` nothing changes: an outer permission still holds)."""
     token = _ALLOW_IMPORT.set(bool(allow) or _ALLOW_IMPORT.get())
     try:
         yield
@@ -196,7 +197,8 @@ def _check_factory(slot: str, obj: Any, shown: str) -> None:
                 f"class {shown} does not implement {protocol.__name__} (no {', '.join(missing)})"
             )
         return
-    if not inspect.isfunction(obj):
+    python_method = inspect.ismethod(obj) and inspect.isfunction(obj.__func__)
+    if not (inspect.isfunction(obj) or python_method):  # a classmethod factory is one too
         raise ValueError(
             f"{shown} is a {type(obj).__name__}, not a model class or a Python function "
             "returning one"
