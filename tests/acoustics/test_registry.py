@@ -100,7 +100,8 @@ def test_the_python_api_refuses_too(module_dir: Path) -> None:
 
 def test_a_module_that_exits_on_import_cannot_end_uuvnet(tmp_path: Path) -> None:
     """``sys.exit(0)`` at import time: without permission uuvnet says no (exit 2, one
-    line); the negative control shows the module would have ended it with exit 0."""
+    line, nothing imported); with it (the negative control) the module is imported, and
+    its exit is reported on the key instead of ending uuvnet with exit 0."""
     (tmp_path / "quitter.py").write_text("import sys\nsys.exit(0)\n")
     (tmp_path / "s.toml").write_text('extends = "quick"\n[channel]\nmac = "quitter:Mac"\n')
     env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
@@ -109,10 +110,12 @@ def test_a_module_that_exits_on_import_cannot_end_uuvnet(tmp_path: Path) -> None
     assert refused.returncode == 2 and refused.stdout == ""
     assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
     assert refused.stderr.startswith('uuvnet: scenario error: s.toml: channel.mac = "quitter:Mac"')
+    assert "--allow-import" in refused.stderr
     allowed = subprocess.run(
         [*run, "--allow-import"], cwd=tmp_path, env=env, capture_output=True, text=True
     )
-    assert allowed.returncode == 0 and allowed.stdout == allowed.stderr == ""
+    assert allowed.returncode == 2 and allowed.stderr.count("\n") == 1
+    assert "importing module 'quitter' called sys.exit(0)" in allowed.stderr
 
 
 @pytest.mark.parametrize(

@@ -218,6 +218,8 @@ def _import(path: str) -> Any:
         obj: Any = importlib.import_module(module_name)
     except ImportError as e:
         raise ValueError(f"cannot import module {module_name!r} ({e})") from None
+    except SystemExit as e:  # a module may not end uuvnet, even a permitted one
+        raise ValueError(f"importing module {module_name!r} called sys.exit({e.code!r})") from None
     for part in attr.split("."):
         try:
             obj = getattr(obj, part)
@@ -270,7 +272,7 @@ def build(slot: str, cfg: ChannelConfig, allow_import: bool = False) -> Any:
         model = factory(cfg)
     except ModelError:
         raise
-    except Exception as e:  # a user's model may fail in any way: report it on the key
+    except (Exception, SystemExit) as e:  # a user's model may fail in any way: on the key
         raise ModelError(key, name, str(e) or type(e).__name__) from None
     protocol = PROTOCOLS[slot]
     if not isinstance(model, protocol):
