@@ -162,6 +162,8 @@ BAD = [
     (lambda d: d["positions"][0].__setitem__(0, True), "positions[0][0]", "valid number"),
     (lambda d: d["rotations"][1][2].__setitem__(2, True), "rotations[1][2][2]", "valid number"),
     (lambda d: d.__setitem__("root", True), "root", "valid integer"),
+    (lambda d: d.__setitem__("schema_version", True), "schema_version", "not supported"),
+    (lambda d: d.__setitem__("schema_version", 1.0), "schema_version", "not supported"),
     (lambda d: d.__setitem__("p0_db", True), "p0_db", "valid number"),
     (lambda d: d.__setitem__("seed", 2**63), "seed", "less than or equal to 9223372036854775807"),
     (lambda d: d["faults"].append({"uuv": True, "time_s": 1.0, "kind": "dead"}), "faults[0].uuv",

@@ -398,7 +398,8 @@ def read_world(path: str | os.PathLike[str], scenario: Scenario) -> DeployedWorl
         raise WorldFileError(path, "", f"cannot read: {e.strerror or e}") from None
     if not isinstance(doc, dict):
         raise WorldFileError(path, "", "expected a JSON object at the top level")
-    if "schema_version" in doc and doc["schema_version"] != SCHEMA_VERSION:
+    version = doc.get("schema_version", SCHEMA_VERSION)
+    if type(version) is not int or version != SCHEMA_VERSION:  # true is not 1
         raise WorldFileError(
             path,
             "schema_version",
