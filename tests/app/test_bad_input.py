@@ -490,6 +490,9 @@ def test_huge_batches_are_refused_at_once(tmp_path: Path) -> None:
     )  # fmt: skip
     assert "100,000 cells" in out and "at most 10,000" in out
     assert not (tmp_path / "sw").exists()
+    for cmd in (["mc", "quick", "--runs", "2"], ["sweep", "quick", "--set", "fleet.n_uuvs=4,5"]):
+        out = _one_line_exit_2([*cmd, "--workers", "1000000", "--dask", "local", "-o", "never"])
+        assert "1000000 is not in the range 1<=x<=1024" in out, out
 
 
 def test_the_size_limits_are_where_they_say() -> None:

@@ -56,6 +56,8 @@ from uuvnet.sim.deployment import check_packing
 #: The most runs one batch or sweep takes (its seeds are listed in memory, its results
 #: are one JSONL file): larger studies are several batches.
 MAX_RUNS = 1_000_000
+#: The most worker processes one batch starts (a LocalCluster starts all it is asked for).
+MAX_WORKERS = 1024
 #: ``scheduler`` values that start a dask LocalCluster for the batch.
 LOCAL_DASK = ("local-dask", "local")
 #: Seconds between progress lines when stderr is not a terminal (a log file).
@@ -294,8 +296,8 @@ def run_batch(
     sc, path = load_scenario_with_path(scenario, ov, allow_import)
     base_dir = path.parent
     check_packing(sc)  # a fleet that fits no box fails every seed: say so once, now
-    if workers < 1:
-        raise ValueError(f"workers = {workers}: must be >= 1")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ValueError(f"workers = {workers}: must be in [1, {MAX_WORKERS}]")
     _check_scheduler(scheduler)
     wanted = list(dict.fromkeys(int(s) for s in seeds))
     out = writable_file(out, "results file")

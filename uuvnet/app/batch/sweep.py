@@ -40,7 +40,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from uuvnet.app.batch.executors import Job, check_seeds, start_jobs
+from uuvnet.app.batch.executors import MAX_WORKERS, Job, check_seeds, start_jobs
 from uuvnet.app.batch.records import _Appender, _Outcome, _read
 from uuvnet.app.batch.table import record_row, rows_to_table
 from uuvnet.app.errors import OVERRIDE_SOURCE, literal
@@ -329,8 +329,8 @@ def run_sweep(
 ) -> SweepResult:
     """Run every (cell, seed) pair of ``plan`` not yet in ``out_dir/runs.jsonl`` on one
     pool (see :func:`~uuvnet.app.batch.executors.start_jobs`), then write the table."""
-    if workers < 1:
-        raise ValueError(f"workers = {workers}: must be >= 1")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ValueError(f"workers = {workers}: must be in [1, {MAX_WORKERS}]")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs_path = out / RUNS_FILE

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 from rich.console import Console
 
+from uuvnet.app.batch.executors import MAX_WORKERS
 from uuvnet.app.cli.common import (
     USER_ERRORS,
     allow_import_option,
@@ -42,7 +43,7 @@ def _default_out(scenario: Scenario) -> Path:
 @click.option(
     "--workers",
     "-w",
-    type=click.IntRange(min=1),
+    type=click.IntRange(min=1, max=MAX_WORKERS),
     default=2,
     show_default=True,
     help="Worker processes (local pool or dask LocalCluster); 1 runs in this process.",

@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from uuvnet.acoustics.registry import import_permission
+from uuvnet.app.batch.executors import MAX_WORKERS
 from uuvnet.app.cli.common import allow_import_option, dask_scheduler, format_user_error
 from uuvnet.app.errors import literal
 from uuvnet.app.scenarios import ScenarioError
@@ -39,7 +40,7 @@ if TYPE_CHECKING:
     help="Folder for runs.jsonl, results.parquet and sweep.json.",
 )  # fmt: skip
 @click.option(
-    "--workers", "-w", type=click.IntRange(min=1), default=2, show_default=True,
+    "--workers", "-w", type=click.IntRange(min=1, max=MAX_WORKERS), default=2, show_default=True,
     help="Worker processes (local pool or dask LocalCluster); 1 runs in this process.",
 )  # fmt: skip
 @click.option(
