@@ -217,8 +217,15 @@ def _origin_of(loc: tuple[Any, ...], origin: dict[str, str], default: str) -> st
 
 
 def format_validation(
-    e: ValidationError, raw: dict[str, Any], origin: dict[str, str], default: str
+    e: ValidationError,
+    raw: dict[str, Any],
+    origin: dict[str, str],
+    default: str,
+    quotable: frozenset[str] = frozenset(),
 ) -> str:
+    """One line per problem: the file (or ``--set``), the dotted key, the value and what is
+    allowed; values are quoted only from ``default`` (the file the user named), its
+    ``--set`` items and the files in ``quotable`` (scenarios of the search path)."""
     lines = []
     seen: set[str] = set()
     for err in e.errors():
@@ -231,7 +238,7 @@ def format_validation(
         present, value = _lookup(raw, loc)
         what = _explain(err, tuple(err["loc"]))
         source = _origin_of(loc, origin, default)
-        named = _named(source, default)
+        named = _named(source, default, quotable)
         show = present and not isinstance(value, dict) and named
         shown = f" = {literal(value)}" if show else ""
         if not named and err["type"] in ("value_error", "scenario_rule"):
@@ -246,16 +253,29 @@ def format_validation(
     return "\n".join(lines)
 
 
-def _named(source: str, default: str) -> bool:
-    """Whether ``source`` is the file the user named (``default``) or a ``--set`` on it:
-    values from any other file (an ``extends`` parent) are never quoted in messages."""
-    return source == default or source.startswith(f"{default} ({OVERRIDE_SOURCE} ")
+def _named(source: str, default: str, quotable: frozenset[str] = frozenset()) -> bool:
+    """Whether ``source`` is the file the user named (``default``), a ``--set`` on it or a
+    scenario of the search path: values from any other file (an ``extends`` parent
+    elsewhere) are never quoted in messages."""
+    return (
+        source == default
+        or source.startswith(f"{default} ({OVERRIDE_SOURCE} ")
+        or source in quotable
+    )
 
 
-def format_key_error(key: str, value: Any, why: str, origin: dict[str, str], default: str) -> str:
+def format_key_error(
+    key: str,
+    value: Any,
+    why: str,
+    origin: dict[str, str],
+    default: str,
+    quotable: frozenset[str] = frozenset(),
+) -> str:
     """One line for a problem found after validation (e.g. a channel model name); the
-    value is quoted only when the user's own file or ``--set`` gave it."""
+    value is quoted only when the user's own file, ``--set`` or a ``quotable`` file gave
+    it."""
     loc = tuple(key.split("."))
     source = _origin_of(loc, origin, default)
-    shown = f" = {literal(value)}" if _named(source, default) else ""
+    shown = f" = {literal(value)}" if _named(source, default, quotable) else ""
     return f"{source}: {key}{shown}: {why}"

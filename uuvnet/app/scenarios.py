@@ -164,6 +164,13 @@ def describe_scenarios() -> list[tuple[str, str, Path]]:
     return out
 
 
+def _in_search_path(p: Path) -> bool:
+    """Whether ``p`` lies in a folder of the scenario search path (a published scenario,
+    whose values messages may quote)."""
+    real = p.resolve()
+    return any(real.is_relative_to(d.resolve()) for d in scenario_dirs())
+
+
 def _show_path(p: Path) -> str:
     """A path as short as possible for messages: relative to the cwd when under it."""
     try:
@@ -407,6 +414,7 @@ def load_scenario_with_path(
     raw, origin_paths = _load_tree(path, ())
     shown = _show_path(path)
     origin = {k: _show_path(p) for k, p in origin_paths.items()}
+    quotable = frozenset(_show_path(p) for p in set(origin_paths.values()) if _in_search_path(p))
     if overrides:
         raw = _apply_overrides(raw, overrides, shown)
         for key in overrides:
@@ -417,13 +425,14 @@ def load_scenario_with_path(
     try:
         scenario = Scenario.model_validate(raw)
     except ValidationError as e:
-        raise ScenarioError(format_validation(e, raw, origin, shown)) from None
+        raise ScenarioError(format_validation(e, raw, origin, shown, quotable)) from None
     _check_meshes(scenario, path.parent, origin.get("obstacles.meshes", shown))
     try:  # the channel's models by name or import path, before any work starts
         with import_permission(allow_import):
             check_channel(scenario.channel)
     except ModelError as e:
-        raise ScenarioError(format_key_error(e.key, e.value, e.why, origin, shown)) from None
+        why = format_key_error(e.key, e.value, e.why, origin, shown, quotable)
+        raise ScenarioError(why) from None
     return scenario, path
 
 
