@@ -342,6 +342,17 @@ def test_error_in_parent_names_the_parent(tmp_path):
     assert "1.5" not in msg  # a file the user did not name is never quoted
 
 
+def test_a_parent_in_the_search_path_is_quoted(tmp_path, monkeypatch):
+    """A published scenario (in $UUVNET_SCENARIOS) is quoted like the named file; the
+    same parent outside the search path is not (the test below)."""
+    other = tmp_path / "published"
+    _write(other / "base.toml", "[fleet]\nwalk_step_min = 1.5\n")
+    child = _write(tmp_path / "child.toml", 'extends = "published/base.toml"\n')
+    assert "1.5" not in _error(child)
+    monkeypatch.setenv("UUVNET_SCENARIOS", str(other))
+    assert "base.toml: fleet.walk_step_min = 1.5: must be <= 1" in _error(child)
+
+
 def test_a_parent_file_is_never_quoted(tmp_path):
     """``extends`` reaching another TOML file: its keys and file are named, its values
     (strings, numbers, rules quoting them) never are; the named file's values are."""
