@@ -358,12 +358,12 @@ def test_a_parent_file_is_never_quoted(tmp_path):
     (strings, numbers, rules quoting them) never are; the named file's values are."""
     other = tmp_path / "elsewhere"
     _write(other / "secret.toml", 'api_token = "hunter2"\n[channel]\nmac = "s3cr3t"\n'
-           "[fleet]\nn_uuvs = 4\nroot = 77\n")  # fmt: skip
+           "[fleet]\nn_uuvs = 4\nroot = 918273\n")  # fmt: skip
     child = _write(tmp_path / "child.toml", 'extends = "elsewhere/secret.toml"\n')
     msg = _error(child)
     assert "secret.toml: api_token: unknown key" in msg
     assert "fleet.root" in msg or "fleet" in msg
-    for value in ("hunter2", "77"):
+    for value in ("hunter2", "918273"):
         assert value not in msg, msg
     _write(other / "secret.toml", '[channel]\nmac = "s3cr3t"\n')
     msg = _error(child)
