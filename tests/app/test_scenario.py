@@ -346,11 +346,11 @@ def test_a_parent_in_the_search_path_is_quoted(tmp_path, monkeypatch):
     """A published scenario (in $UUVNET_SCENARIOS) is quoted like the named file; the
     same parent outside the search path is not (the test below)."""
     other = tmp_path / "published"
-    _write(other / "base.toml", "[fleet]\nwalk_step_min = 1.5\n")
+    _write(other / "base.toml", "[fleet]\nwalk_step_min = 1.375\n")
     child = _write(tmp_path / "child.toml", 'extends = "published/base.toml"\n')
-    assert "1.5" not in _error(child)
+    assert "1.375" not in _error(child)
     monkeypatch.setenv("UUVNET_SCENARIOS", str(other))
-    assert "base.toml: fleet.walk_step_min = 1.5: must be <= 1" in _error(child)
+    assert "base.toml: fleet.walk_step_min = 1.375: must be <= 1" in _error(child)
 
 
 def test_a_parent_file_is_never_quoted(tmp_path):
