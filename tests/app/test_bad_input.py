@@ -481,7 +481,7 @@ def _one_line_exit_2(args: list[str]) -> str:
 
 def test_huge_batches_are_refused_at_once(tmp_path: Path) -> None:
     out = _one_line_exit_2(["mc", "quick", "--runs", str(10**12), "-o", str(tmp_path / "x.jsonl")])
-    assert "at most 1,000,000" in out and not (tmp_path / "x.jsonl").exists()
+    assert "at most 100,000" in out and not (tmp_path / "x.jsonl").exists()
     grid = ",".join(str(v) for v in range(2, 102))
     out = _one_line_exit_2(
         ["sweep", "quick", "--set", f"fleet.n_uuvs={grid}", "--set", f"run.t_max_s={grid}",
@@ -503,16 +503,16 @@ def test_the_size_limits_are_where_they_say() -> None:
 
     check_seeds(MAX_RUNS, 0, MAX_RUNS - 1)
     check_seeds(1, MAX_SEED, MAX_SEED)
-    with pytest.raises(ValueError, match="at most 1,000,000"):
+    with pytest.raises(ValueError, match="at most 100,000"):
         check_seeds(MAX_RUNS + 1, 0, MAX_RUNS)
     with pytest.raises(ValueError, match=r"2\^63 - 1"):
         check_seeds(2, MAX_SEED, MAX_SEED + 1)
-    _check_size("x", {"a": list(range(100)), "b": list(range(100))}, 100, 0)
+    _check_size("x", {"a": list(range(100)), "b": list(range(100))}, 10, 0)
     assert MAX_CELLS == 100 * 100
     with pytest.raises(ScenarioError, match="10,100 cells"):
         _check_size("x", {"a": list(range(101)), "b": list(range(100))}, 1, 0)
-    with pytest.raises(ScenarioError, match="at most 1,000,000"):
-        _check_size("x", {"a": list(range(100))}, 10_001, 0)
+    with pytest.raises(ScenarioError, match="at most 100,000"):
+        _check_size("x", {"a": list(range(100))}, 1_001, 0)
 
 
 @pytest.mark.parametrize(

@@ -53,9 +53,9 @@ from uuvnet.app.signals import end_with_parent
 from uuvnet.core.config import MAX_SEED, Scenario, config_hash
 from uuvnet.sim.deployment import check_packing
 
-#: The most runs one batch or sweep takes (its seeds are listed in memory, its results
-#: are one JSONL file): larger studies are several batches.
-MAX_RUNS = 1_000_000
+#: The most runs one batch or sweep takes (every run is queued at once, as a future in
+#: memory, and its results are one JSONL file): larger studies are several batches.
+MAX_RUNS = 100_000
 #: The most worker processes one batch starts (a LocalCluster starts all it is asked for).
 MAX_WORKERS = 1024
 #: ``scheduler`` values that start a dask LocalCluster for the batch.
