@@ -4,6 +4,7 @@ a Scenario or a one-line error with exit code 2; outputs are checked before the 
 from __future__ import annotations
 
 import math
+import os
 import signal
 import tomllib
 from contextlib import contextmanager
@@ -352,3 +353,224 @@ def test_annotations_cover_every_key() -> None:
     """The fuzzer's key list is the schema's (a new key is fuzzed without a test edit)."""
     assert "fleet.n_uuvs" in KEYS and "channel.half_duplex" in KEYS and "faults.schedule" in KEYS
     assert len(KEYS) == len(set(KEYS)) > 60
+
+
+# --------------------------------------------------------------------------- named files
+
+
+def _show(path: Path) -> tuple[int, str]:
+    res = CliRunner().invoke(main, ["show", str(path)])
+    return res.exit_code, res.output
+
+
+@pytest.mark.parametrize(
+    ("ref", "says"),
+    [
+        ("/etc/passwd", "extends takes a scenario name or a path ending in .toml"),
+        ("../../../../../../../../etc/passwd", "path ending in .toml"),
+        ("/proc/self/environ", "path ending in .toml"),
+        ("../../../../../../../../proc/self/status", "path ending in .toml"),
+        ("proc_link", "under /proc: not a scenario file"),  # a .toml symlink into /proc
+        ("dev_link.toml", "under /dev: not a scenario file"),
+        ("fifo", "not a regular file"),  # would block a reader
+        ("folder", "not a regular file"),
+        ("text.txt", "path ending in .toml"),
+        ("missing", "no missing.toml next to this file or in the scenario search path"),
+        ("sub/missing.toml", "no such file"),
+    ],
+)
+def test_extends_reaches_only_scenario_files(tmp_path: Path, ref: str, says: str) -> None:
+    (tmp_path / "proc_link.toml").symlink_to("/proc/self/environ")
+    (tmp_path / "dev_link.toml").symlink_to("/dev/zero")
+    os.mkfifo(tmp_path / "fifo.toml")
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "text.txt").write_text('name = "x"\n')
+    f = tmp_path / "s.toml"
+    f.write_text(f"extends = {ref!r}\n")
+    with time_bound(TIME_BOUND_S):
+        code, out = _show(f)
+    _assert_clear_error(out, code)
+    assert out.count("\n") == 1 and "s.toml: extends" in out and says in out, out
+
+
+def test_extends_resolves_against_the_file_not_the_cwd(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A relative ``extends`` is the file's neighbour, wherever the command runs; and
+    ``..`` out of the folder is allowed for a .toml file (the negative control)."""
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    (tmp_path / "base.toml").write_text('extends = "quick"\n[fleet]\nn_uuvs = 7\n')
+    child = tmp_path / "a" / "b" / "child.toml"
+    child.write_text('extends = "../../base.toml"\n')
+    monkeypatch.chdir(tmp_path / "a")  # from here "../../base.toml" names nothing
+    sc, _ = load_scenario_with_path(child)
+    assert sc.fleet.n_uuvs == 7
+    (tmp_path / "a" / "base.toml").write_text('extends = "quick"\n')
+    child.write_text('extends = "base.toml"\n')  # the cwd's base.toml is not the file's
+    with pytest.raises(ScenarioError, match="no base.toml next to this file"):
+        load_scenario_with_path(child)
+
+
+@pytest.mark.parametrize(
+    ("mesh", "says"),
+    [
+        ("/etc/passwd", "not a mesh file: expected a file ending in .glb, .gltf, .obj"),
+        ("../../../../../../../../etc/hostname", "not a mesh file"),
+        ("notes.txt", "not a mesh file"),
+        ("/proc/self/environ.obj", "under /proc"),
+        ("env.obj", "under /proc"),  # a symlink into /proc
+        ("fifo.obj", "not a regular file"),
+        ("folder.stl", "not a regular file"),
+        ("missing.obj", "no such file"),
+    ],
+)
+def test_mesh_paths_reach_only_mesh_files(tmp_path: Path, mesh: str, says: str) -> None:
+    (tmp_path / "env.obj").symlink_to("/proc/self/environ")
+    os.mkfifo(tmp_path / "fifo.obj")
+    (tmp_path / "folder.stl").mkdir()
+    (tmp_path / "notes.txt").write_text("v 0 0 0\n")
+    f = tmp_path / "s.toml"
+    f.write_text(f'extends = "quick"\n[[obstacles.meshes]]\npath = {mesh!r}\n')
+    with time_bound(TIME_BOUND_S):
+        code, out = _show(f)
+    _assert_clear_error(out, code)
+    assert out.count("\n") == 1 and "obstacles.meshes[0].path" in out and says in out, out
+
+
+def test_a_mesh_reader_error_does_not_quote_the_file(tmp_path: Path) -> None:
+    """trimesh's own words may quote a file: the message names the file and the kind of
+    failure only; a good mesh of the same folder loads (the negative control)."""
+    (tmp_path / "bad.stl").write_text("solid x\nfacet normal SECRET-TOKEN-42 0 0\nendsolid\n")
+    f = tmp_path / "s.toml"
+    f.write_text('extends = "quick"\n[[obstacles.meshes]]\npath = "bad.stl"\n')
+    with pytest.raises(ScenarioError) as e:
+        load_scenario_with_path(f)
+    assert "SECRET-TOKEN-42" not in str(e.value) and "bad.stl" in str(e.value)
+    (tmp_path / "good.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    f.write_text('extends = "quick"\n[[obstacles.meshes]]\npath = "good.obj"\n')
+    load_scenario_with_path(f)
+
+
+def test_a_named_system_file_is_refused_before_it_is_read() -> None:
+    for path in ("/proc/self/environ", "/dev/zero"):
+        with time_bound(TIME_BOUND_S):
+            code, out = _show(Path(path))
+        _assert_clear_error(out, code)
+        assert "not a scenario file" in out or "never read" in out, out
+
+
+# --------------------------------------------------------------------------- sizes and seeds
+
+
+def _one_line_exit_2(args: list[str]) -> str:
+    """Run the CLI in-process: exit 2, one line, no traceback, quickly and in little memory."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        with time_bound(TIME_BOUND_S):
+            res = CliRunner().invoke(main, args)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    _assert_clear_error(res.output, res.exit_code)
+    assert res.output.count("\n") == 1, res.output
+    assert peak < 50e6, f"{peak / 1e6:.0f} MB for a refusal"
+    return res.output
+
+
+def test_huge_batches_are_refused_at_once(tmp_path: Path) -> None:
+    out = _one_line_exit_2(["mc", "quick", "--runs", str(10**12), "-o", str(tmp_path / "x.jsonl")])
+    assert "at most 100,000" in out and not (tmp_path / "x.jsonl").exists()
+    grid = ",".join(str(v) for v in range(2, 102))
+    out = _one_line_exit_2(
+        ["sweep", "quick", "--set", f"fleet.n_uuvs={grid}", "--set", f"run.t_max_s={grid}",
+         "--set", "signal.p0_db=90,100,110,120,130,140,150,160,170,180", "--runs", "1",
+         "-o", str(tmp_path / "sw")]
+    )  # fmt: skip
+    assert "100,000 cells" in out and "at most 10,000" in out
+    assert not (tmp_path / "sw").exists()
+    for cmd in (["mc", "quick", "--runs", "2"], ["sweep", "quick", "--set", "fleet.n_uuvs=4,5"]):
+        out = _one_line_exit_2([*cmd, "--workers", "1000000", "--dask", "local", "-o", "never"])
+        assert "1000000 is not in the range 1<=x<=1024" in out, out
+
+
+def test_the_size_limits_are_where_they_say() -> None:
+    """The negative control of the refusals above: exactly at the limits is allowed."""
+    from uuvnet.app.batch.executors import MAX_RUNS, check_seeds
+    from uuvnet.app.batch.sweep import MAX_CELLS, _check_size
+    from uuvnet.core.config import MAX_SEED
+
+    check_seeds(MAX_RUNS, 0, MAX_RUNS - 1)
+    check_seeds(1, MAX_SEED, MAX_SEED)
+    with pytest.raises(ValueError, match="at most 100,000"):
+        check_seeds(MAX_RUNS + 1, 0, MAX_RUNS)
+    with pytest.raises(ValueError, match=r"2\^63 - 1"):
+        check_seeds(2, MAX_SEED, MAX_SEED + 1)
+    _check_size("x", {"a": list(range(100)), "b": list(range(100))}, 10, 0)
+    assert MAX_CELLS == 100 * 100
+    with pytest.raises(ScenarioError, match="10,100 cells"):
+        _check_size("x", {"a": list(range(101)), "b": list(range(100))}, 1, 0)
+    with pytest.raises(ScenarioError, match="at most 100,000"):
+        _check_size("x", {"a": list(range(100))}, 1_001, 0)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["run", "quick", "--seed", str(2**63)],
+        ["run", "quick", "--set", f"run.seed={2**63}"],
+        ["mc", "quick", "--runs", "2", "--seed-start", str(2**63 - 1)],
+        ["mc", "quick", "--runs", "1", "--seed-start", str(2**63)],
+        ["sweep", "quick", "--set", "fleet.n_uuvs=4,5", "--runs", "2",
+         "--seed-start", str(2**63 - 1), "-o", "never"],
+    ],
+)  # fmt: skip
+def test_seeds_beyond_2_63_are_refused_before_the_run(args: list[str]) -> None:
+    out = _one_line_exit_2(args)
+    assert "9223372036854775807" in out, out
+    assert not Path("never").exists()
+
+
+def test_the_largest_seed_runs() -> None:
+    """The negative control: seed 2^63 - 1 deploys a world."""
+    res = CliRunner().invoke(main, ["show", "quick", "--seed", str(2**63 - 1)])
+    assert res.exit_code == 0, res.output
+
+
+def test_deep_nesting_is_one_line(tmp_path: Path) -> None:
+    """A scenario nested beyond the reader's recursion, or just below it, or a --set
+    value likewise: one line naming the limit; nesting the schema needs still loads."""
+    for depth in (100_000, 500, 33):
+        f = tmp_path / f"deep{depth}.toml"
+        f.write_text(f'extends = "quick"\n[fleet]\nn_uuvs = {"[" * depth}{"]" * depth}\n')
+        with time_bound(TIME_BOUND_S):
+            code, out = _show(f)
+        _assert_clear_error(out, code)
+        assert out.count("\n") == 1 and "nested more than 32 deep" in out, out
+    with pytest.raises(ScenarioError, match=r"--set fleet\.n_uuvs: arrays or tables nested"):
+        load_scenario_with_path("quick", {"fleet.n_uuvs": "[" * 5000 + "]" * 5000})
+    sc, _ = load_scenario_with_path(
+        "quick", {"faults.random": "[{fraction = [0.1, 0.2], window_s = [10, 20]}]"}
+    )
+    assert sc.faults.random[0].fraction == (0.1, 0.2)  # the negative control
+
+
+def test_sweep_reads_a_bad_file_through_the_loader(tmp_path: Path) -> None:
+    """``sweep`` reads the file's [sweep] table first: a file too deep, not UTF-8 or
+    too large is still the loader's one line, not a traceback."""
+    files = {
+        "deep.toml": b'name = "x"\na = ' + b"[" * 100_000 + b"]" * 100_000 + b"\n",
+        "latin.toml": b'name = "caf\xe9"\n',
+        "big.toml": b"# " + b"x" * 1_100_000 + b'\nname = "x"\n',
+    }
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+        with time_bound(TIME_BOUND_S):
+            res = CliRunner().invoke(
+                main,
+                ["sweep", str(tmp_path / name), "--set", "fleet.n_uuvs=4,5", "--runs", "1",
+                 "-o", str(tmp_path / f"out-{name}")],
+            )  # fmt: skip
+        _assert_clear_error(res.output, res.exit_code)
+        assert res.output.count("\n") == 1 and name in res.output, res.output

@@ -5,17 +5,22 @@ A scenario is a TOML file whose tables are the sections of :class:`uuvnet.core.c
 search path (the directories of ``$UUVNET_SCENARIOS``, separated by ``os.pathsep``, then the
 repository's ``scenarios/`` folder); ``load_scenario("some/file.toml")`` reads that file.
 
-A file may start with ``extends = "paper"`` (a scenario name, or a path relative to the
-file): the parent is loaded first and the child's tables are deep-merged over it (tables
-merge key by key, every other value, arrays included, is replaced). Overrides such as
-``{"fleet.n_uuvs": 10}`` (the CLI's ``--set fleet.n_uuvs=10``) are applied last; string
-values are parsed as TOML literals (``10``, ``1.5``, ``true``, ``[1, 2, 3]``,
-``{time_s = 20}``) and kept as plain strings when they do not parse (``ball``).
+A file may start with ``extends = "paper"`` (a scenario name, or a ``.toml`` path
+relative to the file's folder): the parent is loaded first and the child's tables are
+deep-merged over it (tables merge key by key, every other value, arrays included, is
+replaced). Overrides such as ``{"fleet.n_uuvs": 10}`` (the CLI's ``--set
+fleet.n_uuvs=10``) are applied last; string values are parsed as TOML literals (``10``,
+``1.5``, ``true``, ``[1, 2, 3]``, ``{time_s = 20}``) and kept as plain strings when they
+do not parse (``ball``).
 
 Every problem is a :class:`ScenarioError` whose message names the file, the dotted key,
 the value and what is allowed, one line per problem, e.g.::
 
     scenarios/x.toml: fleet.n_uuvs = 1: must be >= 2
+
+A scenario is data (docs/scenarios.md, "Trust"): the files it names are checked for their
+kind before they are opened (:mod:`uuvnet.core.files`), the values of a file the user did
+not name are never quoted, and channel import paths need ``allow_import``.
 """
 
 from __future__ import annotations
@@ -28,9 +33,10 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from uuvnet.acoustics.registry import ModelError, check_channel
+from uuvnet.acoustics.registry import ModelError, check_channel, import_permission
 from uuvnet.app.errors import OVERRIDE_SOURCE, format_key_error, format_validation, literal
 from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.files import file_problem
 
 __all__ = [
     "ScenarioError",
@@ -51,6 +57,8 @@ ENV_VAR = "UUVNET_SCENARIOS"
 BUILTIN_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 #: A scenario file larger than this is not one (the shipped ones are a few kB).
 MAX_FILE_BYTES = 1_000_000
+#: Arrays and tables nest at most this deep in a scenario (the schema needs 4).
+MAX_DEPTH = 32
 
 
 class ScenarioError(ValueError):
@@ -95,6 +103,9 @@ def find_scenario(name_or_path: str | Path, relative_to: Path | None = None) -> 
         candidates += [d / with_toml.name for d in scenario_dirs()]
     for c in candidates:
         if c.is_file():
+            why = file_problem(c, None, "a scenario file")
+            if why is not None:
+                raise ScenarioError(f"{_show_path(c)}: {why}")
             return c.resolve()
     for c in candidates:
         if c.exists():
@@ -106,6 +117,36 @@ def find_scenario(name_or_path: str | Path, relative_to: Path | None = None) -> 
         f"scenario search path ({where}; add directories with ${ENV_VAR}). "
         f"Available scenarios: {avail}."
     )
+
+
+def _find_parent(ref: str, child: Path) -> Path:
+    """The file ``extends = ref`` names in ``child``: a scenario name (``"paper"``: the
+    child's folder, then the search path) or a ``.toml`` path relative to the child's
+    folder (or absolute). Anything else is refused before it is read."""
+    p = Path(ref).expanduser()
+    bare = not p.is_absolute() and len(p.parts) == 1
+    if p.suffix.lower() != ".toml" and (p.suffix or not bare):
+        raise ScenarioError(
+            "not a scenario: extends takes a scenario name or a path ending in .toml"
+        )
+    name = p.name if p.suffix.lower() == ".toml" else f"{p.name}.toml"
+    if bare:
+        candidates = [child.parent / name, *(d / name for d in scenario_dirs())]
+    else:
+        candidates = [p if p.is_absolute() else child.parent / p]
+    for c in candidates:
+        if os.path.lexists(c):
+            why = file_problem(c, (".toml",), "a scenario file")
+            if why is not None:
+                raise ScenarioError(f"{_show_path(c)}: {why}")
+            return c.resolve()
+    if bare:
+        avail = ", ".join(available_scenarios()) or "(none)"
+        raise ScenarioError(
+            f"no {name} next to this file or in the scenario search path; available "
+            f"scenarios: {avail}"
+        )
+    raise ScenarioError(f"no such file ({_show_path(candidates[0])})")
 
 
 def describe_scenarios() -> list[tuple[str, str, Path]]:
@@ -123,6 +164,13 @@ def describe_scenarios() -> list[tuple[str, str, Path]]:
     return out
 
 
+def _in_search_path(p: Path) -> bool:
+    """Whether ``p`` lies in a folder of the scenario search path (a published scenario,
+    whose values messages may quote)."""
+    real = p.resolve()
+    return any(real.is_relative_to(d.resolve()) for d in scenario_dirs())
+
+
 def _show_path(p: Path) -> str:
     """A path as short as possible for messages: relative to the cwd when under it."""
     try:
@@ -134,10 +182,12 @@ def _show_path(p: Path) -> str:
 # --------------------------------------------------------------------------- raw TOML
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
-    """The TOML document of ``path``: UTF-8 text (TOML's encoding) with at least one key."""
-    if not path.is_file():
-        raise ScenarioError(f"{_show_path(path)}: not a scenario file (a directory or device)")
+def _read_toml(path: Path, named: bool = True) -> dict[str, Any]:
+    """The TOML document of ``path``: UTF-8 text (TOML's encoding) with at least one key.
+    A file the user did not name (``named=False``: an ``extends`` parent) is never quoted."""
+    why = file_problem(path, None, "a scenario file")
+    if why is not None:
+        raise ScenarioError(f"{_show_path(path)}: {why}")
     if path.stat().st_size > MAX_FILE_BYTES:
         raise ScenarioError(
             f"{_show_path(path)}: {path.stat().st_size} bytes: not a scenario file "
@@ -151,14 +201,22 @@ def _read_toml(path: Path) -> dict[str, Any]:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         line = data[: e.start].count(b"\n") + 1
+        byte = f"byte 0x{data[e.start]:02x} " if named else ""
         raise ScenarioError(
-            f"{_show_path(path)}: not UTF-8 text (byte 0x{data[e.start]:02x} at line {line}): "
+            f"{_show_path(path)}: not UTF-8 text ({byte}at line {line}): "
             "a TOML scenario file must be UTF-8"
         ) from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{_show_path(path)}: TOML syntax error: {e}") from None
+    except RecursionError:
+        doc = None
+    if doc is None or _depth(doc) > MAX_DEPTH:
+        raise ScenarioError(
+            f"{_show_path(path)}: arrays or tables nested more than {MAX_DEPTH} deep: "
+            "not a scenario file"
+        )
     if not doc:
         raise ScenarioError(
             f"{_show_path(path)}: empty scenario file (no keys); for the defaults write "
@@ -213,22 +271,24 @@ def _load_tree(path: Path, chain: tuple[Path, ...]) -> tuple[dict[str, Any], dic
     if path in chain:
         cycle = " -> ".join(_show_path(p) for p in (*chain, path))
         raise ScenarioError(f"{_show_path(path)}: extends cycle: {cycle}")
-    raw = _read_toml(path)
+    named = not chain  # the file the user named; its ancestors are never quoted
+    raw = _read_toml(path, named)
     parent_ref = raw.pop("extends", None)
     raw.pop("sweep", None)  # a study's [sweep] table (uuvnet.app.batch.sweep), not a scenario key
     own_name = raw.get("name")
     merged: dict[str, Any] = {}
     origin: dict[str, Path] = {}
     if parent_ref is not None:
+        shown = f" = {literal(parent_ref)}" if named else ""
         if not isinstance(parent_ref, str):
             raise ScenarioError(
-                f"{_show_path(path)}: extends = {literal(parent_ref)}: expected a string "
+                f"{_show_path(path)}: extends{shown}: expected a string "
                 "(a scenario name or a path relative to this file)"
             )
         try:
-            parent = find_scenario(parent_ref, relative_to=path.parent)
+            parent = _find_parent(parent_ref, path)
         except ScenarioError as e:
-            raise ScenarioError(f"{_show_path(path)}: extends = {parent_ref!r}: {e}") from None
+            raise ScenarioError(f"{_show_path(path)}: extends{shown}: {e}") from None
         merged, origin = _load_tree(parent, (*chain, path))
         merged = _rebase_meshes(merged, parent.parent, path.parent)
     merged = _deep_merge(merged, raw)
@@ -241,14 +301,36 @@ def _load_tree(path: Path, chain: tuple[Path, ...]) -> tuple[dict[str, Any], dic
 # --------------------------------------------------------------------------- overrides
 
 
-def _parse_value(value: Any) -> Any:
-    """A string is read as a TOML literal when it parses, else kept as the bare string."""
+def _parse_value(value: Any, key: str = "value") -> Any:
+    """A string is read as a TOML literal when it parses, else kept as the bare string
+    (``key`` names it in the error about a value nested too deeply)."""
     if not isinstance(value, str):
         return value
     try:
-        return tomllib.loads(f"v = {value}")["v"]
+        parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         return value
+    except RecursionError:
+        parsed = None
+    if parsed is None or _depth(parsed) > MAX_DEPTH:
+        raise ScenarioError(
+            f"{OVERRIDE_SOURCE} {key}: arrays or tables nested more than {MAX_DEPTH} deep"
+        )
+    return parsed
+
+
+def _depth(value: Any) -> int:
+    """How deeply arrays and tables nest in ``value`` (0 for a scalar), without recursion."""
+    deepest = 0
+    stack = [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        deepest = max(deepest, d)
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
+    return deepest
 
 
 def parse_set_options(items: typing.Iterable[str]) -> dict[str, Any]:
@@ -288,7 +370,7 @@ def _apply_overrides(raw: dict[str, Any], overrides: dict[str, Any], file: str) 
                     f"{file}: {OVERRIDE_SOURCE} {key}: {where} is a value, not a table"
                 )
             node = sub
-        value = _parse_value(value)
+        value = _parse_value(value, key)
         current = _child(node, parts[-1])
         if isinstance(value, dict) and isinstance(current, dict):
             value = _deep_merge(current, value)  # a table sets its keys, like `extends`
@@ -322,14 +404,17 @@ def _set_child(node: Any, part: str, value: Any, key: str, file: str) -> None:
 
 
 def load_scenario_with_path(
-    name_or_path: str | Path, overrides: dict[str, Any] | None = None
+    name_or_path: str | Path,
+    overrides: dict[str, Any] | None = None,
+    allow_import: bool = False,
 ) -> tuple[Scenario, Path]:
     """Load and validate a scenario; also return its file (mesh paths are relative to
-    ``path.parent``)."""
+    ``path.parent``). ``allow_import``: honour channel import paths (they run code)."""
     path = find_scenario(name_or_path)
     raw, origin_paths = _load_tree(path, ())
     shown = _show_path(path)
     origin = {k: _show_path(p) for k, p in origin_paths.items()}
+    quotable = frozenset(_show_path(p) for p in set(origin_paths.values()) if _in_search_path(p))
     if overrides:
         raw = _apply_overrides(raw, overrides, shown)
         for key in overrides:
@@ -340,25 +425,27 @@ def load_scenario_with_path(
     try:
         scenario = Scenario.model_validate(raw)
     except ValidationError as e:
-        raise ScenarioError(format_validation(e, raw, origin, shown)) from None
+        raise ScenarioError(format_validation(e, raw, origin, shown, quotable)) from None
     _check_meshes(scenario, path.parent, origin.get("obstacles.meshes", shown))
     try:  # the channel's models by name or import path, before any work starts
-        check_channel(scenario.channel)
+        with import_permission(allow_import):
+            check_channel(scenario.channel)
     except ModelError as e:
-        raise ScenarioError(format_key_error(e.key, e.value, e.why, origin, shown)) from None
+        why = format_key_error(e.key, e.value, e.why, origin, shown, quotable)
+        raise ScenarioError(why) from None
     return scenario, path
 
 
 def _check_meshes(scenario: Scenario, base_dir: Path, where: str) -> None:
     """Load every mesh obstacle once now, so that a missing or unreadable mesh file is
     reported with its key before any work starts (not as a failure of every run)."""
-    from uuvnet.physics.obstacles import load_mesh
+    from uuvnet.physics.obstacles import load_mesh, mesh_file_problem
 
     for i, m in enumerate(scenario.obstacles.meshes):
         p = base_dir / m.path
         key = f"obstacles.meshes[{i}].path = {literal(m.path)}"
-        if not p.is_file():
-            why = "no such file" if not p.exists() else "not a file"
+        why = mesh_file_problem(p)  # the kind of file, before it is opened
+        if why is not None:
             raise ScenarioError(f"{where}: {key}: {why} ({_show_path(p)})")
         try:
             load_mesh(p, m.scale, m.translate_m)
@@ -390,10 +477,13 @@ def scenario_warnings(scenario: Scenario) -> list[str]:
     return out
 
 
-def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+def load_scenario(
+    name_or_path: str | Path, overrides: dict[str, Any] | None = None, allow_import: bool = False
+) -> Scenario:
     """Load a scenario by name (``"paper"``) or path, merge ``extends``, apply dotted
-    ``overrides`` and validate. Raises :class:`ScenarioError`."""
-    return load_scenario_with_path(name_or_path, overrides)[0]
+    ``overrides`` and validate (``allow_import``: honour channel import paths). Raises
+    :class:`ScenarioError`."""
+    return load_scenario_with_path(name_or_path, overrides, allow_import)[0]
 
 
 def scenario_hash(scenario: Scenario) -> str:

@@ -50,9 +50,14 @@ from uuvnet.app.batch.summary import BatchSummary, summarise
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.app.signals import end_with_parent
-from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.config import MAX_SEED, Scenario, config_hash
 from uuvnet.sim.deployment import check_packing
 
+#: The most runs one batch or sweep takes (every run is queued at once, as a future in
+#: memory, and its results are one JSONL file): larger studies are several batches.
+MAX_RUNS = 100_000
+#: The most worker processes one batch starts (a LocalCluster starts all it is asked for).
+MAX_WORKERS = 1024
 #: ``scheduler`` values that start a dask LocalCluster for the batch.
 LOCAL_DASK = ("local-dask", "local")
 #: Seconds between progress lines when stderr is not a terminal (a log file).
@@ -272,6 +277,7 @@ def run_batch(
     retry_errors: bool = False,
     cluster_options: Mapping[str, Any] | None = None,
     console: Console | None = None,
+    allow_import: bool = False,
 ) -> BatchSummary:
     """Run ``scenario`` once per seed and append every run to the JSONL file ``out``.
 
@@ -281,14 +287,17 @@ def run_batch(
     With ``resume`` (default) seeds already in ``out`` for the same scenario hash are
     skipped (with ``retry_errors`` runs recorded with an ``error`` are run again);
     ``resume=False`` starts the file afresh. A bad scenario raises
-    :class:`~uuvnet.app.scenarios.ScenarioError` before anything runs. Returns the summary of
-    the requested seeds.
+    :class:`~uuvnet.app.scenarios.ScenarioError` before anything runs; ``allow_import``
+    honours channel import paths (they run code). Returns the summary of the requested
+    seeds.
     """
-    sc, path = load_scenario_with_path(scenario, dict(overrides) if overrides else None)
+    check_seeds(len(seeds), min(seeds, default=0), max(seeds, default=0), "seeds")
+    ov = dict(overrides) if overrides else None
+    sc, path = load_scenario_with_path(scenario, ov, allow_import)
     base_dir = path.parent
     check_packing(sc)  # a fleet that fits no box fails every seed: say so once, now
-    if workers < 1:
-        raise ValueError(f"workers = {workers}: must be >= 1")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ValueError(f"workers = {workers}: must be in [1, {MAX_WORKERS}]")
     _check_scheduler(scheduler)
     wanted = list(dict.fromkeys(int(s) for s in seeds))
     out = writable_file(out, "results file")
@@ -297,6 +306,18 @@ def run_batch(
             sc, base_dir, wanted, out, workers, scheduler, progress, resume, retry_errors,
             cluster_options, console,
         )  # fmt: skip
+
+
+def check_seeds(n_runs: int, first: int, last: int, what: str = "--runs") -> None:
+    """Refuse, before anything is listed or run, more than :data:`MAX_RUNS` runs or a
+    seed outside [0, 2^63 - 1] (:data:`~uuvnet.core.config.MAX_SEED`); ``ValueError``
+    with one line naming the limit."""
+    if n_runs > MAX_RUNS:
+        raise ValueError(f"{what}: {n_runs:,} runs: at most {MAX_RUNS:,} in one batch")
+    if first < 0 or last > MAX_SEED:
+        raise ValueError(
+            f"{what}: seeds {first} to {last}: seeds must be in [0, 2^63 - 1 = {MAX_SEED}]"
+        )
 
 
 def _run_locked(

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import time
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
@@ -39,20 +40,23 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from uuvnet.app.batch.executors import Job, start_jobs
+from uuvnet.app.batch.executors import MAX_WORKERS, Job, check_seeds, start_jobs
 from uuvnet.app.batch.records import _Appender, _Outcome, _read
 from uuvnet.app.batch.table import record_row, rows_to_table
 from uuvnet.app.errors import OVERRIDE_SOURCE, literal
 from uuvnet.app.scenarios import (
+    MAX_FILE_BYTES,
     ScenarioError,
     _parse_value,
     _show_path,
     find_scenario,
     load_scenario_with_path,
 )
-from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.config import MAX_SEED, Scenario, config_hash
 
 #: The results of every run, one JSON object per line.
+#: The most cells one sweep takes (each is a scenario loaded and checked before it runs).
+MAX_CELLS = 10_000
 RUNS_FILE = "runs.jsonl"
 #: One row per (cell, seed).
 RESULTS_FILE = "results.parquet"
@@ -66,7 +70,9 @@ class SweepTable(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     runs: int | None = Field(None, ge=1, le=1_000_000, description="seeds per cell")
-    seed_start: int = Field(0, ge=0, description="run i of every cell uses seed_start + i")
+    seed_start: int = Field(
+        0, ge=0, le=MAX_SEED, description="run i of every cell uses seed_start + i"
+    )
     grid: dict[str, list[Any]] = Field(default_factory=dict, description="dotted key -> values")
 
 
@@ -188,8 +194,10 @@ def read_sweep_table(path: str | Path) -> SweepTable | None:
     """The ``[sweep]`` table of a scenario file (``None`` when it has none)."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            return None  # not a scenario: the loader says so
         raw = tomllib.loads(path.read_text(encoding="utf-8")).get("sweep")
-    except (OSError, tomllib.TOMLDecodeError):
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
         return None  # the scenario loader reports unreadable files
     if raw is None:
         return None
@@ -213,6 +221,25 @@ def _dedupe(values: list[Any]) -> list[Any]:
 def _first_line_after(msg: str, marker: str) -> str:
     line = msg.splitlines()[0] if msg else ""
     return line.split(marker, 1)[1] if marker in line else line
+
+
+def _check_size(shown: str, grid: Mapping[str, list[Any]], n_runs: int, start: int) -> None:
+    """At most :data:`MAX_CELLS` cells and :data:`~uuvnet.app.batch.executors.MAX_RUNS`
+    runs, seeds in [0, 2^63 - 1]: one line naming the limit, before any work."""
+    sizes = {k: len(_dedupe(v)) for k, v in grid.items()}
+    n_cells = math.prod(sizes.values())
+    if n_cells > MAX_CELLS:
+        axes = " x ".join(f"{n} {k}" for k, n in sizes.items())
+        raise ScenarioError(
+            f"{shown}: the grid has {n_cells:,} cells ({axes}): at most {MAX_CELLS:,} in one "
+            "sweep; split it into several sweeps, each into its own --out"
+        )
+    try:
+        check_seeds(
+            n_cells * n_runs, start, start + n_runs - 1, f"{n_cells:,} cells x {n_runs:,} runs"
+        )
+    except ValueError as e:
+        raise ScenarioError(f"{shown}: {e}") from None
 
 
 def plan_sweep(
@@ -246,6 +273,7 @@ def plan_sweep(
     start = table.seed_start if seed_start is None else seed_start
     if start < 0:
         raise ScenarioError(f"seed_start = {start}: must be >= 0")
+    _check_size(shown, full, n_runs, start)  # before any cell is listed or loaded
     fixed = dict(overrides or {})
     load_scenario_with_path(path, fixed)  # the base scenario itself must load
     for key, values in full.items():
@@ -301,8 +329,8 @@ def run_sweep(
 ) -> SweepResult:
     """Run every (cell, seed) pair of ``plan`` not yet in ``out_dir/runs.jsonl`` on one
     pool (see :func:`~uuvnet.app.batch.executors.start_jobs`), then write the table."""
-    if workers < 1:
-        raise ValueError(f"workers = {workers}: must be >= 1")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ValueError(f"workers = {workers}: must be in [1, {MAX_WORKERS}]")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs_path = out / RUNS_FILE

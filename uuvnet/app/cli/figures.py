@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 from rich.console import Console
 
+from uuvnet.acoustics.registry import import_permission
 from uuvnet.app.cli.common import scenario_options
 from uuvnet.app.cli.formats import format_option
 from uuvnet.app.progress import run_progress
@@ -24,7 +25,13 @@ from uuvnet.core.observe import Observer
 @format_option()
 @click.option("--quiet", "-q", is_flag=True, help="No progress lines.")
 def figures_command(
-    scenario: str, sets: tuple[str, ...], seed: int | None, out: Path, fmt: str, quiet: bool
+    scenario: str,
+    sets: tuple[str, ...],
+    seed: int | None,
+    allow_import: bool,
+    out: Path,
+    fmt: str,
+    quiet: bool,
 ) -> None:
     """Run SCENARIO (fault-free, e.g. paper) and its discard and waypoint variants with one
     seed, and draw the paper's Figures 5-13 into OUT with an index.md."""
@@ -35,9 +42,11 @@ def figures_command(
         def observe(variant: str, sc: Scenario) -> list[Observer]:
             return lines.observers(f"{variant}: {sc.name}", sc)
 
-        made = make_paper_figures(
-            scenario, out, seed=seed, overrides=parse_set_options(sets), fmt=fmt, observe=observe
-        )
+        with import_permission(allow_import):
+            made = make_paper_figures(
+                scenario, out, seed=seed, overrides=parse_set_options(sets), fmt=fmt,
+                observe=observe,
+            )  # fmt: skip
     for m in made:
         click.echo(f"Figure {m.number:2d}: {m.path}")
     click.echo(f"index: {out / 'index.md'}")

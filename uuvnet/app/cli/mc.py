@@ -8,11 +8,17 @@ from pathlib import Path
 import click
 from rich.console import Console
 
-from uuvnet.app.cli.common import USER_ERRORS, dask_scheduler, format_user_error
+from uuvnet.app.batch.executors import MAX_WORKERS
+from uuvnet.app.cli.common import (
+    USER_ERRORS,
+    allow_import_option,
+    dask_scheduler,
+    format_user_error,
+)
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
-from uuvnet.core.config import Scenario, config_hash
+from uuvnet.core.config import MAX_SEED, Scenario, config_hash
 
 #: Exit codes of ``uuvnet mc`` (docs/batch.md): 0 every run completed (reached rendezvous
 #: or timed out), 1 some runs did not complete (a worker died), 2 bad input (scenario,
@@ -29,7 +35,7 @@ def _default_out(scenario: Scenario) -> Path:
 @click.option("--runs", "-n", type=click.IntRange(min=1), required=True, help="Number of runs.")
 @click.option(
     "--seed-start",
-    type=click.IntRange(min=0),
+    type=click.IntRange(min=0, max=MAX_SEED),
     default=0,
     show_default=True,
     help="Run i uses seed SEED_START + i.",
@@ -37,7 +43,7 @@ def _default_out(scenario: Scenario) -> Path:
 @click.option(
     "--workers",
     "-w",
-    type=click.IntRange(min=1),
+    type=click.IntRange(min=1, max=MAX_WORKERS),
     default=2,
     show_default=True,
     help="Worker processes (local pool or dask LocalCluster); 1 runs in this process.",
@@ -71,6 +77,7 @@ def _default_out(scenario: Scenario) -> Path:
 )
 @click.option("--retry-errors", is_flag=True, help="With --resume, run again runs that raised.")
 @click.option("--progress/--no-progress", default=True, show_default=True)
+@allow_import_option
 @click.option(
     "--summary-json",
     type=click.Path(path_type=Path),
@@ -90,6 +97,7 @@ def mc_command(
     resume: bool,
     retry_errors: bool,
     progress: bool,
+    allow_import: bool,
     summary_json: Path | None,
 ) -> None:
     """Monte Carlo batch: run SCENARIO with seeds SEED_START .. SEED_START+RUNS-1.
@@ -98,16 +106,23 @@ def mc_command(
     again resumes (seeds already in the file are skipped).
     """
     # the batch machinery (process pools, progress bars) is imported by this command only
-    from uuvnet.app.batch.executors import run_batch
+    from uuvnet.app.batch.executors import check_seeds, run_batch
     from uuvnet.app.batch.records import BatchLocked
     from uuvnet.app.batch.summary import summarise
 
     console = Console()
     sc: Scenario | None = None
+    try:  # sizes first: nothing is listed, loaded or run for a batch that cannot be
+        check_seeds(
+            runs, seed_start, seed_start + runs - 1, f"--runs {runs} --seed-start {seed_start}"
+        )
+    except ValueError as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(EXIT_USAGE)
     seeds = range(seed_start, seed_start + runs)
     try:
         overrides = parse_set_options(sets)
-        sc, _ = load_scenario_with_path(scenario, overrides)
+        sc, _ = load_scenario_with_path(scenario, overrides, allow_import)
         for text in scenario_warnings(sc):
             click.echo(f"uuvnet: warning: {text}", err=True)
         out = writable_file(out or _default_out(sc), "--out")
@@ -126,6 +141,7 @@ def mc_command(
                 resume=resume,
                 retry_errors=retry_errors,
                 console=Console(stderr=True),
+                allow_import=allow_import,
             )
     except BatchLocked as e:
         click.echo(f"uuvnet: {e}", err=True)
