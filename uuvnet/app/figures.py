@@ -19,7 +19,8 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 
-from uuvnet.app.plotting import draw, figure_time, from_result
+from uuvnet.app.outputs import writable_dir, write_text_atomic
+from uuvnet.app.plotting import draw, figure_time, from_result, save_figure
 from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path
 from uuvnet.core.config import Scenario
 from uuvnet.sim.simulation import Simulation
@@ -94,8 +95,7 @@ def make_paper_figures(
     overrides: Mapping[str, Any] | None = None,
 ) -> list[MadeFigure]:
     """Run the three variants with ``seed`` and write Figures 5-13 and ``index.md``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_dir(out_dir, "figures folder")  # before the three runs
     runs = {}
     for name, (sc, path) in variants(scenario, overrides).items():
         result = Simulation(sc, seed, base_dir=path.parent).run()
@@ -106,7 +106,7 @@ def make_paper_figures(
         fig = draw(data, which)
         p = out / f"fig{number:02d}_{variant.replace(' ', '_')}_{which}.png"
         try:
-            fig.savefig(p, format="png")
+            save_figure(fig, p, "figure")
         finally:
             plt.close(fig)
         made.append(
@@ -143,4 +143,4 @@ def _write_index(path: Path, made: list[MadeFigure], runs: dict[str, Any]) -> No
             f"![Figure {m.number}]({m.path.name})",
             "",
         ]
-    path.write_text("\n".join(lines))
+    write_text_atomic(path, "\n".join(lines), "index")

@@ -24,12 +24,14 @@ proportions; obstacles are clipped to that view.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uuvnet.app.outputs import atomic_output
 from uuvnet.core.observe import UUVStatus
 
 FIGURES = ("initial", "t20", "trajectories", "final")
@@ -381,6 +383,18 @@ def _setup_axes(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
     ax.view_init(elev=22, azim=-58)
 
 
+def check_time(data: PlotData, t: float | None) -> None:
+    """Refuse a figure time the run does not have: not finite, negative, or after the
+    last recorded frame (a figure drawn there would show another moment than asked)."""
+    if t is None:
+        return
+    if not math.isfinite(t) or t < 0:
+        raise ValueError(f"--time {t:g}: must be a finite time >= 0 s")
+    end = float(data.times[-1]) if len(data.times) else 0.0
+    if t > end + 1e-9:
+        raise ValueError(f"--time {t:g}: after the end of the run ({end:g} s); give 0..{end:g}")
+
+
 def figure_time(data: PlotData, which: str, t: float | None = None) -> tuple[float, int]:
     """The requested time of figure ``which`` and the frame drawn for it."""
     if which == "initial":
@@ -398,6 +412,7 @@ def draw(data: PlotData, which: str, t: float | None = None) -> Any:
         raise ValueError(f"unknown figure {which!r}; choose one of {', '.join(FIGURES)}")
     if len(data.times) == 0:
         raise ValueError("no trajectory to draw (was the run recorded without trajectories?)")
+    check_time(data, t)
     _, k = figure_time(data, which, t)
     t_k = float(data.times[k])
     pos_t = data.trajectory[k]
@@ -468,9 +483,17 @@ def figure(source: Any, which: str, out: str | Path, t: float | None = None) -> 
     data = load_plot_data(source)
     fig = draw(data, which, t)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        fig.savefig(out, format="png")
+        save_figure(fig, out, "--out")
     finally:
         _pyplot().close(fig)
     return out
+
+
+def save_figure(fig: Any, path: Path, what: str, fmt: str = "png") -> Path:
+    """Write ``fig`` to ``path`` whole or not at all (:func:`~uuvnet.app.outputs.atomic_output`;
+    ``what`` names the output in an error)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path, what) as tmp:
+        fig.savefig(tmp, format=fmt)
+    return path

@@ -35,6 +35,8 @@ from scipy import stats  # noqa: E402
 
 from uuvnet.app.batch.records import _read  # noqa: E402
 from uuvnet.app.batch.table import record_row, rows_to_table, table_params  # noqa: E402
+from uuvnet.app.outputs import atomic_output, writable_dir, write_text_atomic  # noqa: E402
+from uuvnet.app.plotting import save_figure  # noqa: E402
 
 #: Confidence level of every interval.
 CONFIDENCE = 0.95
@@ -150,9 +152,113 @@ def load_results(source: str | Path) -> tuple[pa.Table, list[str]]:
         raise ValueError(f"{path}: expected a sweep folder, a .parquet table or a .jsonl file")
     if table.num_rows == 0:
         raise ValueError(f"{path}: no runs in this file")
-    if not params and len(set(table.column("scenario_hash").to_pylist())) > 1:
-        params = ["scenario_hash"]
+    params = _cell_columns(table, params, path)
+    check_results(table, params, path)
     return table, params
+
+
+class ResultsError(ValueError):
+    """A results table the report cannot summarise truthfully; the message names the
+    file, the column and what is wrong with it."""
+
+
+#: Columns every report needs: what a cell's numbers are made of.
+REQUIRED_COLUMNS = ("success", "rendezvous_time_s", "seed")
+
+
+def _cell_columns(table: pa.Table, params: list[str], path: Path) -> list[str]:
+    """The columns that tell the cells apart; refuses a table whose cells cannot be told
+    apart (they would be pooled as "all runs")."""
+    names = set(table.column_names)
+    missing = [k for k in params if k not in names]
+    if missing:
+        raise ResultsError(
+            f"{path}: swept parameter column {missing[0]!r} is missing (the table names "
+            f"{', '.join(map(repr, params))} as swept); without it cells would be pooled"
+        )
+    if params:
+        return params
+    if "cell" in names and len(set(table.column("cell").to_pylist())) > 1:
+        from_plan = _plan_params(path)
+        lost = [k for k in from_plan if k not in names]
+        if from_plan and not lost:
+            return from_plan
+        what = f"column {lost[0]!r} of sweep.json" if lost else "swept parameter columns"
+        raise ResultsError(
+            f"{path}: rows of {len(set(table.column('cell').to_pylist()))} sweep cells but "
+            f"no {what}; without them cells would be pooled (report the sweep folder, or "
+            "its runs.jsonl)"
+        )
+    if "scenario_hash" not in names:
+        raise ResultsError(
+            f"{path}: no column 'scenario_hash' and no swept parameter columns: the runs "
+            "cannot be told apart by scenario, so they would be pooled"
+        )
+    if len(set(table.column("scenario_hash").to_pylist())) > 1:
+        return ["scenario_hash"]
+    return []
+
+
+def _plan_params(path: Path) -> list[str]:
+    """The swept keys of the ``sweep.json`` next to a results table ([] if none)."""
+    plan = path.with_name("sweep.json")
+    try:
+        doc = json.loads(plan.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    params = doc.get("params") if isinstance(doc, dict) else None
+    return [str(k) for k in params] if isinstance(params, list) else []
+
+
+def _kind(t: pa.DataType) -> str:
+    if pa.types.is_string(t) or pa.types.is_large_string(t):
+        return "strings"
+    if pa.types.is_boolean(t):
+        return "booleans"
+    if pa.types.is_integer(t) or pa.types.is_floating(t):
+        return "numbers"
+    return str(t)
+
+
+def _is_number(t: pa.DataType) -> bool:
+    return pa.types.is_integer(t) or pa.types.is_floating(t) or pa.types.is_null(t)
+
+
+def check_results(table: pa.Table, params: Sequence[str], path: str | Path) -> None:
+    """Refuse a table the report would summarise wrongly (:class:`ResultsError`, one
+    line): a required column missing, ``success`` not booleans or missing in some rows,
+    a successful run without a rendezvous time, a metric column that is not numbers."""
+    names = set(table.column_names)
+    for col in REQUIRED_COLUMNS:
+        if col not in names:
+            raise ResultsError(f"{path}: required column {col!r} is missing")
+    success = table.column("success")
+    if not pa.types.is_boolean(success.type):
+        raise ResultsError(
+            f"{path}: column 'success': expected booleans (true/false), found {_kind(success.type)}"
+        )
+    if success.null_count:
+        raise ResultsError(
+            f"{path}: column 'success': missing in {success.null_count} of {table.num_rows} rows"
+        )
+    if not pa.types.is_integer(table.column("seed").type):
+        raise ResultsError(
+            f"{path}: column 'seed': expected integers, found {_kind(table.column('seed').type)}"
+        )
+    numeric = {m.column for m in METRICS if m.kind != "rate"}
+    for col in sorted(numeric & names):
+        t = table.column(col).type
+        if not _is_number(t):
+            raise ResultsError(f"{path}: column {col!r}: expected numbers, found {_kind(t)}")
+    rdv = table.column("rendezvous_time_s").to_pylist()
+    ok = success.to_pylist()
+    lacking = sum(
+        1 for s, t in zip(ok, rdv, strict=True) if s and (t is None or not math.isfinite(t))
+    )
+    if lacking:
+        raise ResultsError(
+            f"{path}: column 'rendezvous_time_s': missing for {lacking} successful runs"
+        )
 
 
 # --------------------------------------------------------------------------- per cell
@@ -225,9 +331,8 @@ def make_report(
 ) -> Report:
     """Summarise ``source`` (see :func:`load_results`) per cell and write the report
     (``plots=False``: the numbers and report.md only, no PNGs)."""
+    out = writable_dir(out_dir, "report folder")  # before the (slow) reading
     table, params = load_results(source)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     groups = cell_rows(table, params)
     varying = [k for k in params if len({json.dumps(p[k], default=str) for p, _ in groups}) > 1]
     cells = [
@@ -235,24 +340,27 @@ def make_report(
         for p, rows in groups
     ]
     files: dict[str, Path] = {}
-    files["summary.json"] = out / "summary.json"
-    files["summary.json"].write_text(
+    files["summary.json"] = write_text_atomic(
+        out / "summary.json",
         json.dumps(
             {"source": str(source), "params": params, "confidence": confidence, "cells": cells},
             indent=1,
             default=str,
         )
-        + "\n"
+        + "\n",
+        "report file",
     )
     files["summary.csv"] = out / "summary.csv"
-    pacsv.write_csv(_summary_table(cells, params), files["summary.csv"])
+    with atomic_output(files["summary.csv"], "report file") as tmp:
+        pacsv.write_csv(_summary_table(cells, params), tmp)
     if plots:
         files["ecdf"] = _plot_ecdf(groups, varying, out / "ecdf_rendezvous_time.png")
         files["metrics"] = _plot_metrics(cells, varying, out / "metrics.png", confidence)
         files["messages"] = _plot_messages(table, groups, varying, out / "messages_by_kind.png")
     report = Report(params, cells, files, Path(source))
-    files["report.md"] = out / "report.md"
-    files["report.md"].write_text(_markdown(report, table, varying, confidence, plots))
+    files["report.md"] = write_text_atomic(
+        out / "report.md", _markdown(report, table, varying, confidence, plots), "report file"
+    )
     return report
 
 
@@ -299,8 +407,10 @@ def _plot_ecdf(groups: list[tuple[dict, list[dict]]], varying: Sequence[str], pa
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, "report file")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -374,8 +484,10 @@ def _plot_metrics(
         ha="left",
     )
     fig.tight_layout(rect=(0, 0, 1, 0.97))
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, "report file")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -408,8 +520,10 @@ def _plot_messages(
     if axes[0].get_legend_handles_labels()[0]:
         axes[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, "report file")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -433,7 +547,11 @@ def _markdown(
     report: Report, table: pa.Table, varying: Sequence[str], confidence: float, plots: bool
 ) -> str:
     pct = round(100 * confidence)
-    names = sorted(set(table.column("scenario").to_pylist()), key=str)
+    names = (
+        sorted(set(table.column("scenario").to_pylist()), key=str)
+        if "scenario" in (table.column_names)
+        else ["(unnamed scenario)"]
+    )
     lines = [
         f"# Report: {', '.join(map(str, names))}",
         "",

@@ -10,7 +10,12 @@ import sys
 import threading
 from collections.abc import Iterator
 
-__all__ = ["end_with_parent", "sigterm_as_interrupt", "tie_child_to_parent"]
+__all__ = [
+    "end_with_parent",
+    "sigterm_deferred",
+    "sigterm_as_interrupt",
+    "tie_child_to_parent",
+]
 
 #: ``prctl`` option that sends a signal to this process when its parent dies (Linux).
 PR_SET_PDEATHSIG = 1
@@ -19,6 +24,8 @@ WATCHDOG_PERIOD_S = 0.5
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:
+    # once: a second SIGTERM must not break the clean-up the first one started
+    signal.signal(signum, signal.SIG_IGN)
     raise KeyboardInterrupt(f"signal {signum}")
 
 
@@ -34,6 +41,31 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
+def sigterm_deferred() -> Iterator[None]:
+    """Within the block SIGTERM is only noted, and raised as KeyboardInterrupt when the
+    block ends: for work that an exception would leave half done (a dask cluster whose
+    workers are starting cannot be closed cleanly). Main thread only; no-op elsewhere."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+
+    def note(signum: int, frame: object) -> None:
+        pending.append(signum)
+
+    old = signal.signal(signal.SIGTERM, note)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    if pending and old is not signal.SIG_IGN:
+        if callable(old):
+            old(pending[0], None)  # the handler the block replaced (sigterm_as_interrupt)
+        else:
+            os.kill(os.getpid(), signal.SIGTERM)  # the default: end now, as it would have
 
 
 def end_with_parent() -> None:

@@ -22,7 +22,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -49,7 +49,7 @@ from uuvnet.app.batch.records import (
 from uuvnet.app.batch.summary import BatchSummary, summarise
 from uuvnet.app.outputs import writable_file
 from uuvnet.app.scenarios import load_scenario_with_path
-from uuvnet.app.signals import end_with_parent
+from uuvnet.app.signals import end_with_parent, sigterm_deferred
 from uuvnet.core.config import Scenario, config_hash
 from uuvnet.sim.deployment import check_packing
 
@@ -162,17 +162,53 @@ def _dask_client(
             "silence_logs": logging.ERROR,  # not the warnings about runs cancelled by Ctrl-C
         }
         opts.update(cluster_options or {})
-        with _sigint_ignored():  # the worker processes inherit it: Ctrl-C is ours alone
-            cluster = LocalCluster(**opts)
-        stack.enter_context(cluster)
-        client = stack.enter_context(Client(cluster))
+        # SIGINT ignored: the worker processes inherit it (Ctrl-C is ours alone); SIGTERM
+        # waits until the cluster is up and on the stack, so it is closed in order
+        silence = _quiet_while_closing(stack)
+        with sigterm_deferred():
+            with _sigint_ignored():
+                cluster = LocalCluster(**opts)
+            stack.enter_context(cluster)
+            client = stack.enter_context(Client(cluster))
+            stack.callback(silence)  # runs first: nothing said while closing
         return client, workers
     try:
         client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT)
     except OSError as e:
         raise ConnectionError(f"cannot reach the dask scheduler at {scheduler}: {e}") from e
+    silence = _quiet_while_closing(stack)
     stack.callback(client.close)
+    stack.callback(silence)
     return client, len(client.scheduler_info().get("workers", {}))
+
+
+#: distributed's loggers, silenced while a cluster closes (workers that stop mid-run log
+#: ``CommClosedError`` and ``Nanny failed to start`` tracebacks about our own shutdown).
+DASK_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def _quiet_while_closing(stack: ExitStack) -> Callable[[], None]:
+    """A callback that silences :data:`DASK_LOGGERS` (push it after the client, so it runs
+    before the client and cluster close); their levels come back once ``stack`` is done."""
+    saved = []
+    for name in DASK_LOGGERS:
+        logger = logging.getLogger(name)
+        saved.append((logger, logger.level, [(h, h.level) for h in logger.handlers]))
+
+    def restore() -> None:
+        for logger, level, handlers in saved:
+            logger.setLevel(level)
+            for h, h_level in handlers:
+                h.setLevel(h_level)
+
+    def silence() -> None:
+        for logger, _, _ in saved:
+            logger.setLevel(logging.CRITICAL + 1)
+            for h in logger.handlers:
+                h.setLevel(logging.CRITICAL + 1)
+
+    stack.callback(restore)  # pushed first: runs last
+    return silence
 
 
 def _iter_dask(

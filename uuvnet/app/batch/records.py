@@ -4,13 +4,13 @@ and reading and appending the JSONL results file."""
 from __future__ import annotations
 
 import json
-import os
 import time
 import traceback
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from uuvnet.app.outputs import FolderLock, LineAppender, OutputLocked
 from uuvnet.core.config import Scenario, config_hash
 from uuvnet.core.version import __version__
 from uuvnet.sim.simulation import Simulation
@@ -102,79 +102,28 @@ def _latest(records: Iterable[dict[str, Any]]) -> dict[tuple[Any, int], dict[str
 
 
 class _Appender:
-    """Appends one JSON object per line, flushed and fsynced after every record."""
+    """Appends one JSON object per line, whole lines only (:class:`LineAppender`)."""
 
-    def __init__(self, path: Path) -> None:
-        repair_torn_tail(path)
-        self.f = path.open("a", encoding="utf-8")
+    def __init__(self, path: Path, what: str = "results file") -> None:
+        self.lines = LineAppender(path, what)
 
     def write(self, record: dict[str, Any]) -> None:
-        self.f.write(json.dumps(record, separators=(",", ":")) + "\n")
-        self.f.flush()
-        os.fsync(self.f.fileno())
+        self.lines.write_line(json.dumps(record, separators=(",", ":")))
 
     def close(self) -> None:
-        self.f.close()
+        self.lines.close()
 
 
-def repair_torn_tail(path: Path) -> int:
-    """Cut a last line without its newline (a write cut by a crash) off the file, so that
-    every line is a whole record again (``jq`` reads the file); returns the bytes cut."""
-    if not path.is_file() or path.stat().st_size == 0:
-        return 0
-    with path.open("r+b") as f:
-        size = f.seek(0, os.SEEK_END)
-        f.seek(size - 1)
-        if f.read(1) == b"\n":
-            return 0
-        keep, pos = 0, size
-        while pos > 0 and not keep:  # find the last newline, reading backwards
-            step = min(65536, pos)
-            pos -= step
-            f.seek(pos)
-            i = f.read(step).rfind(b"\n")
-            if i >= 0:
-                keep = pos + i + 1
-        f.truncate(keep)
-        os.fsync(f.fileno())
-        return size - keep
+#: Another batch is writing this results file (kept under its old name).
+BatchLocked = OutputLocked
 
 
-class BatchLocked(RuntimeError):
-    """Another batch is writing this results file."""
-
-
-class FileLock:
-    """An exclusive ``flock`` on the results file while a batch runs: two batches on one
-    file would run the same seeds twice. No-op where ``fcntl`` is missing (Windows)."""
+class FileLock(FolderLock):
+    """The lock of a batch results file: two batches on one file would run the same
+    seeds twice (:class:`~uuvnet.app.outputs.FolderLock`)."""
 
     def __init__(self, path: Path) -> None:
-        self.path = path
-        self.f: Any = None
-
-    def __enter__(self) -> FileLock:
-        try:
-            import fcntl
-        except ImportError:
-            return self
-        self.f = self.path.open("a")
-        try:
-            fcntl.flock(self.f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as e:
-            if not isinstance(e, BlockingIOError):  # no locks on this file system: go on
-                return self
-            self.f.close()
-            self.f = None
-            raise BatchLocked(
-                f"{self.path}: another uuvnet mc is writing this file; wait for it to end, "
-                "or give another --out"
-            ) from None
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.f is not None:
-            self.f.close()  # closing the file releases the lock
-            self.f = None
+        super().__init__(path, "uuvnet mc")
 
 
 # --------------------------------------------------------------------------- summary

@@ -43,6 +43,14 @@ from uuvnet.app.batch.executors import Job, start_jobs
 from uuvnet.app.batch.records import _Appender, _Outcome, _read
 from uuvnet.app.batch.table import record_row, rows_to_table
 from uuvnet.app.errors import OVERRIDE_SOURCE, literal
+from uuvnet.app.outputs import (
+    LOCK_FILE,
+    FolderLock,
+    OutputError,
+    atomic_output,
+    writable_dir,
+    write_text_atomic,
+)
 from uuvnet.app.scenarios import (
     ScenarioError,
     _parse_value,
@@ -171,6 +179,7 @@ def parse_grid_options(items: Sequence[str]) -> dict[str, list[Any]]:
     """``["channel.sound_speed_m_s=1400,1500"]`` -> ``{"channel.sound_speed_m_s": [1400,
     1500]}`` (each value read as a TOML literal, else kept as a string)."""
     grid: dict[str, list[Any]] = {}
+    given: dict[str, str] = {}
     for item in items:
         key, sep, values = item.partition("=")
         key = key.strip()
@@ -180,6 +189,12 @@ def parse_grid_options(items: Sequence[str]) -> dict[str, list[Any]]:
                 f"{OVERRIDE_SOURCE} {item!r}: expected KEY=V1,V2,... with a dotted key, "
                 "e.g. channel.sound_speed_m_s=1400,1500"
             )
+        if key in given:
+            raise ScenarioError(
+                f"{OVERRIDE_SOURCE} {key}: given twice ({given[key]!r} and {item!r}); give "
+                "all its values in one list"
+            )
+        given[key] = item
         grid[key] = [_parse_value(p) for p in parts]
     return grid
 
@@ -201,13 +216,6 @@ def read_sweep_table(path: str | Path) -> SweepTable | None:
         err = e.errors()[0]
         loc = ".".join(str(p) for p in ("sweep", *err["loc"]))
         raise ScenarioError(f"{_show_path(path)}: {loc}: {err['msg']}") from None
-
-
-def _dedupe(values: list[Any]) -> list[Any]:
-    seen: dict[str, Any] = {}
-    for v in values:
-        seen.setdefault(json.dumps(v, sort_keys=True), v)
-    return list(seen.values())
 
 
 def _first_line_after(msg: str, marker: str) -> str:
@@ -251,15 +259,25 @@ def plan_sweep(
     for key, values in full.items():
         if not values:
             raise ScenarioError(f"{where[key]} {key}: needs at least one value")
-        full[key] = values = _dedupe(values)
+        seen: dict[str, Any] = {}  # scenario hash -> the value that gave it
         for v in values:
             try:
-                load_scenario_with_path(path, {**fixed, key: v})
+                sc, _ = load_scenario_with_path(path, {**fixed, key: v})
             except ScenarioError as e:
                 reason = _first_line_after(str(e), f"{key} = {literal(v)}: ")
                 raise ScenarioError(
                     f"{where[key]} {key} = {literal(values)}: value {literal(v)}: {reason}"
                 ) from None
+            h = config_hash(sc)
+            if h in seen:  # 1 and 1 (or 1 and 1.0): the same cell twice, every run twice
+                if literal(seen[h]) == literal(v):
+                    same = f"value {literal(v)} given twice"
+                else:
+                    same = f"values {literal(seen[h])} and {literal(v)} give the same scenario"
+                raise ScenarioError(
+                    f"{where[key]} {key} = {literal(values)}: {same}; give each value once"
+                )
+            seen[h] = v
     cells = []
     for i, combo in enumerate(itertools.product(*full.values())):
         params = dict(zip(full, combo, strict=True))
@@ -303,12 +321,81 @@ def run_sweep(
     pool (see :func:`~uuvnet.app.batch.executors.start_jobs`), then write the table."""
     if workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_dir(out_dir, "sweep folder")
+    with FolderLock(out / LOCK_FILE, "uuvnet sweep"):  # one sweep per folder at a time
+        check_same_sweep(plan, out, resume)
+        return _run_locked(
+            plan, out, workers, scheduler, progress, resume, retry_errors, csv,
+            cluster_options, console,
+        )  # fmt: skip
+
+
+def check_same_sweep(plan: SweepPlan, out: Path, resume: bool = True) -> None:
+    """Refuse (:class:`SweepMismatch`, one line naming the difference) a plan that is not
+    the folder's sweep or an extension of it (more values, more seeds): it would replace
+    ``sweep.json`` and ``results.parquet`` and drop rows already computed. With
+    ``resume=False`` the folder is started afresh, so any plan goes."""
+    path = out / PLAN_FILE
+    if not resume or not path.exists():
+        return
+    new_folder = f"give a new --out (e.g. {out}-2), or --no-resume to replace this sweep"
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+        old_params = list(old["params"])
+        old_cells = {_canonical(c["params"]): str(c["scenario_hash"]) for c in old["cells"]}
+        old_seeds = {int(x) for x in old["seeds"]}
+    except (OSError, ValueError, KeyError, TypeError):
+        raise SweepMismatch(f"{path}: not a readable sweep plan; {new_folder}") from None
+    if old_params != plan.params:
+        raise SweepMismatch(
+            f"{out} holds a sweep of {literal(old_params)}, not {literal(plan.params)}; "
+            + new_folder
+        )
+    mine = {_canonical(c.params): c.scenario_hash for c in plan.cells}
+    for key, h in old_cells.items():
+        if key not in mine:
+            raise SweepMismatch(
+                f"{out} holds the cell {_shown(key)}, which this sweep drops; {new_folder}"
+            )
+        if mine[key] != h:
+            raise SweepMismatch(
+                f"{out}: cell {_shown(key)} has another scenario now (hash {h} there, "
+                f"{mine[key]} here: the scenario or a fixed override changed); {new_folder}"
+            )
+    dropped = sorted(old_seeds - set(plan.seeds))
+    if dropped:
+        raise SweepMismatch(
+            f"{out} holds seeds {min(old_seeds)}..{max(old_seeds)}; this sweep drops "
+            f"{len(dropped)} of them (seed {dropped[0]}); {new_folder}"
+        )
+
+
+def _shown(canonical: str) -> str:
+    return ", ".join(f"{k} = {literal(v)}" for k, v in json.loads(canonical).items())
+
+
+class SweepMismatch(OutputError):
+    """An output folder that holds another sweep."""
+
+
+def _run_locked(
+    plan: SweepPlan,
+    out: Path,
+    workers: int,
+    scheduler: str | None,
+    progress: bool,
+    resume: bool,
+    retry_errors: bool,
+    csv: bool,
+    cluster_options: Mapping[str, Any] | None,
+    console: Console | None,
+) -> SweepResult:
+    """The sweep, while this process holds the folder's lock."""
     runs_path = out / RUNS_FILE
     if not resume and runs_path.exists():
         runs_path.unlink()
-    (out / PLAN_FILE).write_text(json.dumps(plan.to_dict(), indent=1, default=str) + "\n")
+    plan_text = json.dumps(plan.to_dict(), indent=1, default=str) + "\n"
+    write_text_atomic(out / PLAN_FILE, plan_text, "sweep plan")
     done = set()
     if resume:
         for rec in _read(runs_path)[0]:
@@ -329,7 +416,7 @@ def run_sweep(
     with ExitStack() as stack:
         outcomes: Iterator[_Outcome]
         outcomes, n_used = start_jobs(jobs, workers, scheduler, stack, cluster_options)
-        writer = _Appender(runs_path)
+        writer = _Appender(runs_path, "sweep runs file")
         stack.callback(writer.close)
         stack.callback(getattr(outcomes, "close", lambda: None))
         with _progress(console, not progress) as bar:
@@ -349,11 +436,13 @@ def run_sweep(
     wall = time.perf_counter() - t0
     table = sweep_table(plan, runs_path)
     results_path = out / RESULTS_FILE
-    pq.write_table(table, results_path)
+    with atomic_output(results_path, "sweep table") as tmp:
+        pq.write_table(table, tmp)
     csv_path = None
     if csv:
         csv_path = out / "results.csv"
-        pacsv.write_csv(table, csv_path)
+        with atomic_output(csv_path, "sweep table") as tmp:
+            pacsv.write_csv(table, tmp)
     return SweepResult(
         plan, table, out, results_path, runs_path, csv_path,
         executed, n_skipped, lost, n_used, wall,

@@ -3,13 +3,16 @@ SCENARIO argument with ``--set`` and ``--seed``."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import click
 
-from uuvnet.app.outputs import OutputError
+from uuvnet.app.outputs import OutputError, OutputWriteError
 from uuvnet.app.scenarios import (
     ScenarioError,
     load_scenario_with_path,
@@ -23,22 +26,47 @@ from uuvnet.sim.deployment import DeploymentError
 USER_ERRORS: tuple[type[Exception], ...] = (ScenarioError, DeploymentError, OutputError)
 
 
+#: Exit code of a write that failed during the work (a full disk): the input was fine.
+EXIT_WRITE_FAILED = 1
+
+
 class UUVNetGroup(click.Group):
-    """A click group whose commands report :data:`USER_ERRORS` without a traceback."""
+    """A click group whose commands report :data:`USER_ERRORS` without a traceback (exit
+    2), a write that failed during the work in one line (exit 1), and a standard output
+    that cannot take the command's text (``> /dev/full``) in one line (exit 1)."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
-            return super().invoke(ctx)
+            out = super().invoke(ctx)
+            flush_stdout()
+            return out
+        except OutputWriteError as e:
+            click.echo(format_user_error(e), err=True)
+            ctx.exit(EXIT_WRITE_FAILED)
         except USER_ERRORS as e:
             click.echo(format_user_error(e), err=True)
             ctx.exit(2)
 
 
+def flush_stdout() -> None:
+    """Flush standard output now, so that a full device or a closed pipe is one
+    :class:`OutputWriteError` instead of a traceback when the interpreter exits."""
+    try:
+        sys.stdout.flush()
+    except OSError as e:
+        with contextlib.suppress(OSError):  # no second error at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise OutputWriteError(f"standard output: cannot write: {e.strerror or e}") from None
+
+
 def format_user_error(e: Exception) -> str:
     """``uuvnet: scenario error: ...``; several problems are listed one per line."""
-    kind = {ScenarioError: "scenario error", OutputError: "output error"}.get(
-        type(e), "deployment error"
-    )
+    if isinstance(e, ScenarioError):
+        kind = "scenario error"
+    elif isinstance(e, OutputError):
+        kind = "output error"
+    else:
+        kind = "deployment error"
     lines = str(e).splitlines() or [""]
     if len(lines) == 1:
         return f"uuvnet: {kind}: {lines[0]}"

@@ -8,6 +8,7 @@ import click
 from rich.console import Console
 
 from uuvnet.app.cli.common import scenario_options
+from uuvnet.app.outputs import writable_dir
 from uuvnet.app.scenarios import parse_set_options
 
 
@@ -20,6 +21,7 @@ from uuvnet.app.scenarios import parse_set_options
 def figures_command(scenario: str, sets: tuple[str, ...], seed: int | None, out: Path) -> None:
     """Run SCENARIO (fault-free, e.g. paper) and its discard and waypoint variants with one
     seed, and draw the paper's Figures 5-13 into OUT with an index.md."""
+    writable_dir(out, "--out")  # before the three runs
     console = Console(stderr=True)
     with console.status(f"running {scenario} and its fault variants..."):
         from uuvnet.app.figures import make_paper_figures  # matplotlib: on use

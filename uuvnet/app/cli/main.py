@@ -15,6 +15,7 @@ printed as one paragraph on stderr and the exit code is 2, without a traceback.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -30,11 +31,18 @@ from rich.table import Table
 from uuvnet.app.cli.common import (
     USER_ERRORS,
     UUVNetGroup,
+    flush_stdout,
     format_user_error,
     load_from_cli,
     scenario_options,
 )
-from uuvnet.app.outputs import OutputError, writable_dir, writable_file
+from uuvnet.app.outputs import (
+    OutputWriteError,
+    atomic_output,
+    writable_dir,
+    writable_file,
+    write_text_atomic,
+)
 from uuvnet.app.scenarios import (
     ScenarioError,
     describe_scenarios,
@@ -184,6 +192,8 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
 def show(scenario: str, sets: tuple[str, ...], seed: int | None, world_json: Path | None) -> None:
     """Print SCENARIO's resolved config, thresholds and one deployed world's stats."""
     sc, path = load_from_cli(scenario, sets, seed)
+    if world_json is not None:
+        writable_file(world_json, "--world-json")  # before deploying
     signal = SignalModel(sc.signal)
     th = thresholds(signal, sc.fleet)
     comm_floor = th.p_thres_db - sc.channel.comm_margin_db
@@ -237,7 +247,9 @@ def show(scenario: str, sets: tuple[str, ...], seed: int | None, world_json: Pat
     if world_json is not None:
         from uuvnet.sim.world_file import deploy_world, write_world
 
-        write_world(world_json, deploy_world(sc, sc.run.seed, path.parent))
+        world = deploy_world(sc, sc.run.seed, path.parent)
+        with atomic_output(world_json, "--world-json") as tmp:  # same folder: same mesh paths
+            write_world(tmp, world)
         console.print(f"world: {world_json}")
 
 
@@ -368,15 +380,16 @@ def run(
     if json_out == "-":
         try:
             click.echo(result.to_json(with_trajectory=with_trajectory))
-            sys.stdout.flush()
-        except OSError as e:  # a full device, a closed pipe
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no 2nd error
-            raise OutputError(f"--json -: cannot write standard output: {e.strerror}") from None
+            flush_stdout()
+        except OSError as e:  # a full device, a closed pipe (click.echo itself)
+            with contextlib.suppress(OSError):  # no second error at exit
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise OutputWriteError(
+                f"--json -: cannot write standard output: {e.strerror or e}"
+            ) from None
     elif json_out is not None:
-        try:
-            result.to_json(json_out, with_trajectory=with_trajectory)
-        except OSError as e:
-            raise OutputError(f"--json {json_out}: cannot write: {e.strerror or e}") from None
+        text = result.to_json(with_trajectory=with_trajectory) + "\n"
+        write_text_atomic(json_out, text, "--out" if out_dir and not user_json else "--json")
     if not quiet:
         console.print(_summary_table(result.summary))
         if json_out not in (None, "-"):

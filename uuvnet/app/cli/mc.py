@@ -9,7 +9,7 @@ import click
 from rich.console import Console
 
 from uuvnet.app.cli.common import USER_ERRORS, dask_scheduler, format_user_error
-from uuvnet.app.outputs import writable_file
+from uuvnet.app.outputs import OutputWriteError, writable_file, write_text_atomic
 from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
 from uuvnet.core.config import Scenario, config_hash
@@ -106,15 +106,15 @@ def mc_command(
     sc: Scenario | None = None
     seeds = range(seed_start, seed_start + runs)
     try:
-        overrides = parse_set_options(sets)
-        sc, _ = load_scenario_with_path(scenario, overrides)
-        for text in scenario_warnings(sc):
-            click.echo(f"uuvnet: warning: {text}", err=True)
-        out = writable_file(out or _default_out(sc), "--out")
-        if summary_json is not None:
-            writable_file(summary_json, "--summary-json")
-        scheduler = dask_scheduler(dask_address)
         with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+            overrides = parse_set_options(sets)
+            sc, _ = load_scenario_with_path(scenario, overrides)
+            for text in scenario_warnings(sc):
+                click.echo(f"uuvnet: warning: {text}", err=True)
+            out = writable_file(out or _default_out(sc), "--out")
+            if summary_json is not None:
+                writable_file(summary_json, "--summary-json")
+            scheduler = dask_scheduler(dask_address)
             summary = run_batch(
                 scenario,
                 seeds,
@@ -127,6 +127,12 @@ def mc_command(
                 retry_errors=retry_errors,
                 console=Console(stderr=True),
             )
+    except OutputWriteError as e:  # a full disk during the batch: the input was fine
+        click.echo(format_user_error(e), err=True)
+        if sc is not None and out is not None:
+            n = summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
+            click.echo(f"uuvnet: {n} of {runs} runs are in {out}, every line whole", err=True)
+        ctx.exit(EXIT_LOST)
     except BatchLocked as e:
         click.echo(f"uuvnet: {e}", err=True)
         ctx.exit(EXIT_USAGE)
@@ -138,7 +144,8 @@ def mc_command(
         ctx.exit(EXIT_USAGE)
     except KeyboardInterrupt:
         if sc is None or out is None:
-            raise
+            click.echo("\ninterrupted before any run", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
         n = summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
         click.echo(
             f"\ninterrupted: {n} of {runs} runs are in {out}; run the same command again to resume",
@@ -147,7 +154,13 @@ def mc_command(
         ctx.exit(EXIT_INTERRUPTED)
     console.print(summary.to_rich())
     if summary_json is not None:
-        summary_json.write_text(json.dumps(summary.to_dict(), indent=1) + "\n")
+        try:
+            write_text_atomic(
+                summary_json, json.dumps(summary.to_dict(), indent=1) + "\n", "--summary-json"
+            )
+        except OutputWriteError as e:
+            click.echo(format_user_error(e), err=True)
+            ctx.exit(EXIT_LOST)
     console.print(f"results: {out} ({summary.n_runs} runs of this batch)")
     if summary.n_lost:
         first = next(iter(summary.lost.values()))

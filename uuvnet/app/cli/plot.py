@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import click
 
-from uuvnet.app.outputs import writable_file
+from uuvnet.app.outputs import OutputError, writable_file
 from uuvnet.app.plotting import FIGURES, figure
 
 
@@ -37,9 +38,14 @@ from uuvnet.app.plotting import FIGURES, figure
 )
 def plot_command(source: Path, which: str, out: Path, t: float | None) -> None:
     """Draw a paper-style figure of RUN.rrd or a results.json (with trajectory)."""
+    if t is not None and (not math.isfinite(t) or t < 0):  # before the (slow) reading
+        click.echo(f"uuvnet: plot: --time {t:g}: must be a finite time >= 0 s", err=True)
+        raise SystemExit(2)
     writable_file(out, "--out")  # before the (slow) reading and drawing
     try:
         path = figure(source, which, out, t)
+    except OutputError:
+        raise  # the group's one line (exit 1 for a failed write)
     except (ValueError, OSError) as exc:
         click.echo(f"uuvnet: plot: {exc}", err=True)
         raise SystemExit(2) from None

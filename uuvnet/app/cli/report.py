@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from uuvnet.app.outputs import OutputError, writable_dir
+
 
 @click.command("report")
 @click.argument("results", type=click.Path(exists=True, path_type=Path))
@@ -21,11 +23,14 @@ import click
 def report_command(ctx: click.Context, results: Path, out: Path, confidence: float) -> None:
     """Summarise RESULTS (a sweep folder, its results.parquet, or an mc JSONL file) per
     cell with confidence intervals, and write OUT/report.md with its plots."""
+    writable_dir(out, "--out")  # before the reading; the group reports it (exit 2)
     try:
         from uuvnet.app.report import make_report  # matplotlib and pyarrow: on use
 
         report = make_report(results, out, confidence)
-    except (ValueError, FileNotFoundError) as e:
+    except OutputError:
+        raise  # a write that failed: the group's one line, exit 1
+    except (ValueError, OSError) as e:  # pyarrow errors are ValueError or OSError
         click.echo(f"uuvnet: {e}", err=True)
         ctx.exit(2)
     click.echo(f"{len(report.cells)} cells; wrote {report.files['report.md']}")

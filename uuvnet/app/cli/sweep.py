@@ -9,9 +9,9 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from uuvnet.app.cli.common import dask_scheduler, format_user_error
+from uuvnet.app.cli.common import USER_ERRORS, dask_scheduler, format_user_error
 from uuvnet.app.errors import literal
-from uuvnet.app.scenarios import ScenarioError
+from uuvnet.app.outputs import OutputLocked, OutputWriteError, writable_dir
 from uuvnet.app.signals import sigterm_as_interrupt
 
 if TYPE_CHECKING:
@@ -70,10 +70,11 @@ def sweep_command(
     [sweep.grid]), the same seeds in every cell, into OUT/results.parquet."""
     scheduler = dask_scheduler(dask_address)
     try:
-        from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
-
-        plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
         with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+            from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
+
+            plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
+            writable_dir(out, "--out")  # after the checks of the input, before any run
             result = run_sweep(
                 plan,
                 out,
@@ -85,7 +86,14 @@ def sweep_command(
                 csv=write_csv,
                 console=Console(stderr=True),
             )
-    except ScenarioError as e:
+    except OutputWriteError as e:  # a full disk during the sweep: the input was fine
+        click.echo(format_user_error(e), err=True)
+        click.echo(f"uuvnet: finished runs are in {out / 'runs.jsonl'}, every line whole", err=True)
+        ctx.exit(1)
+    except OutputLocked as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(2)
+    except USER_ERRORS as e:
         click.echo(format_user_error(e), err=True)
         ctx.exit(2)
     except ConnectionError as e:
