@@ -159,7 +159,9 @@ def _dask_client(
             # loopback only, any free port (never clash with another cluster)
             "dashboard_address": "127.0.0.1:0",
             "host": "127.0.0.1",
-            "silence_logs": logging.ERROR,  # not the warnings about runs cancelled by Ctrl-C
+            # workers say nothing (a run that raises, a worker lost: the batch reports them);
+            # ERROR would let through what they log about our own shutdown (heartbeats)
+            "silence_logs": logging.CRITICAL,
         }
         opts.update(cluster_options or {})
         # SIGINT ignored: the worker processes inherit it (Ctrl-C is ours alone); SIGTERM

@@ -4,6 +4,7 @@ SCENARIO argument with ``--set`` and ``--seed``."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import sys
 from collections.abc import Callable
@@ -46,6 +47,33 @@ class UUVNetGroup(click.Group):
         except USER_ERRORS as e:
             click.echo(format_user_error(e), err=True)
             ctx.exit(2)
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        """click's ``main``, with a write that no output check could foresee (standard
+        output to /dev/full, even for ``--help``) as one line and exit 1."""
+        try:
+            return super().main(*args, **kwargs)
+        except OSError as e:
+            if e.errno not in WRITE_ERRNOS:
+                raise
+            _drop_stdout_if_broken()  # no second error at exit
+            where = e.filename or "standard output"
+            click.echo(f"uuvnet: output error: {where}: cannot write: {e.strerror}", err=True)
+            sys.exit(EXIT_WRITE_FAILED)
+
+
+#: ``errno`` values of a write that failed for want of room or of a reader.
+WRITE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EPIPE, errno.EDQUOT, errno.EIO, errno.EROFS}
+
+
+def _drop_stdout_if_broken() -> None:
+    """Point standard output at /dev/null when it cannot take what is buffered, so the
+    interpreter's flush at exit raises nothing."""
+    try:
+        sys.stdout.flush()
+    except OSError:
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 def flush_stdout() -> None:

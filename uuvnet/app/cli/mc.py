@@ -9,7 +9,7 @@ import click
 from rich.console import Console
 
 from uuvnet.app.cli.common import USER_ERRORS, dask_scheduler, format_user_error
-from uuvnet.app.outputs import OutputWriteError, writable_file, write_text_atomic
+from uuvnet.app.outputs import OutputLocked, OutputWriteError, writable_file, write_text_atomic
 from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
 from uuvnet.core.config import Scenario, config_hash
@@ -97,43 +97,70 @@ def mc_command(
     Every finished run is appended to a JSONL file at once; running the same command
     again resumes (seeds already in the file are skipped).
     """
-    # the batch machinery (process pools, progress bars) is imported by this command only
-    from uuvnet.app.batch.executors import run_batch
-    from uuvnet.app.batch.records import BatchLocked
+    with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+        _mc(ctx, scenario, runs, seed_start, workers, dask_address, out, sets, resume,
+            retry_errors, progress, summary_json)  # fmt: skip
+
+
+def _n_kept(out: Path, sc: Scenario, seeds: range) -> int:
+    """How many of this batch's seeds are in the results file."""
     from uuvnet.app.batch.summary import summarise
 
-    console = Console()
+    try:
+        return summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
+    except (OSError, ValueError):  # not yet checked (interrupted before): none of ours
+        return 0
+
+
+def _mc(
+    ctx: click.Context,
+    scenario: str,
+    runs: int,
+    seed_start: int,
+    workers: int,
+    dask_address: str | None,
+    out: Path | None,
+    sets: tuple[str, ...],
+    resume: bool,
+    retry_errors: bool,
+    progress: bool,
+    summary_json: Path | None,
+) -> None:
+    """The batch, with SIGTERM as KeyboardInterrupt from its first line."""
     sc: Scenario | None = None
     seeds = range(seed_start, seed_start + runs)
     try:
-        with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
-            overrides = parse_set_options(sets)
-            sc, _ = load_scenario_with_path(scenario, overrides)
-            for text in scenario_warnings(sc):
-                click.echo(f"uuvnet: warning: {text}", err=True)
-            out = writable_file(out or _default_out(sc), "--out")
-            if summary_json is not None:
-                writable_file(summary_json, "--summary-json")
-            scheduler = dask_scheduler(dask_address)
-            summary = run_batch(
-                scenario,
-                seeds,
-                out,
-                workers=workers,
-                overrides=overrides,
-                scheduler=scheduler,
-                progress=progress,
-                resume=resume,
-                retry_errors=retry_errors,
-                console=Console(stderr=True),
-            )
+        # the batch machinery (process pools, progress bars) is imported by this command only
+        from uuvnet.app.batch.executors import run_batch
+
+        overrides = parse_set_options(sets)
+        sc, _ = load_scenario_with_path(scenario, overrides)
+        for text in scenario_warnings(sc):
+            click.echo(f"uuvnet: warning: {text}", err=True)
+        out = writable_file(out or _default_out(sc), "--out")
+        if summary_json is not None:
+            writable_file(summary_json, "--summary-json")
+        scheduler = dask_scheduler(dask_address)
+        summary = run_batch(
+            scenario,
+            seeds,
+            out,
+            workers=workers,
+            overrides=overrides,
+            scheduler=scheduler,
+            progress=progress,
+            resume=resume,
+            retry_errors=retry_errors,
+            console=Console(stderr=True),
+        )
     except OutputWriteError as e:  # a full disk during the batch: the input was fine
-        click.echo(format_user_error(e), err=True)
+        kept = ""
         if sc is not None and out is not None:
-            n = summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
-            click.echo(f"uuvnet: {n} of {runs} runs are in {out}, every line whole", err=True)
+            n = _n_kept(out, sc, seeds)
+            kept = f"; {n} of {runs} runs are in {out}: make room and run the same command again"
+        click.echo(format_user_error(e) + kept, err=True)
         ctx.exit(EXIT_LOST)
-    except BatchLocked as e:
+    except OutputLocked as e:  # another batch on this file
         click.echo(f"uuvnet: {e}", err=True)
         ctx.exit(EXIT_USAGE)
     except USER_ERRORS as e:
@@ -146,12 +173,13 @@ def mc_command(
         if sc is None or out is None:
             click.echo("\ninterrupted before any run", err=True)
             ctx.exit(EXIT_INTERRUPTED)
-        n = summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
+        n = _n_kept(out, sc, seeds)
         click.echo(
             f"\ninterrupted: {n} of {runs} runs are in {out}; run the same command again to resume",
             err=True,
         )
         ctx.exit(EXIT_INTERRUPTED)
+    console = Console()
     console.print(summary.to_rich())
     if summary_json is not None:
         try:

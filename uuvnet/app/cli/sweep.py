@@ -69,26 +69,47 @@ def sweep_command(
     """Run SCENARIO for every combination of the --set value lists (and the file's
     [sweep.grid]), the same seeds in every cell, into OUT/results.parquet."""
     scheduler = dask_scheduler(dask_address)
-    try:
-        with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
-            from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
+    with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+        _sweep(ctx, scenario, sets, runs, seed_start, out, workers, scheduler, write_csv,
+               resume, retry_errors, progress)  # fmt: skip
 
-            plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
-            writable_dir(out, "--out")  # after the checks of the input, before any run
-            result = run_sweep(
-                plan,
-                out,
-                workers=workers,
-                scheduler=scheduler,
-                progress=progress,
-                resume=resume,
-                retry_errors=retry_errors,
-                csv=write_csv,
-                console=Console(stderr=True),
-            )
+
+def _sweep(
+    ctx: click.Context,
+    scenario: str,
+    sets: tuple[str, ...],
+    runs: int | None,
+    seed_start: int | None,
+    out: Path,
+    workers: int,
+    scheduler: str | None,
+    write_csv: bool,
+    resume: bool,
+    retry_errors: bool,
+    progress: bool,
+) -> None:
+    """The sweep, with SIGTERM as KeyboardInterrupt from its first line."""
+    try:
+        from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
+
+        plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
+        writable_dir(out, "--out")  # after the checks of the input, before any run
+        result = run_sweep(
+            plan,
+            out,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            resume=resume,
+            retry_errors=retry_errors,
+            csv=write_csv,
+            console=Console(stderr=True),
+        )
     except OutputWriteError as e:  # a full disk during the sweep: the input was fine
-        click.echo(format_user_error(e), err=True)
-        click.echo(f"uuvnet: finished runs are in {out / 'runs.jsonl'}, every line whole", err=True)
+        kept = (
+            f"; finished runs are in {out / 'runs.jsonl'}: make room and run the same command again"
+        )
+        click.echo(format_user_error(e) + kept, err=True)
         ctx.exit(1)
     except OutputLocked as e:
         click.echo(f"uuvnet: {e}", err=True)
