@@ -126,9 +126,17 @@ def atomic_output(path: str | Path, what: str) -> Iterator[Path]:
     the file's suffix (matplotlib) get a temporary path with the same suffix.
     """
     target = Path(path)
-    fd, name = tempfile.mkstemp(
-        prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=target.parent
-    )
+    if target.is_symlink():  # write the file it names; the link stays a link
+        target = target.resolve()
+    if target.exists() and not target.is_file():  # never replace a device, pipe or folder
+        kind = "a folder" if target.is_dir() else "a device or pipe"
+        raise OutputError(f"{what} {path}: is {kind}, not a regular file")
+    try:
+        fd, name = tempfile.mkstemp(
+            prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=target.parent
+        )
+    except OSError as e:
+        raise OutputWriteError(f"{what} {path}: cannot write: {_reason(e)}") from None
     os.close(fd)
     tmp = Path(name)
     try:
