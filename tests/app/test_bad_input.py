@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 import signal
+import subprocess
+import sys
 import tomllib
 from contextlib import contextmanager
 from pathlib import Path
@@ -352,3 +354,162 @@ def test_annotations_cover_every_key() -> None:
     """The fuzzer's key list is the schema's (a new key is fuzzed without a test edit)."""
     assert "fleet.n_uuvs" in KEYS and "channel.half_duplex" in KEYS and "faults.schedule" in KEYS
     assert len(KEYS) == len(set(KEYS)) > 60
+
+
+# ------------------------------------------------------------------ every command's outputs
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A results table (for report) and a run with its trajectory (for plot)."""
+    from uuvnet.app.batch.table import rows_to_table
+
+    folder = tmp_path_factory.mktemp("inputs")
+    rows = [
+        {"success": True, "rendezvous_time_s": 10.0 + s, "seed": s, "scenario": "quick",
+         "scenario_hash": "h"}
+        for s in range(3)
+    ]  # fmt: skip
+    import pyarrow.parquet as pq
+
+    pq.write_table(rows_to_table(rows), folder / "t.parquet")
+    res = CliRunner().invoke(
+        main,
+        ["run", "quick", "-q", "--set", "run.t_max_s=3", "--with-trajectory", "--json",
+         str(folder / "run.json")],
+    )  # fmt: skip
+    assert (folder / "run.json").is_file(), res.output
+    return {"table": folder / "t.parquet", "run": folder / "run.json"}
+
+
+#: Every command with an output option: (name, argv with {out} where the output goes).
+OUTPUT_COMMANDS = [
+    ("run --json", ["run", "quick", "-q", "--json", "{out}"]),
+    ("mc --out", ["mc", "quick", "-n", "1", "-w", "1", "--no-progress", "-o", "{out}"]),
+    ("mc --summary-json", ["mc", "quick", "-n", "1", "-w", "1", "--no-progress",
+                           "-o", "{tmp}/b.jsonl", "--summary-json", "{out}"]),
+    ("sweep", ["sweep", "quick", "--set", "fleet.n_uuvs=6", "-n", "1", "-w", "1",
+               "--no-progress", "-o", "{out}"]),
+    ("report", ["report", "{table}", "-o", "{out}"]),
+    ("figures", ["figures", "quick", "-o", "{out}"]),
+    ("plot", ["plot", "{run}", "--out", "{out}"]),
+    ("show --world-json", ["show", "quick", "--world-json", "{out}"]),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("name", "argv"), OUTPUT_COMMANDS, ids=[c[0] for c in OUTPUT_COMMANDS])
+@pytest.mark.parametrize("target", ["/dev/full", "{tmp}/file/x", "{tmp}/file"])
+def test_every_command_checks_its_output_before_working(
+    tmp_path: Path, monkeypatch, inputs: dict[str, Path], name: str, argv: list[str],
+    target: str,
+) -> None:  # fmt: skip
+    """/dev/full, a path under a regular file, or a regular file where a folder goes: one
+    line, exit 2, and no simulation started."""
+    (tmp_path / "file").write_text("x")
+    folder_output = name in ("sweep", "report", "figures")
+    if target == "{tmp}/file" and not folder_output:
+        target = str(tmp_path)  # a folder where a file goes
+    fmt = {"tmp": tmp_path, "table": inputs["table"], "run": inputs["run"]}
+    out = target.format(**fmt)
+    args = [a.format(out=out, **fmt) for a in argv]
+    monkeypatch.setattr(Simulation, "run", lambda self: pytest.fail("the work started"))
+    with time_bound(TIME_BOUND_S):
+        res = CliRunner().invoke(main, args)
+    _assert_clear_error(res.output, res.exit_code)
+    assert len(res.output.strip().splitlines()) == 1, res.output
+    assert "output error" in res.output and out in res.output, res.output
+
+
+def test_every_command_writes_a_good_output(tmp_path: Path, inputs: dict[str, Path]) -> None:
+    """Negative control of the checks: the same commands with writable outputs succeed
+    and leave no temporary file behind."""
+    fmt = {"tmp": tmp_path, "table": inputs["table"], "run": inputs["run"]}
+    for i, (name, argv) in enumerate(OUTPUT_COMMANDS):
+        if name == "figures":
+            continue  # three full runs: tests/app/test_figures.py writes them
+        out = tmp_path / f"out{i}" / ("x.png" if name == "plot" else "x")
+        args = [a.format(out=out, **fmt) for a in argv]
+        args = [*args, "--set", "run.t_max_s=3"] if name.startswith(("run", "mc")) else args
+        res = CliRunner().invoke(main, args)
+        assert res.exit_code in (0, 1) and "Traceback" not in res.output, (name, res.output)
+        assert out.exists(), (name, res.output)
+        assert not [p for p in tmp_path.rglob("*") if ".tmp" in p.name], name
+
+
+def _uuvnet(args: list[str], **kwargs: Any) -> subprocess.CompletedProcess[str]:
+    exe = str(Path(sys.executable).with_name("uuvnet"))
+    kwargs.setdefault("stdout", subprocess.PIPE)
+    kwargs.setdefault("stderr", subprocess.PIPE)
+    return subprocess.run([exe, *args], text=True, timeout=120, **kwargs)
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+@pytest.mark.parametrize("args", [["show", "quick"], ["scenarios"], ["--help"]])
+def test_standard_output_on_a_full_device_is_one_line(args: list[str], tmp_path: Path) -> None:
+    with open("/dev/full", "w") as full:
+        res = _uuvnet(args, stdout=full)
+    assert res.returncode == 1, res.stderr
+    assert res.stderr.strip() == (
+        "uuvnet: output error: standard output: cannot write: No space left on device"
+    )
+    with open(tmp_path / "out.txt", "w") as f:  # negative control: a file takes it
+        res = _uuvnet(args, stdout=f)
+    assert res.returncode == 0 and res.stderr == "" and (tmp_path / "out.txt").stat().st_size
+
+
+#: A file size limit that lets a few JSONL records through (one is ~6 kB).
+FSIZE_LIMIT = 20_000
+
+
+def _size_limited() -> None:
+    """In the child: writes past FSIZE_LIMIT fail with EFBIG (like a full disk)."""
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (FSIZE_LIMIT, FSIZE_LIMIT))
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_full_disk_during_mc_is_one_line_and_keeps_whole_rows(
+    tmp_path: Path, workers: str
+) -> None:
+    """``mc`` under a file size limit: exit 1, one line, no traceback, every line of the
+    file a whole record; the same command without the limit then completes the batch
+    with every seed once (nothing lost, nothing twice)."""
+    import json
+
+    out = tmp_path / "b.jsonl"
+    args = ["mc", "quick", "-n", "12", "-w", workers, "--no-progress", "-o", str(out)]
+    res = _uuvnet(args, preexec_fn=_size_limited)
+    assert res.returncode == 1, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert "cannot write: File too large" in lines[0] and "runs are in" in lines[0]
+    data = out.read_bytes()
+    assert data.endswith(b"\n") and 0 < out.stat().st_size <= FSIZE_LIMIT
+    kept = [json.loads(x)["seed"] for x in data.splitlines()]  # whole lines only
+    assert 0 < len(kept) < 12 and f"{len(kept)} of 12 runs are in" in lines[0]
+    res = _uuvnet(args)  # room again: resume
+    assert res.returncode == 0, res.stderr
+    seeds = [json.loads(x)["seed"] for x in out.read_bytes().splitlines()]
+    assert sorted(seeds) == list(range(12)) and seeds[: len(kept)] == kept
+
+
+def test_a_full_disk_during_sweep_is_one_line_and_resumes(tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "s"
+    args = ["sweep", "quick", "--set", "fleet.n_uuvs=6,8", "-n", "6", "-w", "1",
+            "--no-progress", "-o", str(out)]  # fmt: skip
+    res = _uuvnet(args, preexec_fn=_size_limited)
+    assert res.returncode == 1, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "File too large" in lines[0], res.stderr
+    runs = (out / "runs.jsonl").read_bytes()
+    assert runs.endswith(b"\n") and all(json.loads(x) for x in runs.splitlines())
+    assert not (out / "results.parquet").exists()  # never a half table
+    res = _uuvnet(args)
+    assert res.returncode == 0, res.stderr
+    keys = [(json.loads(x)["cell"], json.loads(x)["seed"]) for x in
+            (out / "runs.jsonl").read_bytes().splitlines()]  # fmt: skip
+    assert sorted(keys) == [(c, s) for c in range(2) for s in range(6)]

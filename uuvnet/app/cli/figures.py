@@ -15,7 +15,7 @@ from uuvnet.app.scenarios import parse_set_options
 @click.command("figures")
 @scenario_options
 @click.option(
-    "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
+    "--out", "-o", type=click.Path(path_type=Path), required=True,  # checked by writable_dir
     help="Folder for the PNGs and index.md.",
 )  # fmt: skip
 def figures_command(scenario: str, sets: tuple[str, ...], seed: int | None, out: Path) -> None:

@@ -186,7 +186,7 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
 @main.command()
 @scenario_options
 @click.option(
-    "--world-json", "world_json", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    "--world-json", "world_json", type=click.Path(path_type=Path), default=None,
     metavar="FILE", help="Also write the deployed world as JSON (docs/world-file.md).",
 )  # fmt: skip
 def show(scenario: str, sets: tuple[str, ...], seed: int | None, world_json: Path | None) -> None:

@@ -12,7 +12,7 @@ from uuvnet.app.outputs import OutputError, writable_dir
 @click.command("report")
 @click.argument("results", type=click.Path(exists=True, path_type=Path))
 @click.option(
-    "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
+    "--out", "-o", type=click.Path(path_type=Path), required=True,  # checked by writable_dir
     help="Folder for report.md, summary.csv/json and the PNG plots.",
 )  # fmt: skip
 @click.option(

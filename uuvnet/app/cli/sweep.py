@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     help="Run i of every cell uses seed SEED_START + i [default: the file's, else 0].",
 )  # fmt: skip
 @click.option(
-    "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
+    "--out", "-o", type=click.Path(path_type=Path), required=True,  # checked by writable_dir
     help="Folder for runs.jsonl, results.parquet and sweep.json.",
 )  # fmt: skip
 @click.option(
