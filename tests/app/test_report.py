@@ -205,3 +205,140 @@ def test_infinite_swept_values_stay_cells_of_their_own(tmp_path) -> None:
     assert by[math.inf]["success"]["k"] == 2 and by[9600.0]["success"]["k"] == 1
     assert by[math.inf]["rendezvous_time_s"]["value"] == 11.0
     assert (tmp_path / "r" / "metrics.png").is_file()
+
+
+# ------------------------------------------------------------------ what the data supports
+
+
+def _sweep_table(tmp_path: Path) -> Path:
+    """A small two-cell "sweep" table (4 successful runs), as a sweep writes it."""
+    rows = [
+        {"fleet.n_uuvs": n, "success": True, "rendezvous_time_s": 10.0 + s, "seed": s,
+         "scenario": "toy", "scenario_hash": f"h{n}", "cell": i, "n_healthy": n,
+         "n_arrived": n}
+        for i, n in enumerate((6, 8)) for s in range(2)
+    ]  # fmt: skip
+    path = tmp_path / "good.parquet"
+    pq.write_table(rows_to_table(rows, ["fleet.n_uuvs"]), path)
+    return path
+
+
+def _planted(table: Any, name: str) -> Any:
+    """The table with one fault planted (the names are the test's ids)."""
+    import pyarrow as pa
+
+    meta = table.schema.metadata
+    if name == "no success":
+        return table.drop_columns(["success"])
+    if name == "success as strings":
+        col = pa.array([str(x).lower() for x in table["success"].to_pylist()])
+        return table.set_column(table.schema.get_field_index("success"), "success", col)
+    if name == "success missing in a row":
+        col = pa.array([None, *table["success"].to_pylist()[1:]], type=pa.bool_())
+        return table.set_column(table.schema.get_field_index("success"), "success", col)
+    if name == "no rendezvous time":
+        return table.drop_columns(["rendezvous_time_s"])
+    if name == "rendezvous time missing for a success":
+        col = pa.array([None, 11.0, 10.0, 11.0])
+        i = table.schema.get_field_index("rendezvous_time_s")
+        return table.set_column(i, "rendezvous_time_s", col)
+    if name == "no swept column":
+        return table.drop_columns(["fleet.n_uuvs"]).replace_schema_metadata(meta)
+    if name == "metadata lost":  # re-saved by a tool that drops it: cells unnamed
+        return table.replace_schema_metadata(None)
+    if name == "metric as strings":
+        col = pa.array(["5", "6", "7", "8"])
+        return table.append_column("rebuilds", col)
+    if name == "seed as text":
+        return table.set_column(
+            table.schema.get_field_index("seed"), "seed", pa.array(["0", "1", "0", "1"])
+        )
+    raise AssertionError(name)
+
+
+PLANTED = {
+    "no success": "required column 'success' is missing",
+    "success as strings": "column 'success': expected booleans (true/false), found strings",
+    "success missing in a row": "column 'success': missing in 1 of 4 rows",
+    "no rendezvous time": "required column 'rendezvous_time_s' is missing",
+    "rendezvous time missing for a success": "missing for 1 successful runs",
+    "no swept column": "swept parameter column 'fleet.n_uuvs' is missing",
+    "metadata lost": "rows of 2 sweep cells but no swept parameter columns",
+    "metric as strings": "column 'rebuilds': expected numbers, found strings",
+    "seed as text": "column 'seed': expected integers",
+}
+
+
+@pytest.mark.parametrize("fault", list(PLANTED))
+def test_report_refuses_what_it_cannot_report_truthfully(tmp_path: Path, fault: str) -> None:
+    """A table missing a required or a swept column, or with the wrong types: exit 2,
+    one line naming the file and the column, nothing written."""
+    good = _sweep_table(tmp_path)
+    bad = tmp_path / "bad.parquet"
+    pq.write_table(_planted(pq.read_table(good), fault), bad)
+    res = CliRunner().invoke(main, ["report", str(bad), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"uuvnet: {bad}: "), res.output
+    assert PLANTED[fault] in lines[0], res.output
+    assert not (tmp_path / "r" / "report.md").exists()
+
+
+def test_an_intact_table_reports_every_success(tmp_path: Path) -> None:
+    """Negative control of the refusals: the table they were planted in reports 2/2 in
+    each of its two cells, labelled by the swept value, not pooled."""
+    report = make_report(_sweep_table(tmp_path), tmp_path / "r", plots=False)
+    assert [c["label"] for c in report.cells] == ["n_uuvs=6", "n_uuvs=8"]
+    assert [c["stats"]["success"]["k"] for c in report.cells] == [2, 2]
+
+
+def test_lost_metadata_is_recovered_from_the_sweep_plan(tmp_path: Path) -> None:
+    """A sweep folder's table without its metadata: the cells come from sweep.json next
+    to it (and are refused when that names a column the table lacks)."""
+    table = _planted(pq.read_table(_sweep_table(tmp_path)), "metadata lost")
+    pq.write_table(table, tmp_path / "results.parquet")
+    (tmp_path / "sweep.json").write_text(json.dumps({"params": ["fleet.n_uuvs"]}))
+    report = make_report(tmp_path / "results.parquet", tmp_path / "r", plots=False)
+    assert [c["params"] for c in report.cells] == [{"fleet.n_uuvs": 6}, {"fleet.n_uuvs": 8}]
+    (tmp_path / "sweep.json").write_text(json.dumps({"params": ["channel.bitrate_bps"]}))
+    with pytest.raises(ValueError, match="no column 'channel.bitrate_bps' of sweep.json"):
+        make_report(tmp_path / "results.parquet", tmp_path / "r", plots=False)
+
+
+def test_a_batch_file_with_success_as_strings_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "b.jsonl"
+    run_batch("quick", [0, 1], out, workers=1, progress=False)
+    records = [json.loads(x) for x in out.read_text().splitlines()]
+    assert make_report(out, tmp_path / "ok", plots=False).cells  # negative control
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("".join(json.dumps({**r, "success": "true"}) + "\n" for r in records))
+    res = CliRunner().invoke(main, ["report", str(bad), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "column 'success': expected booleans" in res.output
+    assert len(res.output.strip().splitlines()) == 1 and "Traceback" not in res.output
+
+
+def test_a_report_that_cannot_be_written_leaves_no_half_file(tmp_path: Path, monkeypatch) -> None:
+    """The disk fills while the report is written (planted: half of summary.json, then
+    ENOSPC): exit 1 in one line, and the previous summary.json is still whole."""
+    import uuvnet.app.report as report_module
+    from uuvnet.app.outputs import atomic_output
+
+    out = tmp_path / "r"
+    source = _sweep_table(tmp_path)
+    make_report(source, out, plots=False)
+    before = (out / "summary.json").read_text()
+
+    def full_disk(path: Any, text: str, what: str) -> Path:
+        with atomic_output(path, what) as tmp:
+            tmp.write_text(text[: len(text) // 2])
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(report_module, "write_text_atomic", full_disk)
+    res = CliRunner().invoke(main, ["report", str(source), "--out", str(out)])
+    assert res.exit_code == 1, res.output
+    assert res.output.strip().splitlines() == [
+        f"uuvnet: output error: report file {out / 'summary.json'}: cannot write: "
+        "No space left on device"
+    ]
+    assert (out / "summary.json").read_text() == before
+    assert not [p for p in out.iterdir() if ".tmp" in p.name]
