@@ -211,6 +211,35 @@ def test_plot_command(sources, tmp_path):
     assert res.exit_code != 0 and "initial" in res.output
 
 
+@pytest.mark.parametrize("t", ["nan", "inf", "-inf", "-1", "1e9", "after"])
+def test_plot_refuses_a_time_the_run_does_not_have(sources, tmp_path, t):
+    """--time nan, infinite, negative or after the run's end: exit 2, one line, no file."""
+    end = float(sources["result"].times[-1])
+    given = str(end + 1.0) if t == "after" else t
+    out = tmp_path / "t.png"
+    for which in ("t20", "trajectories"):
+        res = CliRunner().invoke(
+            plot_command,
+            [str(sources["json"]), "--figure", which, "--out", str(out), "--time", given],
+        )
+        assert res.exit_code == 2, res.output
+        lines = res.output.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("uuvnet: plot: --time "), res.output
+        assert not out.exists()
+
+
+def test_plot_draws_any_time_of_the_run(sources, tmp_path):
+    """Negative control of the refusals: the start, the middle and the very end draw."""
+    end = float(sources["result"].times[-1])
+    for which, t in (("t20", "0"), ("trajectories", f"{end / 2}"), ("final", f"{end}")):
+        out = tmp_path / f"{which}.png"
+        res = CliRunner().invoke(
+            plot_command, [str(sources["json"]), "--figure", which, "--out", str(out),
+                           "--time", t],
+        )  # fmt: skip
+        assert res.exit_code == 0 and out.is_file(), res.output
+
+
 # ------------------------------------------------------------------- framing the fleet
 
 
