@@ -219,3 +219,117 @@ def test_the_shipped_study_plans() -> None:
     assert [c.scenario.channel.sound_speed_m_s for c in plan.cells] == [1400.0, 1500.0, 1550.0]
     assert all(c.scenario.fleet.n_uuvs == 50 for c in plan.cells)  # the paper's fleet
     assert len({c.scenario_hash for c in plan.cells}) == 3
+
+
+# --------------------------------------------------------------------------- as safe as mc
+
+
+@pytest.mark.parametrize(
+    ("sets", "expect"),
+    [
+        (["fleet.n_uuvs=6,6"], "fleet.n_uuvs = [6, 6]: value 6 given twice"),
+        (["channel.sound_speed_m_s=1500,1500.0"], "values 1500 and 1500.0 give the same"),
+        (["channel.sound_speed_m_s=1400,1500,1400"], "value 1400 given twice"),
+        (["fleet.n_uuvs=6", "fleet.n_uuvs=8"], "--set fleet.n_uuvs: given twice"),
+        (["run.seed=1,2"], "give the same scenario"),  # every cell would be one cell
+    ],
+)
+def test_duplicates_are_refused_before_any_run(tmp_path: Path, sets, expect) -> None:
+    args = ["sweep", "quick", "--runs", "1", "--no-progress", "--out", str(tmp_path / "o")]
+    for s in sets:
+        args += ["--set", s]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0], res.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_distinct_values_and_keys_are_accepted() -> None:
+    """Negative control of the duplicate checks."""
+    grid = parse_grid_options(["fleet.n_uuvs=6,8", "channel.sound_speed_m_s=1400,1500.5"])
+    assert len(plan_sweep("quick", grid, runs=1).cells) == 4
+
+
+def _sweep_args(out: Path, *sets: str, runs: int = 1) -> list[str]:
+    args = ["sweep", "quick", "--runs", str(runs), "-w", "1", "--no-progress", "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    return args
+
+
+@pytest.mark.parametrize(
+    ("sets", "runs", "expect"),
+    [
+        (["channel.sound_speed_m_s=1400,1500"], 2, "holds a sweep of"),
+        (["fleet.n_uuvs=6,10"], 2, "holds the cell fleet.n_uuvs = 8, which this sweep drops"),
+        (["fleet.n_uuvs=6,8"], 1, "this sweep drops 1 of them (seed 1)"),
+        (["fleet.n_uuvs=6,8", "motion.s_max_m_s=2"], 2, "holds a sweep of"),
+    ],
+)
+def test_another_sweep_in_the_same_folder_is_refused(tmp_path: Path, sets, runs, expect) -> None:
+    """A second sweep with another grid (or fewer seeds) into a folder: exit 2, one line
+    naming the difference and a new folder; sweep.json and results.parquet untouched."""
+    out = tmp_path / "s"
+    first = CliRunner().invoke(main, _sweep_args(out, "fleet.n_uuvs=6,8", runs=2))
+    assert first.exit_code == 0, first.output
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    res = CliRunner().invoke(main, _sweep_args(out, *sets, runs=runs))
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0], res.output
+    assert f"give a new --out (e.g. {out}-2)" in lines[0]
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    # negative controls: the same sweep again resumes, one that extends it runs the rest
+    again = CliRunner().invoke(main, _sweep_args(out, "fleet.n_uuvs=6,8", runs=2))
+    assert again.exit_code == 0 and "0 run now, 4 already done" in again.output, again.output
+    more = CliRunner().invoke(main, _sweep_args(out, "fleet.n_uuvs=6,8,10", runs=2))
+    assert more.exit_code == 0 and "2 run now, 4 already done" in more.output, more.output
+
+
+def test_a_locked_sweep_folder_is_refused(tmp_path: Path) -> None:
+    from uuvnet.app.outputs import LOCK_FILE, FolderLock
+
+    out = tmp_path / "s"
+    out.mkdir()
+    with FolderLock(out / LOCK_FILE, "uuvnet sweep"):  # another sweep is writing there
+        res = CliRunner().invoke(main, _sweep_args(out, "fleet.n_uuvs=6"))
+    assert res.exit_code == 2, res.output
+    assert res.output.strip().splitlines() == [
+        f"uuvnet: {out / LOCK_FILE}: another uuvnet sweep is writing here (it holds this "
+        "lock); wait for it to end, or give another --out"
+    ]
+    assert not (out / "runs.jsonl").exists()
+    res = CliRunner().invoke(main, _sweep_args(out, "fleet.n_uuvs=6"))  # released: runs
+    assert res.exit_code == 0, res.output
+
+
+def test_two_sweeps_at_once_into_one_folder_run_each_pair_once(tmp_path: Path) -> None:
+    """Two real ``uuvnet sweep`` processes into one --out: the second (started while the
+    first runs) exits 2 naming the lock; every (cell, seed) is in runs.jsonl once."""
+    import subprocess
+    import sys
+    import time
+
+    exe = str(Path(sys.executable).with_name("uuvnet"))
+    out = tmp_path / "s"
+    args = _sweep_args(out, "fleet.n_uuvs=6,8", runs=10)
+    first = subprocess.Popen([exe, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60  # wait for its first run (it holds the lock)
+        while not ((out / "runs.jsonl").exists() and (out / "runs.jsonl").stat().st_size):
+            assert first.poll() is None and time.monotonic() < deadline, "no first run"
+            time.sleep(0.05)
+        second = subprocess.run([exe, *args], capture_output=True, text=True, timeout=60)
+        assert first.poll() is None, "the first sweep ended before the check: too fast"
+        assert second.returncode == 2, second.stderr
+        assert second.stderr.strip().splitlines() == [
+            f"uuvnet: {out / '.uuvnet.lock'}: another uuvnet sweep is writing here (it holds "
+            "this lock); wait for it to end, or give another --out"
+        ]
+        assert first.wait(timeout=120) == 0
+    finally:
+        if first.poll() is None:
+            first.kill()
+    keys = [(r["cell"], r["seed"]) for r in read_records(out / "runs.jsonl")]
+    assert sorted(keys) == [(c, s) for c in range(2) for s in range(10)]  # each once
