@@ -275,3 +275,81 @@ def test_an_untied_server_outlives_a_killed_parent(tmp_path: Path) -> None:
     finally:
         if alive(pid):
             os.killpg(pid, signal.SIGKILL)
+
+
+def _group_alive(pgid: int) -> set[int]:
+    """Live (not zombie) processes of the process group ``pgid``."""
+    out = set()
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if os.getpgid(int(d.name)) == pgid and alive(int(d.name)):
+                    out.add(int(d.name))
+            except OSError:
+                continue
+    return out
+
+
+@needs_proc
+@pytest.mark.parametrize("command", ["mc", "sweep"])
+def test_sigterm_of_a_dask_batch_is_clean(tmp_path: Path, command: str) -> None:
+    """SIGTERM to ``mc --dask local`` / ``sweep --dask local`` once it has recorded a run:
+    exit 130 within 30 s, no traceback or error on stderr, no process of its group left,
+    every recorded line whole."""
+    pytest.importorskip("distributed")
+    if command == "mc":
+        runs = tmp_path / "b.jsonl"
+        args = ["mc", "quick", "-n", "200", "-o", str(runs)]
+    else:
+        runs = tmp_path / "s" / "runs.jsonl"
+        args = ["sweep", "quick", "--set", "fleet.n_uuvs=6,8", "-n", "100", "-o", str(runs.parent)]
+    proc = subprocess.Popen(
+        [UUVNET, *args, "-w", "2", "--dask", "local", "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own group: what it leaves behind is findable
+    )
+    try:
+        wait_for(lambda: runs.exists() and runs.stat().st_size > 0, 120, "a first run recorded")
+        proc.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=30)
+        assert time.monotonic() - t0 < 30
+        wait_for(lambda: not _group_alive(proc.pid), 15, "every process of its group gone")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == EXIT_INTERRUPTED, err
+    bad = [x for x in err.splitlines() if "Traceback" in x or "Error" in x]
+    assert bad == [], err
+    assert "interrupted:" in err
+    assert all(r["success"] is not None for r in read_records(runs))
+    assert runs.read_bytes().endswith(b"\n")
+
+
+def test_dask_logs_are_silent_while_closing_and_come_back() -> None:
+    """What distributed logs after the silence (our own shutdown) is dropped; before it
+    (the control) and after the stack is done it is shown."""
+    import logging
+
+    seen: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            seen.append(record.getMessage())
+
+    logger = logging.getLogger("distributed.worker")
+    handler = Keep(logging.DEBUG)
+    logger.addHandler(handler)
+    try:
+        with ExitStack() as stack:
+            silence = executors._quiet_while_closing(stack)
+            logger.error("before")
+            silence()
+            logger.error("Failed to communicate with scheduler during heartbeat.")
+        logger.error("after")
+    finally:
+        logger.removeHandler(handler)
+    assert seen == ["before", "after"]
