@@ -124,7 +124,7 @@ def test_second_batch_on_a_locked_file_refuses(tmp_path: Path) -> None:
     with FileLock(out):  # another batch holds the file
         res = CliRunner().invoke(mc_command, args)
         assert res.exit_code == 2, res.output
-        assert "another uuvnet mc is writing" in res.output
+        assert "another uuvnet mc or sweep is writing" in res.output
         assert read_records(out) == []
     res = CliRunner().invoke(mc_command, args)  # negative control: released, it runs
     assert res.exit_code == 0, res.output

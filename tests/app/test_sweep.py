@@ -333,3 +333,23 @@ def test_two_sweeps_at_once_into_one_folder_run_each_pair_once(tmp_path: Path) -
             first.kill()
     keys = [(r["cell"], r["seed"]) for r in read_records(out / "runs.jsonl")]
     assert sorted(keys) == [(c, s) for c in range(2) for s in range(10)]  # each once
+
+
+def test_a_sweep_and_an_mc_never_share_a_runs_file(tmp_path: Path) -> None:
+    """A sweep holds its runs.jsonl's file lock (the one ``mc`` takes): with the lock held
+    (planted: another writer), a sweep into the folder and an ``mc -o OUT/runs.jsonl``
+    are refused in one line; released, both run (the control)."""
+    from uuvnet.app.batch.records import FileLock
+
+    out = tmp_path / "s"
+    runs = out / "runs.jsonl"
+    out.mkdir()
+    mc = ["mc", "quick", "-n", "1", "-w", "1", "--no-progress", "-o", str(runs)]
+    with FileLock(runs):
+        for args in (_sweep_args(out, "fleet.n_uuvs=6"), mc):
+            res = CliRunner().invoke(main, args)
+            assert res.exit_code == 2, res.output
+            assert "another uuvnet mc or sweep is writing here" in res.output
+            assert len(res.output.strip().splitlines()) == 1 and runs.read_text() == ""
+    res = CliRunner().invoke(main, _sweep_args(out, "fleet.n_uuvs=6"))
+    assert res.exit_code == 0 and len(read_records(runs)) == 1, res.output

@@ -135,6 +135,8 @@ def load_results(source: str | Path) -> tuple[pa.Table, list[str]]:
             path = path / "runs.jsonl"
         else:
             raise FileNotFoundError(f"{path}: no results.parquet or runs.jsonl in this folder")
+    if path.exists() and not path.is_file():  # a pipe or a device would be read for ever
+        raise ValueError(f"{path}: not a regular file, so not a results file")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     if path.suffix == ".parquet":

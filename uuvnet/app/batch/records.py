@@ -119,11 +119,11 @@ BatchLocked = OutputLocked
 
 
 class FileLock(FolderLock):
-    """The lock of a batch results file: two batches on one file would run the same
-    seeds twice (:class:`~uuvnet.app.outputs.FolderLock`)."""
+    """The lock of a JSONL results file (an ``mc`` file or a sweep's ``runs.jsonl``): two
+    batches on one file would run the same runs twice (:class:`~uuvnet.app.outputs.FolderLock`)."""
 
     def __init__(self, path: Path) -> None:
-        super().__init__(path, "uuvnet mc")
+        super().__init__(path, "uuvnet mc or sweep")
 
 
 # --------------------------------------------------------------------------- summary

@@ -40,7 +40,7 @@ from rich.progress import (
 )
 
 from uuvnet.app.batch.executors import Job, start_jobs
-from uuvnet.app.batch.records import _Appender, _Outcome, _read
+from uuvnet.app.batch.records import FileLock, _Appender, _Outcome, _read
 from uuvnet.app.batch.table import record_row, rows_to_table
 from uuvnet.app.errors import OVERRIDE_SOURCE, literal
 from uuvnet.app.outputs import (
@@ -322,7 +322,8 @@ def run_sweep(
     if workers < 1:
         raise ValueError(f"workers = {workers}: must be >= 1")
     out = writable_dir(out_dir, "sweep folder")
-    with FolderLock(out / LOCK_FILE, "uuvnet sweep"):  # one sweep per folder at a time
+    # one sweep per folder at a time, and no mc on its runs.jsonl meanwhile
+    with FolderLock(out / LOCK_FILE, "uuvnet sweep"), FileLock(out / RUNS_FILE):
         check_same_sweep(plan, out, resume)
         return _run_locked(
             plan, out, workers, scheduler, progress, resume, retry_errors, csv,
@@ -393,7 +394,7 @@ def _run_locked(
     """The sweep, while this process holds the folder's lock."""
     runs_path = out / RUNS_FILE
     if not resume and runs_path.exists():
-        runs_path.unlink()
+        runs_path.open("w").close()  # emptied, not removed: the lock is on this file
     plan_text = json.dumps(plan.to_dict(), indent=1, default=str) + "\n"
     write_text_atomic(out / PLAN_FILE, plan_text, "sweep plan")
     done = set()
