@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING, Any
 from uuvnet.core.version import __version__
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from uuvnet.core.config import Scenario
     from uuvnet.core.observe import Observer
     from uuvnet.sim.results import RunResult
@@ -57,4 +59,21 @@ def run(
     return sim.run()
 
 
-__all__ = ["__version__", "run"]
+def load(path: str | Path) -> pd.DataFrame:
+    """Results as a pandas DataFrame, one row per run: a run's JSON (``uuvnet run --json``),
+    an ``mc`` JSONL file, a ``.parquet`` table or a sweep folder (the swept keys as
+    columns). See docs/batch.md."""
+    from uuvnet.app.batch.load import load as load_results
+
+    return load_results(path)
+
+
+def load_events(path: str | Path) -> pd.DataFrame:
+    """The event list of a run's JSON, an ``mc`` JSONL file or a sweep folder as a pandas
+    DataFrame, one row per event (with its run's ``seed`` and swept keys)."""
+    from uuvnet.app.batch.load import load_events as load_event_list
+
+    return load_event_list(path)
+
+
+__all__ = ["__version__", "load", "load_events", "run"]

@@ -8,7 +8,9 @@ import sys
 
 import pytest
 
-HEAVY = ("matplotlib", "networkx", "trimesh", "dask", "distributed", "rerun", "pyarrow")
+HEAVY = (
+    "matplotlib", "networkx", "trimesh", "dask", "distributed", "rerun", "pyarrow", "pandas",
+)  # fmt: skip
 
 
 def heavy_imported(code: str) -> list[str]:
