@@ -513,3 +513,24 @@ def test_a_full_disk_during_sweep_is_one_line_and_resumes(tmp_path: Path) -> Non
     keys = [(json.loads(x)["cell"], json.loads(x)["seed"]) for x in
             (out / "runs.jsonl").read_bytes().splitlines()]  # fmt: skip
     assert sorted(keys) == [(c, s) for c in range(2) for s in range(6)]
+
+
+def test_a_full_disk_while_recording_keeps_the_results_and_no_torn_recording(
+    tmp_path: Path,
+) -> None:
+    """``run --record`` under a file size limit: exit 1 in one line (not rerun's log
+    lines), the results JSON whole, the torn .rrd removed; without the limit both are
+    written (the control)."""
+    import json
+
+    rrd, js = tmp_path / "r.rrd", tmp_path / "r.json"
+    args = ["run", "quick", "-q", "--record", str(rrd), "--json", str(js)]
+    res = _uuvnet(args, preexec_fn=_size_limited)
+    assert res.returncode == 1, res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"uuvnet: output error: --record {rrd}: cannot write (File-writer thread shut down "
+        "prematurely); the torn recording was removed"
+    ]
+    assert not rrd.exists() and json.loads(js.read_text())["seed"] == 0
+    res = _uuvnet(args)
+    assert res.returncode == 0 and rrd.stat().st_size > FSIZE_LIMIT, res.stderr

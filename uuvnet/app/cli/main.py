@@ -20,6 +20,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +63,9 @@ __all__ = [
     "world_stats",
 ]
 
+#: rerun's log filter for a recording to a file only: its file sink's errors (a full disk)
+#: are reported by ``run`` in one line instead (set unless the user set RUST_LOG).
+RERUN_QUIET_FILE_SINK = "warn,re_log_encoding=off,re_sdk::recording_stream=off"
 #: Above this many UUVs `show` reports a lower bound of the diameter (2-sweep).
 EXACT_DIAMETER_MAX = 2000
 
@@ -363,7 +367,8 @@ def run(
         writable_file(record, "--out" if out_dir and not user_record else "--record")
     observers = []
     if record is not None or live:
-        from uuvnet.app.recording import RerunRecorder
+        with _rust_log(None if live else RERUN_QUIET_FILE_SINK):
+            from uuvnet.app.recording import RerunRecorder
 
         observers.append(
             RerunRecorder(
@@ -390,6 +395,10 @@ def run(
     elif json_out is not None:
         text = result.to_json(with_trajectory=with_trajectory) + "\n"
         write_text_atomic(json_out, text, "--out" if out_dir and not user_json else "--json")
+    failed = [o for o in observers if getattr(o, "write_error", None)]
+    if failed:  # the results are written; the recording could not be
+        what = "--out" if out_dir and not user_record else "--record"
+        raise OutputWriteError(f"{what} {record}: {failed[0].write_error}")
     if not quiet:
         console.print(_summary_table(result.summary))
         if json_out not in (None, "-"):
@@ -398,6 +407,20 @@ def run(
             console.print(f"recording: {record}  (replay: uuvnet replay {record})")
     if not result.success:
         raise SystemExit(1)
+
+
+@contextlib.contextmanager
+def _rust_log(value: str | None) -> Iterator[None]:
+    """``RUST_LOG`` set to ``value`` (unless the user set it) while rerun is imported: its
+    logger reads it once, so the variable is restored at once (children do not see it)."""
+    if value is None or "RUST_LOG" in os.environ:
+        yield
+        return
+    os.environ["RUST_LOG"] = value
+    try:
+        yield
+    finally:
+        os.environ.pop("RUST_LOG", None)
 
 
 # --------------------------------------------------------------------------- the rest

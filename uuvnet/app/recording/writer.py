@@ -9,6 +9,7 @@ See ``docs/recording.md`` for the entity paths, colours and timelines.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
@@ -207,6 +208,7 @@ class RerunRecorder(Observer):
         self.chunk_ticks = max(1, int(chunk_ticks))
         self.live_flush_s = float(live_flush_s)
         self.recording_name = recording_name
+        self.write_error: str | None = None  # why the file could not be written whole
         self.live_url: str | None = None  # where the live stream goes
         self.live_viewer_url: str | None = None  # web viewer page, for live "web"
         self.live_viewer_pid: int | None = None  # its process (group) id
@@ -457,12 +459,20 @@ class RerunRecorder(Observer):
         self.close()
 
     def close(self) -> None:
-        """Flush and close the sinks (``on_finish`` calls this)."""
+        """Flush and close the sinks (``on_finish`` calls this). A recording that cannot
+        be written whole (a full disk) is removed, not left torn, and :attr:`write_error`
+        says why; the run goes on (its results are not the recording's to lose)."""
         if self._finished:
             return
         self._finished = True
         self._flush()
-        self.rec.flush()
+        try:
+            self.rec.flush()
+        except RuntimeError as e:  # the file sink's thread died: ENOSPC, EFBIG, EIO
+            self.write_error = f"cannot write ({e}); the torn recording was removed"
+            if self.path is not None:
+                with contextlib.suppress(OSError):
+                    self.path.unlink()
         self.rec.disconnect()
 
     # ----------------------------------------------------------------- sending
