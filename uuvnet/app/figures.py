@@ -19,7 +19,8 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 
-from uuvnet.app.plotting import FORMATS, draw, figure_time, from_result
+from uuvnet.app.outputs import writable_dir, write_text_atomic
+from uuvnet.app.plotting import FORMATS, draw, figure_time, from_result, save_figure
 from uuvnet.app.scenarios import ScenarioError, load_scenario_with_path
 from uuvnet.core.config import Scenario
 from uuvnet.core.observe import Observer
@@ -101,8 +102,7 @@ def make_paper_figures(
     variant's run (the command line's progress line)."""
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r}: choose one of {', '.join(FORMATS)}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_dir(out_dir, "figures folder")  # before the three runs
     runs = {}
     for name, (sc, path) in variants(scenario, overrides).items():
         extra = list(observe(name, sc)) if observe is not None else []
@@ -114,7 +114,7 @@ def make_paper_figures(
         fig = draw(data, which)
         p = out / f"fig{number:02d}_{variant.replace(' ', '_')}_{which}.{fmt}"
         try:
-            fig.savefig(p, format=fmt)
+            save_figure(fig, p, "figure", fmt)
         finally:
             plt.close(fig)
         made.append(
@@ -151,4 +151,4 @@ def _write_index(path: Path, made: list[MadeFigure], runs: dict[str, Any]) -> No
             f"![Figure {m.number}]({m.path.name})",
             "",
         ]
-    path.write_text("\n".join(lines))
+    write_text_atomic(path, "\n".join(lines), "index")

@@ -29,12 +29,14 @@ proportions; obstacles are clipped to that view.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uuvnet.app.outputs import atomic_output
 from uuvnet.core.observe import UUVStatus
 
 FIGURES = ("initial", "t20", "trajectories", "final")
@@ -425,6 +427,18 @@ def _setup_axes(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
     ax.view_init(elev=22, azim=-58)
 
 
+def check_time(data: PlotData, t: float | None) -> None:
+    """Refuse a figure time the run does not have: not finite, negative, or after the
+    last recorded frame (a figure drawn there would show another moment than asked)."""
+    if t is None:
+        return
+    if not math.isfinite(t) or t < 0:
+        raise ValueError(f"--time {t:g}: must be a finite time >= 0 s")
+    end = float(data.times[-1]) if len(data.times) else 0.0
+    if t > end + 1e-9:
+        raise ValueError(f"--time {t:g}: after the end of the run ({end:g} s); give 0..{end:g}")
+
+
 def figure_time(data: PlotData, which: str, t: float | None = None) -> tuple[float, int]:
     """The requested time of figure ``which`` and the frame drawn for it.
 
@@ -442,6 +456,7 @@ def figure_time(data: PlotData, which: str, t: float | None = None) -> tuple[flo
         return t_fig, data.index_from(t_fig)
     t_fig = float(data.times[-1]) if t is None else float(t)
     return t_fig, data.index_at(t_fig)
+    check_time(data, t)
 
 
 def root_crowd(pos: np.ndarray, root: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -563,15 +578,23 @@ def figure(
     source: Any, which: str, out: str | Path, t: float | None = None, fmt: str = "png"
 ) -> Path:
     """Draw figure ``which`` of ``source`` (RunResult, .json or .rrd) to ``out`` as
-    ``fmt`` (one of :data:`FORMATS`)."""
+    ``fmt`` (one of :data:`FORMATS`), written whole or not at all."""
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r}: choose one of {', '.join(FORMATS)}")
     data = load_plot_data(source)
     fig = draw(data, which, t)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        fig.savefig(out, format=fmt)
+        save_figure(fig, out, "--out", fmt)
     finally:
         _pyplot().close(fig)
     return out
+
+
+def save_figure(fig: Any, path: Path, what: str, fmt: str = "png") -> Path:
+    """Write ``fig`` to ``path`` whole or not at all (:func:`~uuvnet.app.outputs.atomic_output`;
+    ``what`` names the output in an error)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path, what) as tmp:
+        fig.savefig(tmp, format=fmt)
+    return path

@@ -10,6 +10,7 @@ from rich.console import Console
 from uuvnet.acoustics.registry import import_permission
 from uuvnet.app.cli.common import scenario_options
 from uuvnet.app.cli.formats import format_option
+from uuvnet.app.outputs import writable_dir
 from uuvnet.app.progress import run_progress
 from uuvnet.app.scenarios import parse_set_options
 from uuvnet.core.config import Scenario
@@ -19,7 +20,7 @@ from uuvnet.core.observe import Observer
 @click.command("figures")
 @scenario_options
 @click.option(
-    "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
+    "--out", "-o", type=click.Path(path_type=Path), required=True,  # checked by writable_dir
     help="Folder for the figures and index.md.",
 )  # fmt: skip
 @format_option()
@@ -35,6 +36,7 @@ def figures_command(
 ) -> None:
     """Run SCENARIO (fault-free, e.g. paper) and its discard and waypoint variants with one
     seed, and draw the paper's Figures 5-13 into OUT with an index.md."""
+    writable_dir(out, "--out")  # before the three runs
     from uuvnet.app.figures import make_paper_figures  # matplotlib: on use
 
     with run_progress(Console(stderr=True), enabled=not quiet) as lines:  # a terminal only

@@ -15,10 +15,12 @@ printed as one paragraph on stderr and the exit code is 2, without a traceback.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +32,18 @@ from rich.table import Table
 from uuvnet.app.cli.common import (
     USER_ERRORS,
     UUVNetGroup,
+    flush_stdout,
     format_user_error,
     load_from_cli,
     scenario_options,
 )
-from uuvnet.app.outputs import OutputError, writable_dir, writable_file
+from uuvnet.app.outputs import (
+    OutputWriteError,
+    atomic_output,
+    writable_dir,
+    writable_file,
+    write_text_atomic,
+)
 from uuvnet.app.scenarios import (
     ScenarioError,
     describe_scenarios,
@@ -54,6 +63,9 @@ __all__ = [
     "world_stats",
 ]
 
+#: rerun's log filter for a recording to a file only: its file sink's errors (a full disk)
+#: are reported by ``run`` in one line instead (set unless the user set RUST_LOG).
+RERUN_QUIET_FILE_SINK = "warn,re_log_encoding=off,re_sdk::recording_stream=off"
 #: Above this many UUVs `show` reports a lower bound of the diameter (2-sweep).
 EXACT_DIAMETER_MAX = 2000
 
@@ -178,7 +190,7 @@ def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]
 @main.command()
 @scenario_options
 @click.option(
-    "--world-json", "world_json", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    "--world-json", "world_json", type=click.Path(path_type=Path), default=None,
     metavar="FILE", help="Also write the deployed world as JSON (docs/world-file.md).",
 )  # fmt: skip
 def show(
@@ -190,6 +202,8 @@ def show(
 ) -> None:
     """Print SCENARIO's resolved config, thresholds and one deployed world's stats."""
     sc, path = load_from_cli(scenario, sets, seed, allow_import)
+    if world_json is not None:
+        writable_file(world_json, "--world-json")  # before deploying
     signal = SignalModel(sc.signal)
     th = thresholds(signal, sc.fleet)
     comm_floor = th.p_thres_db - sc.channel.comm_margin_db
@@ -243,7 +257,9 @@ def show(
     if world_json is not None:
         from uuvnet.sim.world_file import deploy_world, write_world
 
-        write_world(world_json, deploy_world(sc, sc.run.seed, path.parent))
+        world = deploy_world(sc, sc.run.seed, path.parent)
+        with atomic_output(world_json, "--world-json") as tmp:  # same folder: same mesh paths
+            write_world(tmp, world)
         console.print(f"world: {world_json}")
 
 
@@ -358,7 +374,8 @@ def run(
         writable_file(record, "--out" if out_dir and not user_record else "--record")
     observers = []
     if record is not None or live:
-        from uuvnet.app.recording import RerunRecorder
+        with _rust_log(None if live else RERUN_QUIET_FILE_SINK):
+            from uuvnet.app.recording import RerunRecorder
 
         observers.append(
             RerunRecorder(
@@ -378,15 +395,20 @@ def run(
     if json_out == "-":
         try:
             click.echo(result.to_json(with_trajectory=with_trajectory))
-            sys.stdout.flush()
-        except OSError as e:  # a full device, a closed pipe
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no 2nd error
-            raise OutputError(f"--json -: cannot write standard output: {e.strerror}") from None
+            flush_stdout()
+        except OSError as e:  # a full device, a closed pipe (click.echo itself)
+            with contextlib.suppress(OSError):  # no second error at exit
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise OutputWriteError(
+                f"--json -: cannot write standard output: {e.strerror or e}"
+            ) from None
     elif json_out is not None:
-        try:
-            result.to_json(json_out, with_trajectory=with_trajectory)
-        except OSError as e:
-            raise OutputError(f"--json {json_out}: cannot write: {e.strerror or e}") from None
+        text = result.to_json(with_trajectory=with_trajectory) + "\n"
+        write_text_atomic(json_out, text, "--out" if out_dir and not user_json else "--json")
+    failed = [o for o in observers if getattr(o, "write_error", None)]
+    if failed:  # the results are written; the recording could not be
+        what = "--out" if out_dir and not user_record else "--record"
+        raise OutputWriteError(f"{what} {record}: {failed[0].write_error}")
     if not quiet:
         console.print(_summary_table(result.summary))
         if json_out not in (None, "-"):
@@ -398,6 +420,20 @@ def run(
             console.print(hint, soft_wrap=True)  # one line, to copy as it is
     if not result.success:
         raise SystemExit(1)
+
+
+@contextlib.contextmanager
+def _rust_log(value: str | None) -> Iterator[None]:
+    """``RUST_LOG`` set to ``value`` (unless the user set it) while rerun is imported: its
+    logger reads it once, so the variable is restored at once (children do not see it)."""
+    if value is None or "RUST_LOG" in os.environ:
+        yield
+        return
+    os.environ["RUST_LOG"] = value
+    try:
+        yield
+    finally:
+        os.environ.pop("RUST_LOG", None)
 
 
 # --------------------------------------------------------------------------- the rest

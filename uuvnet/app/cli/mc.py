@@ -15,7 +15,7 @@ from uuvnet.app.cli.common import (
     dask_scheduler,
     format_user_error,
 )
-from uuvnet.app.outputs import writable_file
+from uuvnet.app.outputs import OutputLocked, OutputWriteError, writable_file, write_text_atomic
 from uuvnet.app.scenarios import load_scenario_with_path, parse_set_options, scenario_warnings
 from uuvnet.app.signals import sigterm_as_interrupt
 from uuvnet.core.config import MAX_SEED, Scenario, config_hash
@@ -105,12 +105,40 @@ def mc_command(
     Every finished run is appended to a JSONL file at once; running the same command
     again resumes (seeds already in the file are skipped).
     """
-    # the batch machinery (process pools, progress bars) is imported by this command only
-    from uuvnet.app.batch.executors import check_seeds, run_batch
-    from uuvnet.app.batch.records import BatchLocked
+    with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+        _mc(ctx, scenario, runs, seed_start, workers, dask_address, out, sets, resume,
+            retry_errors, progress, summary_json, allow_import)  # fmt: skip
+
+
+def _n_kept(out: Path, sc: Scenario, seeds: range) -> int:
+    """How many of this batch's seeds are in the results file."""
     from uuvnet.app.batch.summary import summarise
 
-    console = Console()
+    try:
+        return summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
+    except (OSError, ValueError):  # not yet checked (interrupted before): none of ours
+        return 0
+
+
+def _mc(
+    ctx: click.Context,
+    scenario: str,
+    runs: int,
+    seed_start: int,
+    workers: int,
+    dask_address: str | None,
+    out: Path | None,
+    sets: tuple[str, ...],
+    resume: bool,
+    retry_errors: bool,
+    progress: bool,
+    summary_json: Path | None,
+    allow_import: bool = False,
+) -> None:
+    """The batch, with SIGTERM as KeyboardInterrupt from its first line."""
+    # the batch machinery (process pools, progress bars) is imported by this command only
+    from uuvnet.app.batch.executors import check_seeds, run_batch
+
     sc: Scenario | None = None
     try:  # sizes first: nothing is listed, loaded or run for a batch that cannot be
         check_seeds(
@@ -129,21 +157,27 @@ def mc_command(
         if summary_json is not None:
             writable_file(summary_json, "--summary-json")
         scheduler = dask_scheduler(dask_address)
-        with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
-            summary = run_batch(
-                scenario,
-                seeds,
-                out,
-                workers=workers,
-                overrides=overrides,
-                scheduler=scheduler,
-                progress=progress,
-                resume=resume,
-                retry_errors=retry_errors,
-                console=Console(stderr=True),
-                allow_import=allow_import,
-            )
-    except BatchLocked as e:
+        summary = run_batch(
+            scenario,
+            seeds,
+            out,
+            workers=workers,
+            overrides=overrides,
+            scheduler=scheduler,
+            progress=progress,
+            resume=resume,
+            retry_errors=retry_errors,
+            console=Console(stderr=True),
+            allow_import=allow_import,
+        )
+    except OutputWriteError as e:  # a full disk during the batch: the input was fine
+        kept = ""
+        if sc is not None and out is not None:
+            n = _n_kept(out, sc, seeds)
+            kept = f"; {n} of {runs} runs are in {out}: make room and run the same command again"
+        click.echo(format_user_error(e) + kept, err=True)
+        ctx.exit(EXIT_LOST)
+    except OutputLocked as e:  # another batch on this file
         click.echo(f"uuvnet: {e}", err=True)
         ctx.exit(EXIT_USAGE)
     except USER_ERRORS as e:
@@ -154,16 +188,24 @@ def mc_command(
         ctx.exit(EXIT_USAGE)
     except KeyboardInterrupt:
         if sc is None or out is None:
-            raise
-        n = summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
+            click.echo("\ninterrupted before any run", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
+        n = _n_kept(out, sc, seeds)
         click.echo(
             f"\ninterrupted: {n} of {runs} runs are in {out}; run the same command again to resume",
             err=True,
         )
         ctx.exit(EXIT_INTERRUPTED)
+    console = Console()
     console.print(summary.to_rich())
     if summary_json is not None:
-        summary_json.write_text(json.dumps(summary.to_dict(), indent=1) + "\n")
+        try:
+            write_text_atomic(
+                summary_json, json.dumps(summary.to_dict(), indent=1) + "\n", "--summary-json"
+            )
+        except OutputWriteError as e:
+            click.echo(format_user_error(e), err=True)
+            ctx.exit(EXIT_LOST)
     console.print(f"results: {out} ({summary.n_runs} runs of this batch)")
     if summary.n_lost:
         first = next(iter(summary.lost.values()))

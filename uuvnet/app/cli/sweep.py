@@ -11,9 +11,14 @@ from rich.table import Table
 
 from uuvnet.acoustics.registry import import_permission
 from uuvnet.app.batch.executors import MAX_WORKERS
-from uuvnet.app.cli.common import allow_import_option, dask_scheduler, format_user_error
+from uuvnet.app.cli.common import (
+    USER_ERRORS,
+    allow_import_option,
+    dask_scheduler,
+    format_user_error,
+)
 from uuvnet.app.errors import literal
-from uuvnet.app.scenarios import ScenarioError
+from uuvnet.app.outputs import OutputLocked, OutputWriteError, writable_dir
 from uuvnet.app.signals import sigterm_as_interrupt
 from uuvnet.core.config import MAX_SEED
 
@@ -36,7 +41,7 @@ if TYPE_CHECKING:
     help="Run i of every cell uses seed SEED_START + i [default: the file's, else 0].",
 )  # fmt: skip
 @click.option(
-    "--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
+    "--out", "-o", type=click.Path(path_type=Path), required=True,  # checked by writable_dir
     help="Folder for runs.jsonl, results.parquet and sweep.json.",
 )  # fmt: skip
 @click.option(
@@ -74,24 +79,54 @@ def sweep_command(
     """Run SCENARIO for every combination of the --set value lists (and the file's
     [sweep.grid]), the same seeds in every cell, into OUT/results.parquet."""
     scheduler = dask_scheduler(dask_address)
+    with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
+        _sweep(ctx, scenario, sets, runs, seed_start, out, workers, scheduler, write_csv,
+               resume, retry_errors, progress, allow_import)  # fmt: skip
+
+
+def _sweep(
+    ctx: click.Context,
+    scenario: str,
+    sets: tuple[str, ...],
+    runs: int | None,
+    seed_start: int | None,
+    out: Path,
+    workers: int,
+    scheduler: str | None,
+    write_csv: bool,
+    resume: bool,
+    retry_errors: bool,
+    progress: bool,
+    allow_import: bool = False,
+) -> None:
+    """The sweep, with SIGTERM as KeyboardInterrupt from its first line."""
     try:
         from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
 
         with import_permission(allow_import):  # the cells' channels are checked (and marked)
             plan = plan_sweep(scenario, parse_grid_options(sets), runs, seed_start)
-        with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
-            result = run_sweep(
-                plan,
-                out,
-                workers=workers,
-                scheduler=scheduler,
-                progress=progress,
-                resume=resume,
-                retry_errors=retry_errors,
-                csv=write_csv,
-                console=Console(stderr=True),
-            )
-    except ScenarioError as e:
+        writable_dir(out, "--out")  # after the checks of the input, before any run
+        result = run_sweep(
+            plan,
+            out,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            resume=resume,
+            retry_errors=retry_errors,
+            csv=write_csv,
+            console=Console(stderr=True),
+        )
+    except OutputWriteError as e:  # a full disk during the sweep: the input was fine
+        kept = (
+            f"; finished runs are in {out / 'runs.jsonl'}: make room and run the same command again"
+        )
+        click.echo(format_user_error(e) + kept, err=True)
+        ctx.exit(1)
+    except OutputLocked as e:
+        click.echo(f"uuvnet: {e}", err=True)
+        ctx.exit(2)
+    except USER_ERRORS as e:
         click.echo(format_user_error(e), err=True)
         ctx.exit(2)
     except ConnectionError as e:
