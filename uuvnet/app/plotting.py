@@ -456,7 +456,6 @@ def figure_time(data: PlotData, which: str, t: float | None = None) -> tuple[flo
         return t_fig, data.index_from(t_fig)
     t_fig = float(data.times[-1]) if t is None else float(t)
     return t_fig, data.index_at(t_fig)
-    check_time(data, t)
 
 
 def root_crowd(pos: np.ndarray, root: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -506,6 +505,7 @@ def draw(data: PlotData, which: str, t: float | None = None) -> Any:
         raise ValueError(f"unknown figure {which!r}; choose one of {', '.join(FIGURES)}")
     if len(data.times) == 0:
         raise ValueError("no trajectory to draw (was the run recorded without trajectories?)")
+    check_time(data, t)
     t_fig, k = figure_time(data, which, t)
     t_k = float(data.times[k])
     t_trees = max(t_fig, t_k)  # trees built by then (the answer tree's own time included)
