@@ -13,16 +13,22 @@ HEAVY = (
 )  # fmt: skip
 
 
-def heavy_imported(code: str) -> list[str]:
-    """The heavy top-level packages loaded after running ``code`` in a fresh interpreter."""
+def loaded_after(code: str, names: tuple[str, ...] = HEAVY) -> list[str]:
+    """Which of the top-level packages ``names`` are loaded after running ``code`` in a
+    fresh interpreter."""
     probe = (
         f"{code}\nimport json, sys\n"
-        f"print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}} & {set(HEAVY)!r})))"
+        f"print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}} & {set(names)!r})))"
     )
     out = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=300
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def heavy_imported(code: str) -> list[str]:
+    """The heavy top-level packages loaded after running ``code``."""
+    return loaded_after(code, HEAVY)
 
 
 @pytest.mark.parametrize(
@@ -42,18 +48,6 @@ def test_the_probe_sees_a_heavy_import_negative_control():
 
 
 RUN_HEAVY = ("matplotlib", "dask", "distributed", "rerun", "pyarrow", "pandas")
-
-
-def loaded_after(code: str, names: tuple[str, ...]) -> list[str]:
-    """Which of the top-level packages ``names`` are loaded after ``code`` runs."""
-    probe = (
-        f"{code}\nimport json, sys\n"
-        f"print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}} & {set(names)!r})))"
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=300
-    )
-    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def test_a_plain_run_loads_only_what_it_uses():
