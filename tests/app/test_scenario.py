@@ -473,3 +473,24 @@ def test_the_tick_limit_names_the_key_the_user_set(tmp_path):
     with pytest.raises(ScenarioError) as e:
         load_scenario(long)
     assert "long.toml: run.t_max_s = " in str(e.value) and "ticks, at most" in str(e.value)
+
+
+@pytest.mark.parametrize("command", ["run", "show", "mc"])
+def test_a_set_key_given_twice_is_refused_by_every_command(command):
+    """``--set a=1 --set a=2``: which was meant cannot be known, so no command lets the
+    last one win silently (one line, exit 2, before any work). Negative control: two
+    different keys are taken."""
+    from click.testing import CliRunner
+
+    from uuvnet.app.cli.main import main
+
+    extra = ["--runs", "1", "--no-progress", "-o", "never.jsonl"] if command == "mc" else []
+    res = CliRunner().invoke(
+        main, [command, "quick", "--set", "run.seed=1", "--set", "run.seed=2", *extra]
+    )
+    assert res.exit_code == 2 and res.output.count("\n") == 1, res.output
+    assert "run.seed: given twice" in res.output and "Traceback" not in res.output
+    assert parse_set_options(["run.seed=1", "fleet.n_uuvs=6"]) == {
+        "run.seed": "1",
+        "fleet.n_uuvs": "6",
+    }

@@ -125,7 +125,10 @@ def test_rebroadcasts_appear_when_a_lossy_channel_forces_reparenting():
     """Loss delays hop counts, so some UUVs hear a shorter path later and broadcast
     again (Algorithm 1 line 9): the counter must rise above the loss-free run's."""
     clean = _run({}, seed=1)[0].summary
-    lossy = [_run({"channel.loss_probability": 0.3}, seed=s)[0].summary for s in range(3)]
+    # the trees are built in the first seconds; at 30 % loss the rest of the run is a
+    # storm of stops (docs/findings.md), which says nothing about Algorithm 1's counter
+    short = {"channel.loss_probability": 0.3, "run.t_max_s": 60.0}
+    lossy = [_run(short, seed=s)[0].summary for s in range(3)]
     assert clean["bfs_rebroadcasts"] == 0
     assert max(x["bfs_rebroadcasts"] for x in lossy) > 0
     assert all(np.isfinite(x["bfs_rebroadcasts"]) for x in lossy)

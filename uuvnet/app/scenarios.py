@@ -335,8 +335,10 @@ def _depth(value: Any) -> int:
 
 def parse_set_options(items: typing.Iterable[str]) -> dict[str, Any]:
     """``["fleet.n_uuvs=10", ...]`` -> ``{"fleet.n_uuvs": "10", ...}`` (values parsed later
-    by :func:`load_scenario`). Raises ScenarioError on an item without ``=``."""
+    by :func:`load_scenario`). Raises ScenarioError on an item without ``=``, and on a key
+    given twice (which value was meant cannot be known; the last must not win silently)."""
     out: dict[str, Any] = {}
+    given: dict[str, str] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
@@ -344,7 +346,13 @@ def parse_set_options(items: typing.Iterable[str]) -> dict[str, Any]:
                 f"{OVERRIDE_SOURCE} {item!r}: expected KEY=VALUE with a dotted key, "
                 "e.g. fleet.n_uuvs=10"
             )
-        out[key.strip()] = value.strip()
+        key = key.strip()
+        if key in given:
+            raise ScenarioError(
+                f"{OVERRIDE_SOURCE} {key}: given twice ({given[key]!r} and {item!r}); give it once"
+            )
+        given[key] = item
+        out[key] = value.strip()
     return out
 
 
