@@ -352,3 +352,47 @@ def test_a_healthy_uuv_named_a_waypoint_refutes_and_is_taken_back(refute):
         assert r.summary["arrival_time_s"][BROKEN] is not None
     else:
         assert 9 in holders
+
+
+def test_the_encounter_threshold_follows_the_emitters_power():
+    """Section 4.3: a receiver scales P_e by the emitter's power (carried by its messages),
+    so that encounters stay at epsilon while the neighbour range grows. Unit check on one
+    agent: 10 dB louder, a 10 dB higher threshold; an emitter never heard, the nominal."""
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, 1, base_dir=path.parent, record_trajectory=False)
+    a = sim.agents[3]
+    p_e = a.params.p_e_db
+    a.p0_of[5] = a.params.p0_db + 10.0
+    assert a.p_e_for(5) == pytest.approx(p_e + 10.0)
+    assert a.p_e_for(7) == pytest.approx(p_e)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_encounters_after_a_power_raise_stay_at_epsilon(sign, monkeypatch):
+    """paper-discard seed 0 raises the fleet's power to 110 dB after the faults split it.
+    Every encounter after the raise still happens within epsilon (1 m) of the target,
+    as before it. Negative control: with the power offset's sign flipped (mover and target
+    share the mistake, so no other test notices), the movers stop some 10 m short."""
+    from uuvnet.robot import agent as agent_module
+
+    if sign < 0:
+
+        def flipped(self, emitter):
+            p = self.params
+            return p.p_e_db - (self.p0_of.get(emitter, p.p0_db) - p.p0_db)
+
+        monkeypatch.setattr(agent_module.UUVAgent, "p_e_for", flipped)
+    scenario, path = load_scenario_with_path("paper-discard", {"run.t_max_s": 400.0})
+    r = Simulation(scenario, 0, base_dir=path.parent, record_trajectory=False).run()
+    raised = min(e.t for e in r.events if e.kind == "power_raised")
+    after = [
+        e.data["distance_m"]
+        for e in r.events
+        if e.kind == "encounter" and e.t > raised + 5.0 and not e.data.get("waypoint")
+    ]
+    assert len(after) >= 10
+    epsilon = scenario.fleet.epsilon_m
+    if sign > 0:
+        assert float(np.median(after)) < epsilon
+    else:
+        assert float(np.median(after)) > 3 * epsilon
