@@ -13,10 +13,18 @@ import pytest
 from uuvnet.robot.tree import Offer, TreeState
 
 
-def run_bfs(g: nx.Graph, root: int, order: str = "fifo", cls=TreeState, seed: int = 0):
+def run_bfs(
+    g: nx.Graph,
+    root: int,
+    order: str = "fifo",
+    cls=TreeState,
+    seed: int = 0,
+    first: dict[int, frozenset[int]] | None = None,
+):
     """Deliver hop counts, acknowledgements and subtree reports between TreeStates:
     in sending order (fifo) or from a random link each time (per link in order, as an
-    acoustic link delivers); returns every UUV's final state."""
+    acoustic link delivers); returns every UUV's final state. ``first`` collects each
+    UUV's first complete subtree (the root starts Algorithm 2 on its first)."""
     rng = random.Random(seed)
     states = {u: cls(u, u == root) for u in g}
     for u in g:
@@ -60,6 +68,8 @@ def run_bfs(g: nx.Graph, root: int, order: str = "fifo", cls=TreeState, seed: in
         else:
             st.reported(u, *data)
         desc = st.convergecast()
+        if desc is not None and first is not None:
+            first.setdefault(v, desc)
         if desc is not None and not st.is_root and reported.get(v) != desc:
             reported[v] = desc
             send("report", v, st.parent, (desc, st.edges()))
@@ -110,6 +120,62 @@ def test_a_convergecast_that_skips_reports_is_caught():
     g = _graph(30, 1)
     states = run_bfs(g, 0, cls=Hasty)
     assert states[0].descendants != frozenset(g) - {0}
+
+
+def test_the_convergecast_waits_for_every_neighbour_and_every_child():
+    """By hand: u1 adopts u0, asks its neighbour u2; no subtree while u2 has not answered,
+    none while the child u2 has not reported, then {u2}."""
+    st = TreeState(1, False)
+    st.heard = {0: 90.0, 2: 90.0}
+    assert st.offer(0, 0, (), frozenset({1}))[0] is Offer.ADOPT
+    st.pending = {2}
+    assert st.convergecast() is None  # u2 has not answered my hop count
+    st.acked(2, True)
+    assert st.convergecast() is None  # my child u2 has not reported
+    st.reported(2, frozenset(), ())
+    assert st.convergecast() == frozenset({2})
+
+
+class IgnoresPending(TreeState):
+    """A planted fault: a convergecast that does not wait for pending neighbours."""
+
+    def convergecast(self, discovered=True):
+        pending, self.pending = self.pending, set()
+        try:
+            return TreeState.convergecast(self, discovered)
+        finally:
+            self.pending = pending
+
+
+def _partial_starts(cls, order: str, seeds) -> list[int]:
+    """Seeds whose root completes first on less than the whole fleet."""
+    out = []
+    for seed in seeds:
+        g = _graph(30, seed)
+        first: dict[int, frozenset[int]] = {}
+        run_bfs(g, 0, order, cls=cls, seed=seed, first=first)
+        if first.get(0) != frozenset(g) - {0}:
+            out.append(seed)
+    return out
+
+
+@pytest.mark.parametrize("hasty", [False, True])
+def test_the_root_starts_only_on_the_whole_tree(hasty):
+    """Messages delivered in sending order: the root's first complete subtree (it starts
+    Algorithm 2 on it) is the whole fleet. Negative control: a convergecast that reports
+    before its pending neighbours answered lets every root start on part of the tree."""
+    partial = _partial_starts(IgnoresPending if hasty else TreeState, "fifo", range(6))
+    assert partial == (list(range(6)) if hasty else [])
+
+
+@pytest.mark.xfail(strict=True, reason="open (issue 17): under reordered delivery the "
+                   "root can complete first on part of the fleet")  # fmt: skip
+def test_the_root_starts_only_on_the_whole_tree_in_any_delivery_order():
+    """Delivered in random order per link (any delays), the root's first complete subtree
+    is part of the fleet in 2 of 12 seeds here: a later, shorter path re-parents a UUV
+    after reports went up (the likely cause; not yet traced message by message). The
+    final subtrees still match networkx; the premature start is what is open."""
+    assert _partial_starts(TreeState, "random", range(12)) == []
 
 
 def test_subtree_queries_on_a_hand_built_tree():
