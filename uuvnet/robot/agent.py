@@ -388,8 +388,7 @@ class UUVAgent:
             and self.members.status(e) != Status.FAULTY
         }
         self.discovered = True
-        self.members.forget_readings()  # (I may have moved since my last sample)
-        self.members.expect(self.heard)
+        self.members.expect(self.heard)  # (a rebuild forgot the readings of the old tree)
         if self.is_root:
             self._broadcast_hops()
         for msg in self.buffer:
@@ -1010,12 +1009,12 @@ class UUVAgent:
             if self.epoch != epoch or not self.alive or self._released.triggered:
                 continue
             means = self._means()
-            self.members.observe(means, self.env.now, self.params.p_thres_db)
+            p_thres = self.params.p_thres_db
+            self.members.observe(means, self.env.now, p_thres)
             silenced = set(self.members.silent)  # fell silent, not heard nor answered since
             # heard above P_thres: a detection near the floor may be noise (model §2),
             # not a UUV the modem can reach
-            p_thres = self.params.p_thres_db
-            heard = {e for e, v in means.items() if v > p_thres}
+            heard = _above(means, p_thres)
             need = self._watched(heard, pending, silenced)
             for m in self.members.next_probes(self.env.now, need, silenced, links=self._cut):
                 timeout = self._suspicion_timeout(m, heard)
@@ -1096,12 +1095,7 @@ class UUVAgent:
     def _heard_above(self, p_db: float) -> set[int]:
         """Emitters of the last sample whose mean reading (eq 6) exceeds ``p_db``; one
         numpy pass over all of them (a mean per 6-vector costs more than the test)."""
-        latest = self.body.latest
-        if not latest:
-            return set()
-        ids = list(latest)
-        means = np.stack([latest[e] for e in ids]).mean(axis=1)
-        return {e for e, m in zip(ids, (means > p_db).tolist(), strict=True) if m}
+        return _above(self._means(), p_db)
 
     def _listen_outside(self):
         """Outside the tree at full power, or hidden at the first build (Algorithm 2, lines
@@ -1303,3 +1297,8 @@ class UUVAgent:
         self.body.target = None
         if self.pilot.is_alive and self.pilot is not self.env.active_process:
             self.pilot.interrupt("crash")
+
+
+def _above(means: dict[int, float], p_db: float) -> set[int]:
+    """The emitters whose mean reading (eq 6) exceeds ``p_db``."""
+    return {e for e, v in means.items() if v > p_db}

@@ -259,8 +259,7 @@ class Membership:
         answer proves it alive at the incarnation I suspected). True if one was cleared."""
         if self.status(member) != Status.SUSPECT or member not in self.suspected_at:
             return False
-        self.view[member] = Update(member, self.incarnation_of(member), Status.ALIVE)
-        self.drop_suspicion(member)
+        self.reprobe(member, now)
         self._gossip.pop(member, None)
         self.cleared += 1
         self.evidence[member] = now
