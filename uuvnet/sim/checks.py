@@ -19,6 +19,15 @@ if TYPE_CHECKING:
     import networkx as nx
 
 
+def search_radius(
+    signal: SignalModel, p_link_db: float, p0_max_db: float, positions: np.ndarray
+) -> float:
+    """How far a link can reach: the loudest emitter's range at ``p_link_db``, capped just
+    beyond the extent of ``positions`` (no pair is farther apart)."""
+    r = float(signal.range_for_power(p_link_db, float(p0_max_db)))
+    return min(r, float(np.ptp(positions, axis=0).max()) * 2 + 1.0)
+
+
 def link_pairs(
     positions: np.ndarray,
     p0_db: np.ndarray,
@@ -32,8 +41,7 @@ def link_pairs(
     """Pairs (E,2) of members that are truly linked (:func:`uuvnet.physics.links.linked`)
     at ``p_link_db``. ``blocked(i, j)`` may supply a cached line-of-sight test (the
     world's); by default the obstacles are asked."""
-    r = float(signal.range_for_power(p_link_db, float(p0_db.max())))
-    r = min(r, float(np.ptp(positions, axis=0).max()) * 2 + 1.0)
+    r = search_radius(signal, p_link_db, float(p0_db.max()), positions)
     tree = cKDTree(positions) if tree is None else tree
     pairs = tree.query_pairs(r, output_type="ndarray")
     if pairs.size == 0:
@@ -71,8 +79,7 @@ def healthy_connectable(
         return True
     pos = positions[ids]
     p0 = np.full(len(positions), float(power_max_db))
-    r_max = float(signal.range_for_power(p_link_db, float(power_max_db)))
-    r_max = min(r_max, float(np.ptp(pos, axis=0).max()) * 2 + 1.0)
+    r_max = search_radius(signal, p_link_db, power_max_db, pos)
     tree = cKDTree(pos)
     blocked = segment_test(obstacles, positions)
     nearest = tree.query(pos, k=2)[0][:, 1]
@@ -170,8 +177,7 @@ def connected_at_raised_power(
     outside = np.flatnonzero(members & ~mask)
     if outside.size == 0:
         return mask
-    r = float(signal.range_for_power(p_link_db, float(raised_db.max())))
-    r = min(r, float(np.ptp(positions, axis=0).max()) * 2 + 1.0)
+    r = search_radius(signal, p_link_db, float(raised_db.max()), positions)
     near = tree.query_ball_point(positions[outside], r)
     i = np.repeat(outside, [len(v) for v in near])
     j = np.fromiter(chain.from_iterable(near), np.int64, len(i))
