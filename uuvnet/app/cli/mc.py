@@ -30,6 +30,16 @@ def _default_out(scenario: Scenario) -> Path:
     return Path("mc") / f"{scenario.name}-{config_hash(scenario)}.jsonl"
 
 
+def _n_kept(out: Path, sc: Scenario, seeds: range) -> int:
+    """How many of this batch's seeds are in the results file."""
+    from uuvnet.app.batch.summary import summarise
+
+    try:
+        return summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
+    except (OSError, ValueError):  # not yet checked (interrupted before): none of ours
+        return 0
+
+
 @click.command("mc")
 @click.argument("scenario")
 @click.option("--runs", "-n", type=click.IntRange(min=1), required=True, help="Number of runs.")
@@ -85,6 +95,7 @@ def _default_out(scenario: Scenario) -> Path:
     help="Also write the summary as JSON to this file.",
 )
 @click.pass_context
+@sigterm_as_interrupt()
 def mc_command(
     ctx: click.Context,
     scenario: str,
@@ -105,37 +116,8 @@ def mc_command(
     Every finished run is appended to a JSONL file at once; running the same command
     again resumes (seeds already in the file are skipped).
     """
-    with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
-        _mc(ctx, scenario, runs, seed_start, workers, dask_address, out, sets, resume,
-            retry_errors, progress, summary_json, allow_import)  # fmt: skip
-
-
-def _n_kept(out: Path, sc: Scenario, seeds: range) -> int:
-    """How many of this batch's seeds are in the results file."""
-    from uuvnet.app.batch.summary import summarise
-
-    try:
-        return summarise(out, scenario_hash=config_hash(sc), seeds=seeds).n_runs
-    except (OSError, ValueError):  # not yet checked (interrupted before): none of ours
-        return 0
-
-
-def _mc(
-    ctx: click.Context,
-    scenario: str,
-    runs: int,
-    seed_start: int,
-    workers: int,
-    dask_address: str | None,
-    out: Path | None,
-    sets: tuple[str, ...],
-    resume: bool,
-    retry_errors: bool,
-    progress: bool,
-    summary_json: Path | None,
-    allow_import: bool = False,
-) -> None:
-    """The batch, with SIGTERM as KeyboardInterrupt from its first line."""
+    # SIGTERM is KeyboardInterrupt from the first line (the decorator): `kill` stops the
+    # workers and keeps runs, as Ctrl-C
     # the batch machinery (process pools, progress bars) is imported by this command only
     from uuvnet.app.batch.executors import check_seeds, run_batch
 

@@ -61,6 +61,7 @@ if TYPE_CHECKING:
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @allow_import_option
 @click.pass_context
+@sigterm_as_interrupt()
 def sweep_command(
     ctx: click.Context,
     scenario: str,
@@ -78,28 +79,9 @@ def sweep_command(
 ) -> None:
     """Run SCENARIO for every combination of the --set value lists (and the file's
     [sweep.grid]), the same seeds in every cell, into OUT/results.parquet."""
+    # SIGTERM is KeyboardInterrupt from the first line (the decorator): `kill` stops the
+    # workers and keeps runs, as Ctrl-C
     scheduler = dask_scheduler(dask_address)
-    with sigterm_as_interrupt():  # `kill` stops the workers and keeps runs, as Ctrl-C
-        _sweep(ctx, scenario, sets, runs, seed_start, out, workers, scheduler, write_csv,
-               resume, retry_errors, progress, allow_import)  # fmt: skip
-
-
-def _sweep(
-    ctx: click.Context,
-    scenario: str,
-    sets: tuple[str, ...],
-    runs: int | None,
-    seed_start: int | None,
-    out: Path,
-    workers: int,
-    scheduler: str | None,
-    write_csv: bool,
-    resume: bool,
-    retry_errors: bool,
-    progress: bool,
-    allow_import: bool = False,
-) -> None:
-    """The sweep, with SIGTERM as KeyboardInterrupt from its first line."""
     try:
         from uuvnet.app.batch.sweep import parse_grid_options, plan_sweep, run_sweep
 
