@@ -181,14 +181,22 @@ def test_web_viewer_renders_the_fleet_in_headless_chromium(big_green_rrd, tmp_pa
             try:
                 page = ctx.new_page()
                 page.goto(server.url, wait_until="load", timeout=60_000)
-                deadline = time.monotonic() + 90
-                while time.monotonic() < deadline:
-                    png = page.screenshot()
+                # On a loaded 2-core machine a software-rendered (SwiftShader) frame can take
+                # longer than playwright's default 30 s screenshot timeout: a screenshot that
+                # times out is a frame not yet drawn, so poll again until the deadline.
+                deadline = time.monotonic() + 180
+                png = b""
+                while (left := deadline - time.monotonic()) > 0:
+                    try:
+                        png = page.screenshot(timeout=max(1_000, min(60_000, left * 1000)))
+                    except sync_api.TimeoutError:
+                        continue
                     blob = _green_blob(png)
                     if blob[0] >= MIN_BLOB_PX and blob[1] >= 0.35:
                         break
                     page.wait_for_timeout(250)  # poll interval
-                shot.write_bytes(png)
+                if png:
+                    shot.write_bytes(png)
             finally:
                 ctx.close()
     finally:
