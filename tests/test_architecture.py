@@ -199,7 +199,27 @@ def test_the_agents_parts_are_runtime_free(name):
     assert not robot, f"{name} imports {sorted(robot)}"
 
 
-def test_negative_control_a_part_importing_simpy_is_found(tmp_path):
+#: What runs a UUV's program; none of it may appear under uuvnet/robot (the drivers in
+#: uuvnet/sim carry the program's requests out: docs/architecture.md).
+RUNTIMES = {"simpy", "asyncio", "trio", "anyio", "threading", "concurrent"}
+
+
+def robot_modules() -> list[str]:
+    return sorted(m for m in modules() if m.startswith("uuvnet.robot"))
+
+
+def test_every_robot_module_is_runtime_free():
+    """The agent and all its parts: plain code yielding requests (uuvnet.robot.requests)."""
+    names = robot_modules()
+    assert {"uuvnet.robot.agent", "uuvnet.robot.requests", "uuvnet.robot.ports"} <= set(names)
+    bad = {m: sorted(_third_party(modules()[m]) & RUNTIMES) for m in names}
+    assert not {m: r for m, r in bad.items() if r}
+
+
+@pytest.mark.parametrize("runtime", ["simpy", "asyncio"])
+def test_negative_control_a_part_importing_a_runtime_is_found(tmp_path, runtime):
     planted = tmp_path / "tree.py"
-    planted.write_text(modules()["uuvnet.robot.tree"].read_text() + "\nimport simpy\n")
-    assert "simpy" in _third_party(planted)
+    planted.write_text(modules()["uuvnet.robot.tree"].read_text() + f"\nimport {runtime}\n")
+    assert runtime in _third_party(planted) & RUNTIMES
+    planted.write_text(modules()["uuvnet.robot.agent"].read_text() + f"\nfrom {runtime} import x\n")
+    assert runtime in _third_party(planted) & RUNTIMES

@@ -31,14 +31,56 @@ def run(
     world: str | Path | None = None,
     stream_trajectory: bool | None = None,
     allow_import: bool = False,
+    driver: str = "simpy",
 ) -> RunResult:
     """Run one scenario (a name in ``scenarios/``, a TOML path or a Scenario) once.
 
     ``world``: on this world file (docs/world-file.md) instead of the seed's world;
     ``stream_trajectory``: keep the trajectory on disk as it grows (True), in memory
     (False), or by its projected size (None); ``allow_import``: honour channel import
-    paths ``"package.module:Name"`` (they run code; docs/channel.md, "Trust").
+    paths ``"package.module:Name"`` (they run code; docs/channel.md, "Trust");
+    ``driver``: ``"simpy"`` or ``"asyncio"`` (in virtual time: the same result).
     """
+    return _simulation(
+        scenario, seed, observers, overrides, record_trajectory, world, stream_trajectory,
+        allow_import, driver,
+    ).run()  # fmt: skip
+
+
+async def arun(
+    scenario: str | Path | Scenario,
+    seed: int | None = None,
+    observers: list[Observer] | tuple[Observer, ...] = (),
+    overrides: dict[str, Any] | None = None,
+    record_trajectory: bool = True,
+    world: str | Path | None = None,
+    stream_trajectory: bool | None = None,
+    allow_import: bool = False,
+    realtime: bool = False,
+    speed: float = 1.0,
+) -> RunResult:
+    """:func:`run` on the running asyncio loop, every UUV an asyncio task: in virtual
+    time (the same result as :func:`run`), or with ``realtime`` at ``speed`` simulated
+    seconds per wall second. Cancelling the task stops the run between two instants; the
+    result then holds what ran (``summary["interrupted"]``).
+
+    >>> import asyncio, uuvnet
+    >>> asyncio.run(uuvnet.arun("quick", seed=1)).success
+    True
+    """
+    if not (isinstance(speed, numbers.Real) and speed > 0):
+        raise ValueError(f"speed = {speed!r}: must be a number > 0")
+    sim = _simulation(
+        scenario, seed, observers, overrides, record_trajectory, world, stream_trajectory,
+        allow_import, "asyncio",
+    )  # fmt: skip
+    return await sim.arun(realtime=bool(realtime), speed=float(speed))
+
+
+def _simulation(
+    scenario, seed, observers, overrides, record_trajectory, world, stream_trajectory,
+    allow_import, driver,
+):  # fmt: skip
     from uuvnet.acoustics.registry import import_permission
     from uuvnet.app.scenarios import load_scenario_with_path
     from uuvnet.core.config import MAX_SEED, Scenario
@@ -55,7 +97,7 @@ def run(
     elif overrides:
         raise ValueError("overrides apply to scenario files; pass a modified Scenario instead")
     with import_permission(allow_import):
-        sim = Simulation(
+        return Simulation(
             scenario,
             seed,
             observers,
@@ -63,8 +105,8 @@ def run(
             record_trajectory=record_trajectory,
             world=None if world is None else read_world(world, scenario),
             stream_trajectory=stream_trajectory,
+            driver=driver,
         )
-    return sim.run()
 
 
 def load(path: str | Path) -> pd.DataFrame:
@@ -84,4 +126,4 @@ def load_events(path: str | Path) -> pd.DataFrame:
     return load_event_list(path)
 
 
-__all__ = ["__version__", "load", "load_events", "run"]
+__all__ = ["__version__", "arun", "load", "load_events", "run"]

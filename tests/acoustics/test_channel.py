@@ -25,7 +25,6 @@ from uuvnet.acoustics.messages import MESSAGE_KINDS, HopCount, Message, Ping, St
 from uuvnet.acoustics.modem import Outbox
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
-from uuvnet.sim.scheduler import Scheduler
 
 
 class FakeMedium:
@@ -435,69 +434,59 @@ def test_in_flight_counts_scheduled_deliveries() -> None:
     assert ch.in_flight == 0
 
 
-def sealed_build(
-    positions: Sequence[Sequence[float]],
-) -> tuple[Scheduler, AcousticChannel, FakeMedium, list[Modem]]:
-    """The simulation's wiring: every modem in its own environment with its own outbox,
-    drained right after its environment's step; deliveries wake the receiver's."""
-    sched = Scheduler()
+def sealed_build(positions: Sequence[Sequence[float]]):
+    """The simulation's wiring: one environment; every modem has its own outbox, drained
+    at the instant of the send, and no inbox: deliveries go to a sink on truth's side
+    (the simulation's is that UUV's driver shell). Returns env, channel, medium, modems,
+    what each sink got (time, message), and ``send(i, msg)``."""
+    env = simpy.Environment()
     medium = FakeMedium(positions)
-    ch = AcousticChannel(sched.truth, ChannelConfig(), medium, np.random.default_rng(0))
-    ch.wake = lambda r: sched.wake(r + 1)
-    modems = []
+    ch = AcousticChannel(env, ChannelConfig(), medium, np.random.default_rng(0))
+    modems: list[Modem] = []
+    got: list[list[tuple[float, Message]]] = []
     for i in range(len(positions)):
-        box = Outbox()
-        env = sched.environment(lambda box=box: (ch.drain(box), sched.wake(0)))
-        modems.append(Modem(i, Mailbox(env), box))
-        ch.attach(modems[-1])
-    return sched, ch, medium, modems
+        modems.append(Modem(i, None, Outbox()))
+        got.append([])
+        ch.attach(modems[-1], lambda msg, box=got[-1]: box.append((env.now, msg)))
+
+    def send(i: int, msg: Message) -> None:
+        modems[i].send(msg)
+        ch.drain(modems[i]._outbox)
+
+    return env, ch, medium, modems, got, send
 
 
 def test_sealed_modems_deliver_at_distance_over_c() -> None:
-    sched, ch, _, m = sealed_build(LINE)
-    env0 = m[0].inbox._env
-    env0.timeout(0.25).callbacks.append(lambda _ev: m[0].send(hop(0)))
-    sched.run(until=1.0)
-    assert sched.clock.now == 1.0
+    env, ch, _, m, got, send = sealed_build(LINE)
+    env.timeout(0.25).callbacks.append(lambda _ev: send(0, hop(0)))
+    env.run(until=1.0)
     for r in (1, 2, 3):
-        (msg,) = inbox(m[r])
+        ((_, msg),) = got[r]
         assert msg.sender == 0
-    assert ch.stats()["delivered"]["hop_count"] == 3
-    # the arrival times, measured by a reader in u3's own environment
-    sched, ch, _, m = sealed_build(LINE)
-    got: list[float] = []
-    env3 = m[3].inbox._env
-
-    def reader():
-        yield m[3].inbox.get()
-        got.append(env3.now)
-
-    env3.process(reader())
-    m[0].inbox._env.timeout(0.25).callbacks.append(lambda _ev: m[0].send(hop(0)))
-    sched.run(until=1.0)
-    assert got == [pytest.approx(0.25 + 30.0 / 1500.0 + ChannelConfig().processing_s)]
+    assert got[0] == [] and ch.stats()["delivered"]["hop_count"] == 3
+    # the arrival times, at distance over c plus the modem's processing time
+    ((t3, _),) = got[3]
+    assert t3 == pytest.approx(0.25 + 30.0 / 1500.0 + ChannelConfig().processing_s)
 
 
 def test_a_sealed_modem_reaches_no_channel_medium_or_other_modem(walk) -> None:
-    sched, ch, medium, m = sealed_build(LINE)
+    env, ch, medium, m, _, send = sealed_build(LINE)
     seen: list[list[object]] = []
-    env1 = m[1].inbox._env
-    m1 = m[1]
-    env1.timeout(0.0).callbacks.append(lambda _ev: m1.send(hop(1)))  # holds u1's modem only
+    env.timeout(0.0).callbacks.append(lambda _ev: send(1, hop(1)))
 
     def walk_mid_flight(_ev: simpy.Event) -> None:  # truth's side, not reachable from u1
         assert ch.in_flight > 0
         seen.append(walk(m[1]))
 
-    sched.truth.timeout(1e-3).callbacks.append(walk_mid_flight)
-    sched.run(until=1.0)
+    env.timeout(1e-3).callbacks.append(walk_mid_flight)
+    env.run(until=1.0)
     (objs,) = seen
-    assert any(o is m[1].inbox for o in objs)  # the walk did go through its handles
+    assert any(o is m[1]._outbox for o in objs)  # the walk did go through its handles
     for obj in objs:
-        assert not isinstance(obj, AcousticChannel | FakeMedium | Scheduler)
+        assert not isinstance(obj, AcousticChannel | FakeMedium | simpy.Environment)
         assert not (isinstance(obj, Modem) and obj is not m[1])
-        assert not (isinstance(obj, Mailbox | Outbox) and obj not in (m[1].inbox, m[1]._outbox))
-        assert not (isinstance(obj, simpy.Environment) and obj is not env1)
+        assert not isinstance(obj, Mailbox)
+        assert not (isinstance(obj, Outbox) and obj is not m[1]._outbox)
     assert isinstance(medium, Medium)
 
 

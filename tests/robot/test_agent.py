@@ -22,7 +22,8 @@ from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.physics.obstacles import Obstacle, ObstacleField
 from uuvnet.robot.agent import UUVAgent
 from uuvnet.robot.ports import Body, Telemetry, TelemetryFeed
-from uuvnet.sim.scheduler import Scheduler
+from uuvnet.sim.asyncio_driver import AsyncAgenda
+from uuvnet.sim.shell import Shell
 from uuvnet.sim.simulation import Simulation
 from uuvnet.sim.world import World
 
@@ -147,6 +148,7 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.membership",
         "uuvnet.robot.tree",
         "uuvnet.robot.pilot",
+        "uuvnet.robot.requests",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
@@ -157,7 +159,10 @@ def test_autopilot_and_ports_import_only_onboard_math():
     autopilot = _imports(uuvnet.robot.autopilot)
     assert {m for m in autopilot if m.startswith("uuvnet")} == {"uuvnet.physics.gradient"}
     ports = _imports(uuvnet.robot.ports)
-    assert {m for m in ports if m.startswith("uuvnet")} == {"uuvnet.robot.autopilot"}
+    assert {m for m in ports if m.startswith("uuvnet")} == {
+        "uuvnet.robot.autopilot",
+        "uuvnet.robot.requests",
+    }
 
 
 #: what no agent may reach: truth, and the simulation's side of the ports
@@ -167,7 +172,8 @@ TRUTH_TYPES = (
     ObstacleField,
     Obstacle,
     Simulation,
-    Scheduler,
+    Shell,
+    AsyncAgenda,
     TelemetryFeed,
 )
 
@@ -190,12 +196,12 @@ def leaks(agent: UUVAgent, sim: Simulation, objs: list[object]) -> list[str]:
             found.append(f"agent u{obj.id}")
         elif isinstance(obj, Outbox) and obj is not agent.modem._outbox:
             found.append("another outbox")
-        elif isinstance(obj, Mailbox) and obj is not agent.modem.inbox:
-            found.append("another mailbox")
-        elif isinstance(obj, simpy.Environment) and obj is not agent.env:
-            found.append("another environment" + (" (truth's)" if obj is sim.env else ""))
-        elif isinstance(obj, simpy.Event) and obj.env is not agent.env:
-            found.append("an event of another environment")
+        elif isinstance(obj, Mailbox):
+            found.append("a mailbox")
+        elif isinstance(obj, simpy.Environment):
+            found.append("an environment" + (" (truth's)" if obj is sim.env else ""))
+        elif isinstance(obj, simpy.Event):
+            found.append("a SimPy event")
         elif isinstance(obj, np.ndarray):
             found += [f"world {k} array" for k, a in truth.items() if np.shares_memory(obj, a)]
     return found
@@ -233,9 +239,12 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
     queued: list[int] = []
     engaged: list[int] = []
 
+    def waits(agent: UUVAgent) -> bool:  # the pilot waits for a sample, a signal or a timer
+        return agent.pilot.gi_frame is not None and agent.pilot.gi_yieldfrom is not None
+
     def inspect_now(t: float) -> None:
         aps = sim.world._autopilots
-        busy = sum(bool(a.env._queue) or bool(aps.on[a.id]) for a in sim.agents)
+        busy = sum(waits(a) or bool(aps.on[a.id]) for a in sim.agents)
         asleep = sum(bool(aps.on[a.id]) for a in sim.agents)
         if found or t < at_s or busy < sim.n // 2 or asleep < 3:
             return  # walk when most are busy and several sleep under their autopilot
@@ -247,16 +256,19 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
         for agent in sim.agents:
             objs = walk(agent)
             ids = {id(o) for o in objs}
-            # it went through the agent's environment, its queue and the callbacks there
-            assert id(agent.env) in ids
-            queued.extend(agent.id for _ in agent.env._queue[:1])
-            for _, _, _, event in agent.env._queue:
-                assert id(event) in ids
-                assert all(id(cb) in ids for cb in event.callbacks or ())
-            assert id(agent.pilot._generator) in ids
-            if aps.on[agent.id]:  # asleep: the pilot waits on its autopilot's wake event
+            # it went through the agent's activities, their suspended frames (down the
+            # yield-from chain) and the requests and signals they wait on
+            for gen in agent.activities:
+                assert id(gen) in ids
+            inner = agent.pilot
+            while inner is not None:
+                assert id(inner) in ids
+                inner = getattr(inner, "gi_yieldfrom", None)
+            if waits(agent):
+                queued.append(agent.id)
+            if aps.on[agent.id]:  # asleep: the pilot waits for its autopilot's wake
                 engaged.append(agent.id)
-                assert id(aps.events[agent.id]) in ids and agent.body.engaged
+                assert agent.body.engaged and id(agent.body) in ids
             found[agent.id] = leaks(agent, sim, objs)
             reach[agent.id] = set(_array_roots(objs)) if not found[agent.id] else set()
         # memory that one UUV's handles hold and another agent reaches (a shared batch)
@@ -276,7 +288,7 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
 
 def test_no_agent_reaches_truth_or_another_uuv(walk):
     sim, found = walk_mid_run(walk)
-    assert sim.agents[0].pilot.is_alive and (sim.world.speed > 0).any()
+    assert sim.agents[0].pilot.gi_frame is not None and (sim.world.speed > 0).any()
     assert found == {a.id: [] for a in sim.agents}
     for agent in sim.agents:
         offsets = agent.params.sensor_offsets
@@ -292,11 +304,11 @@ def _plant_in_port(sim: Simulation) -> None:
 
 def _plant_in_callback(sim: Simulation) -> None:
     world = sim.world
-    sim.agents[3].env.timeout(100.0).callbacks.append(lambda _ev: world.tick())
+    sim.agents[3].effects.after(100.0, lambda: world.tick())  # a timer that calls truth
 
 
-def _plant_shared_environment(sim: Simulation) -> None:
-    sim.agents[4].body._env = sim.env  # the environment of truth, as before the split
+def _plant_shell_handle(sim: Simulation) -> None:
+    sim.agents[4].wake = sim.shells[4].deliver  # the driver's side of its own port
 
 
 def _plant_other_modem(sim: Simulation) -> None:
@@ -322,7 +334,7 @@ def _plant_shared_readings(sim: Simulation) -> None:
     [
         (_plant_in_port, (2,), "World"),
         (_plant_in_callback, (3,), "World"),
-        (_plant_shared_environment, (4,), "World"),
+        (_plant_shell_handle, (4,), "Shell"),
         (_plant_other_modem, (5,), "Modem of u6"),
         (_plant_array_view, (7,), "world positions array"),
         (_plant_autopilot_log_view, (8,), "world autopilot log_dir array"),

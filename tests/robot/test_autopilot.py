@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import simpy
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -12,6 +11,7 @@ from uuvnet.physics.frames import sensor_offsets
 from uuvnet.physics.gradient import GradientEstimator
 from uuvnet.robot.autopilot import BUDGET, FOLLOW, LOST, REACHED, AutopilotLaw, step_rows
 from uuvnet.robot.ports import Body
+from uuvnet.robot.requests import AUTOPILOT
 
 OFFSETS = sensor_offsets(1.0)
 
@@ -129,14 +129,14 @@ def test_negative_control_a_planted_cross_row_leak_is_caught(leak):
 
 def test_body_hands_over_and_takes_back():
     """autopilot() engages (one pending hand-over for the world), command() and halt()
-    take control back; the engagement holds this UUV's own law and event only."""
-    env = simpy.Environment()
-    body = Body(env, 3, 100.0)
+    take control back; the engagement holds this UUV's own law only, and the request
+    to yield is the plain AUTOPILOT marker (no runtime object)."""
+    body = Body(3, 100.0)
     law = AutopilotLaw.from_offsets(OFFSETS, 10.0, 2.0, 5)
-    event = body.autopilot(7, 91.5, law, budget=4)
-    assert body.engaged and body.changed and not event.triggered
+    request = body.autopilot(7, 91.5, law, budget=4)
+    assert body.engaged and body.changed and request is AUTOPILOT
     e = body.take_engagement()
-    assert (e.target, e.p_e_db, e.law, e.budget, e.event) == (7, 91.5, law, 4, event)
+    assert tuple(e) == (7, 91.5, law, 4)
     assert body.take_engagement() is None  # taken once
     assert not law.pinv.flags.writeable and not law.row_sums.flags.writeable
     body.changed = False

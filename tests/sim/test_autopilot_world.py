@@ -14,6 +14,8 @@ from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.physics.frames import sensor_offsets
 from uuvnet.robot.agent import UUVAgent
 from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.robot.requests import AUTOPILOT
+from uuvnet.sim.shell import Shell
 from uuvnet.sim.simulation import Simulation
 
 
@@ -21,11 +23,19 @@ def _law(memory: int = 4) -> AutopilotLaw:
     return AutopilotLaw.from_offsets(sensor_offsets(1.0), beta=10.0, s_max=2.0, memory=memory)
 
 
-def _until_woken(world, event, ticks: int = 200) -> int:
+def _wakes(world, uuv: int) -> list:
+    return [w for u, w in world.woken if u == uuv and w is not None]
+
+
+def _until_woken(world, uuv: int = 0, ticks: int = 200):
+    """Tick until the autopilot of ``uuv`` wakes it: (ticks taken, its Wake)."""
+    world.woken.clear()
     for k in range(1, ticks + 1):
         world.tick()
-        if event.triggered:
-            return k
+        got = _wakes(world, uuv)
+        if got:
+            assert len(got) == 1
+            return k, got[0]
     raise AssertionError("the autopilot never woke")
 
 
@@ -35,9 +45,8 @@ def test_reached_wakes_above_p_e_after_closing_in():
     ``memory`` moves, each down the gradient (+x)."""
     pos = np.array([[40.0, 50.0, 50.0], [50.0, 50.0, 50.0]])
     env, world, signal = make_world(pos, sigma=0.5)
-    event = world.bodies[0].autopilot(1, 88.0, _law(memory=3))
-    ticks = _until_woken(world, event)
-    wake = event.value
+    assert world.bodies[0].autopilot(1, 88.0, _law(memory=3)) is AUTOPILOT
+    ticks, wake = _until_woken(world)
     assert wake.reason == "reached" and float(wake.readings.mean()) > 88.0
     assert wake.ticks == ticks - 1 >= 8 and len(wake.moves) == 3  # the last three moves
     gap = float(np.linalg.norm(world.positions[1] - world.positions[0]))
@@ -56,28 +65,30 @@ def test_lost_wakes_when_the_target_is_occluded():
     with no readings and no moves."""
     pos = np.array([[30.0, 50.0, 50.0], [70.0, 50.0, 50.0]])
     env, world, signal = make_world(pos, spheres=[((50.0, 50.0, 50.0), 8.0)])
-    event = world.bodies[0].autopilot(1, 200.0, _law())
-    assert _until_woken(world, event) == 1
-    assert event.value.reason == "lost" and event.value.readings is None
-    assert event.value.moves == () and event.value.ticks == 0
+    world.bodies[0].autopilot(1, 200.0, _law())
+    ticks, wake = _until_woken(world)
+    assert ticks == 1
+    assert wake.reason == "lost" and wake.readings is None
+    assert wake.moves == () and wake.ticks == 0
 
 
 def test_budget_wakes_after_that_many_moves_and_a_command_takes_over():
     pos = np.array([[40.0, 50.0, 50.0], [50.0, 50.0, 50.0]])
     env, world, signal = make_world(pos, sigma=0.5)
-    event = world.bodies[0].autopilot(1, 200.0, _law(memory=8), budget=3)
-    assert _until_woken(world, event) == 4  # three moves, woken at the fourth sample
-    wake = event.value
+    world.bodies[0].autopilot(1, 200.0, _law(memory=8), budget=3)
+    ticks, wake = _until_woken(world)
+    assert ticks == 4  # three moves, woken at the fourth sample
     assert wake.reason == "budget" and wake.ticks == 3 and len(wake.moves) == 3
     assert wake.readings is not None
     np.testing.assert_allclose(world.path_length[0], 3 * 2.0 * world.dt, rtol=1e-9)  # s_max
-    # withdrawn before it wakes: the command wins and the event never fires
-    event = world.bodies[0].autopilot(1, 200.0, _law())
+    # withdrawn before it wakes: the command wins and the autopilot never wakes it
+    world.bodies[0].autopilot(1, 200.0, _law())
     world.bodies[0].command((0.0, 1.0, 0.0), 1.0)
     start = world.positions[0].copy()
+    world.woken.clear()
     for _ in range(5):
         world.tick()
-    assert not event.triggered
+    assert not _wakes(world, 0)
     np.testing.assert_allclose(world.positions[0] - start, [0.0, 5 * world.dt, 0.0], atol=1e-9)
 
 
@@ -113,16 +124,19 @@ def _run(name: str, seed: int, agent_cls, monkeypatch, overrides=None, wakes=Fal
 
         def counted(self, *args):
             out = tick(self, *args)
-            reasons.update(w.reason for _, _, w in out)
+            reasons.update(w.reason for _, w in out)
             return out
 
         m.setattr(uuvnet.sim.world._Autopilots, "tick", counted)
         m.setattr(uuvnet.sim.simulation, "UUVAgent", agent_cls)
+        wake = Shell._wake
+
+        def counted_wake(self, entry):  # one agent step (a resumed activity)
+            steps[0] += 1
+            wake(self, entry)
+
+        m.setattr(Shell, "_wake", counted_wake)
         sim = Simulation(scenario, seed, base_dir=path.parent)
-        hook = sim._after_agent_step
-        m.setattr(sim, "_after_agent_step", lambda u: (steps.__setitem__(0, steps[0] + 1), hook(u)))
-        # the scheduler holds the bound hooks made at construction: rebind them
-        sim.scheduler.hooks[1:] = [(lambda u=u: sim._after_agent_step(u)) for u in range(sim.n)]
         result = sim.run()
     assert all(type(a) is agent_cls for a in sim.agents)
     return (result, steps[0], reasons) if wakes else (result, steps[0])

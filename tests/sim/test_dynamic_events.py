@@ -9,6 +9,7 @@ import pytest
 
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.robot.membership import Membership
+from uuvnet.robot.requests import Sleep
 from uuvnet.sim.simulation import Simulation
 
 HIDDEN = 8
@@ -47,7 +48,7 @@ def test_a_hidden_uuv_that_becomes_audible_is_taken_in(listen):
     if not listen:
 
         def deaf():
-            yield sim.env.timeout(0)
+            yield Sleep(0.0)
 
         sim.agents[HIDDEN]._listen_outside = deaf
     r = sim.run()
@@ -187,10 +188,10 @@ def test_two_roots_in_one_epoch_merge_into_one_tree(merge):
         yield sim.env.timeout(3.0)
         sim.faulty[11] = "dead"
         sim.world.break_uuv(11, "dead")
-        sim.agents[11].crash()
+        sim.on_board(11, lambda: sim.agents[11].crash())
         sim.channel.disable(11)
-        sim.agents[2].initiate_stop("probe of u11", root=2)
-        sim.agents[6].initiate_stop("probe of u11", root=6)
+        sim.on_board(2, lambda: sim.agents[2].initiate_stop("probe of u11", root=2))
+        sim.on_board(6, lambda: sim.agents[6].initiate_stop("probe of u11", root=6))
 
     sim.env.process(both_detect())
     r = sim.run()

@@ -115,7 +115,7 @@ def _break(sim, uuvs, t):
         for u in uuvs:
             sim.faulty[u] = "dead"
             sim.world.break_uuv(u, "dead")
-            sim.agents[u].crash()
+            sim.on_board(u, sim.agents[u].crash)
             sim.channel.disable(u)
 
     sim.env.process(go())
@@ -134,8 +134,8 @@ def test_two_uuvs_detecting_different_faults_at_once_converge_on_one_tree(merge)
 
     def trigger():
         yield sim.env.timeout(6.0)
-        sim.agents[2].initiate_stop("a", faulty=frozenset({10}))
-        sim.agents[9].initiate_stop("b", faulty=frozenset({3}))
+        sim.on_board(2, lambda: sim.agents[2].initiate_stop("a", faulty=frozenset({10})))
+        sim.on_board(9, lambda: sim.agents[9].initiate_stop("b", faulty=frozenset({3})))
 
     sim.env.process(trigger())
     s = sim.run().summary
@@ -159,7 +159,7 @@ def test_falsely_accused_uuv_refutes_and_rejoins():
 
     def trigger():
         yield sim.env.timeout(6.0)
-        sim.agents[2].initiate_stop("wrong", faulty=frozenset({10}))
+        sim.on_board(2, lambda: sim.agents[2].initiate_stop("wrong", faulty=frozenset({10})))
 
     sim.env.process(trigger())
     r = sim.run()
@@ -191,7 +191,7 @@ def test_without_refutation_the_accused_uuv_stays_out():
 
     def trigger():
         yield sim.env.timeout(6.0)
-        sim.agents[2].initiate_stop("wrong", faulty=frozenset({10}))
+        sim.on_board(2, lambda: sim.agents[2].initiate_stop("wrong", faulty=frozenset({10})))
 
     sim.env.process(trigger())
     sim.run()
@@ -341,7 +341,7 @@ def test_a_healthy_uuv_named_a_waypoint_refutes_and_is_taken_back(refute):
 
     def trigger():
         yield sim.env.timeout(2.5)
-        sim.agents[9]._fault_detected(BROKEN, "encounter", beacon=True)
+        sim.on_board(9, lambda: sim.agents[9]._fault_detected(BROKEN, "encounter", beacon=True))
 
     sim.env.process(trigger())
     r = sim.run()

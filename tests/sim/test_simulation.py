@@ -292,11 +292,11 @@ def run_with_rebuild(seed: int, at_s: float, new_root: int | None):
 
     agent = sim.agents[initiator]
 
-    def trigger():  # on board the initiator: in its own environment
-        yield agent.env.timeout(at_s)
-        agent.initiate_stop("test", root=new_root)
+    def trigger():
+        yield sim.env.timeout(at_s)
+        sim.on_board(initiator, lambda: agent.initiate_stop("test", root=new_root))
 
-    agent.env.process(trigger())
+    sim.env.process(trigger())
     return sim, sim.run()
 
 

@@ -29,6 +29,7 @@ def make_world(positions, spheres=(), sigma=1.0, attitudes=None, seed=0):
     th = thresholds(signal, scenario.fleet)
     n = len(positions)
     att = np.zeros((n, 3)) if attitudes is None else np.asarray(attitudes, float)
+    woken: list[tuple[int, object]] = []  # (uuv, wake) as the world hands them out
     world = World(
         env,
         scenario,
@@ -38,8 +39,16 @@ def make_world(positions, spheres=(), sigma=1.0, attitudes=None, seed=0):
         signal,
         detect_floor_db=th.p_thres_db - 3.0,
         rng=np.random.default_rng(seed),
+        wake=lambda uuv, value: woken.append((uuv, value)),
     )
+    world.woken = woken
     return env, world, signal
+
+
+def sampled(world, uuv: int) -> bool:
+    """Whether the last tick handed ``uuv`` its sample (and forget what it handed out)."""
+    got = (uuv, None) in world.woken
+    return got
 
 
 def random_world(seed, n_spheres, r_range, n_uuvs, box):
@@ -85,9 +94,9 @@ def test_sense_readings_are_eq5_at_each_rotated_sensor():
     att = np.array([[0.3, -0.4, 1.1], [0.0, 0.0, 0.0]])
     pos = np.array([[50.0, 50.0, 50.0], [54.0, 52.0, 49.0]])
     env, world, signal = make_world(pos, sigma=0.0, attitudes=att)
-    event = world.bodies[0].sense((1,))
+    world.bodies[0].sense((1,))
     world.tick()
-    assert event.triggered
+    assert sampled(world, 0)
     readings = world.bodies[0].latest[1]
     sensors = pos[0] + (rotation(*att[0]) @ sensor_offsets(1.0).T).T
     d = np.linalg.norm(sensors - pos[1], axis=1)
@@ -100,9 +109,10 @@ def test_noise_is_independent_per_sensor_and_sample():
     env, world, signal = make_world(pos, sigma=1.0)
     samples = []
     for _ in range(400):
-        ev = world.bodies[0].sense((1,))
+        world.woken.clear()
+        world.bodies[0].sense((1,))
         world.tick()
-        assert ev.triggered
+        assert sampled(world, 0)
         samples.append(world.bodies[0].latest[1])
     samples = np.array(samples)
     resid = samples - samples.mean(axis=0)
@@ -114,9 +124,9 @@ def test_noise_is_independent_per_sensor_and_sample():
 def test_occluded_emitter_is_not_detected_and_not_in_audience():
     pos = np.array([[40.0, 50.0, 50.0], [48.0, 50.0, 50.0], [40.0, 56.0, 50.0]])
     env, world, _ = make_world(pos, spheres=[((44.0, 50.0, 50.0), 1.5)])
-    ev = world.bodies[0].sense(None)
+    world.bodies[0].sense(None)
     world.tick()
-    assert ev.triggered and set(world.bodies[0].latest) == {
+    assert sampled(world, 0) and set(world.bodies[0].latest) == {
         2
     }  # u1 hidden behind the sphere, u2 in the clear
     ids, d = world.audience(0, 100.0)
@@ -141,9 +151,9 @@ def test_dead_uuv_stops_emitting_static_beacon_keeps_emitting():
     env, world, _ = make_world(pos)
     world.break_uuv(1, "dead")
     world.break_uuv(2, "static_beacon")
-    ev = world.bodies[0].sense(None)
+    world.bodies[0].sense(None)
     world.tick()
-    assert ev.triggered and set(world.bodies[0].latest) == {2}
+    assert sampled(world, 0) and set(world.bodies[0].latest) == {2}
     world.bodies[2].command(np.array([1.0, 0, 0]), 1.0)
     world.tick()
     np.testing.assert_allclose(world.positions[2], pos[2])
@@ -255,15 +265,14 @@ def test_a_loud_occluded_emitter_is_never_detected():
     assert detection_rate(world, 1, 20) == 1.0
 
 
-def test_requests_before_one_tick_merge_and_fire_one_event_per_uuv():
+def test_requests_before_one_tick_merge_and_wake_each_uuv_once():
     pos = np.array([[50.0, 50.0, 50.0], [55.0, 50.0, 50.0], [50.0, 56.0, 50.0]])
     env, world, _ = make_world(pos, sigma=0.0)
-    first = world.bodies[0].sense((1,))
-    second = world.bodies[0].sense((2,))
-    other = world.bodies[1].sense((0,))
-    assert first is second and other is not first  # u1's request is its own event
+    world.bodies[0].sense((1,))
+    world.bodies[0].sense((2,))
+    world.bodies[1].sense((0,))
     world.tick()
-    assert first.triggered and other.triggered
+    assert world.woken == [(0, None), (1, None)]  # one sample each, in UUV order
     assert set(world.bodies[0].latest) == {1, 2} and set(world.bodies[1].latest) == {0}
     assert world.bodies[2].take_request() is None  # u2 asked for nothing
 

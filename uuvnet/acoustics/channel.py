@@ -218,10 +218,10 @@ class AcousticChannel:
         # Occupancy, only kept when half-duplex, collisions or carrier sense can happen.
         self._rx: dict[int, list[_Rx]] = {}
         self._tx: dict[int, list[tuple[float, float]]] = {}
-        #: called with a receiver's id after each delivery into its inbox (the
-        #: simulation's scheduler uses it to wake that UUV's environment)
-        self.wake: Callable[[int], None] | None = None
-        self._process = env.process(self._run())
+        # where each receiver's deliveries go: its modem's inbox (a channel used on its
+        # own), or what the simulation attached (that UUV's driver shell)
+        self._sinks: dict[int, Callable[[Message], None]] = {}
+        self._process = None  # the channel's own process, when it makes the modems
 
     # ----------------------------------------------------------------- public API
 
@@ -239,18 +239,22 @@ class AcousticChannel:
         """The modem of ``uuv_id`` (created on first call; the same object afterwards)."""
         m = self._modems.get(uuv_id)
         if m is None:
+            if self._process is None:
+                self._process = self.env.process(self._run())
             m = Modem(uuv_id, Mailbox(self.env), self._outbox)
             m.enabled = uuv_id not in self._disabled
             self._modems[uuv_id] = m
+            self._sinks[uuv_id] = m.inbox.put
         return m
 
-    def attach(self, modem: Modem) -> None:
-        """Register a modem made elsewhere (its own inbox and :class:`Outbox`); its sends
-        reach the channel through :meth:`drain`."""
+    def attach(self, modem: Modem, sink: Callable[[Message], None]) -> None:
+        """Register a modem made elsewhere (its own :class:`Outbox`, drained through
+        :meth:`drain`); ``sink(msg)`` takes each message delivered to it."""
         if modem.uuv_id in self._modems:
             raise ValueError(f"u{modem.uuv_id} already has a modem")
         modem.enabled = modem.uuv_id not in self._disabled
         self._modems[modem.uuv_id] = modem
+        self._sinks[modem.uuv_id] = sink
 
     def drain(self, outbox: Outbox) -> None:
         """Transmit every message queued in ``outbox`` now, in send order."""
@@ -531,9 +535,7 @@ class AcousticChannel:
         elif rx.lost:
             self._count("lost", kind)
         else:
-            self._modems[r].inbox.put(msg)
-            if self.wake is not None:
-                self.wake(r)
+            self._sinks[r](msg)
             delivered = self._delivered
             delivered[kind] = delivered.get(kind, 0) + 1
             if self._msg_observers:

@@ -38,13 +38,14 @@ class Outbox:
 class Modem:
     """A UUV's acoustic modem: ``send`` returns at once, deliveries land in ``inbox``.
 
-    It holds only its id, its inbox, its outgoing sink and an ``enabled`` flag; no
-    reference to the channel or to the world.
+    It holds only its id, its inbox (None when a driver delivers to the agent's
+    program instead), its outgoing sink and an ``enabled`` flag; no reference to the
+    channel or to the world.
     """
 
     __slots__ = ("uuv_id", "inbox", "_outbox", "enabled")
 
-    def __init__(self, uuv_id: int, inbox: Mailbox, outbox: Sink) -> None:
+    def __init__(self, uuv_id: int, inbox: Mailbox | None, outbox: Sink) -> None:
         self.uuv_id = uuv_id
         self.inbox = inbox
         self._outbox = outbox

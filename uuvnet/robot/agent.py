@@ -19,7 +19,6 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-import simpy
 
 from uuvnet.acoustics.messages import (
     Announce,
@@ -41,6 +40,7 @@ from uuvnet.robot.autopilot import AutopilotLaw
 from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.pilot import Backtrack, Pilot
 from uuvnet.robot.ports import Body, Telemetry
+from uuvnet.robot.requests import RECEIVE, Clock, Effects, FirstOf, Interrupted, Signal, Sleep
 from uuvnet.robot.tree import Offer, TreeState, isolation_delay
 
 INF = math.inf
@@ -137,16 +137,18 @@ class UUVAgent:
 
     def __init__(
         self,
-        env: simpy.Environment,
         params: AgentParams,
         body: Body,
         modem: Modem,
         telemetry: Telemetry,
+        clock: Clock,
     ) -> None:
-        """``env`` is this UUV's own SimPy environment (in a simulation its queue holds
-        only this agent's events); ``body``, ``modem`` and ``telemetry`` are its own
-        handles (docs/architecture.md, "Sealed ports")."""
-        self.env = env
+        """``body``, ``modem`` and ``telemetry`` are this UUV's own handles, ``clock`` the
+        time its driver sets before each step (docs/architecture.md, "Sealed ports"). The
+        driver starts :attr:`activities` and carries out :attr:`effects`."""
+        self.clock = clock
+        self.effects = Effects()
+        self.active = None  # the activity the driver is stepping (set by the driver)
         self.params = params
         self.id = params.uuv_id
         self.body = body
@@ -188,12 +190,14 @@ class UUVAgent:
         self._suspect_how: dict[int, str] = {}
         self._recheck: dict[int, tuple[float, float]] = {}  # faulty heard: next probe, gap
         self._carry = None  # next target's readings from the tick that confirmed the last
-        self._idle: simpy.Event | None = None  # the membership loop sleeps on it, idle
+        self._idle: Signal | None = None  # the membership loop sleeps on it, idle
         self._reset_tree()
-        self.receiver = env.process(self._receive())
-        self.pilot = env.process(self._pilot())
+        self.receiver = self._receive()
+        self.pilot = self._pilot()
+        #: the activities the driver starts (each a generator of requests)
+        self.activities = [self.receiver, self.pilot]
         if params.detect_faults:
-            env.process(self._membership_loop())
+            self.activities.append(self._membership_loop())
 
     # ------------------------------------------------------------ tree state
     def _reset_tree(self) -> None:
@@ -205,10 +209,10 @@ class UUVAgent:
         self._broadcast_version = 0
         self._retries_left = 0
         self.tree_complete = False
-        self.started = self.env.event()
+        self.started = Signal(self.effects)
         self.encountered: set[int] = set()  # descendants that have encountered me
-        self._released = self.env.event()
-        self._encounter_reply: simpy.Event | None = None
+        self._released = Signal(self.effects)
+        self._encounter_reply: Signal | None = None
         self._watching: set[int] = set()  # movers whose encounter I am confirming
         self.arrived = False
         self._outside: frozenset[int] | None = None  # not in the tree: whom I heard then
@@ -265,7 +269,7 @@ class UUVAgent:
         new = set()
         for m, inc in claims:
             if m == self.id:
-                c = self.members.apply(Update(m, inc, Status.FAULTY), self.env.now)
+                c = self.members.apply(Update(m, inc, Status.FAULTY), self.clock.now)
                 if c is not None:
                     self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
                     self._announce((c,))
@@ -315,12 +319,12 @@ class UUVAgent:
         }
         membership = (Ping, PingAck, PingReq, Announce, Stop)  # not tied to one tree
         while True:
-            msg = yield self.modem.inbox.get()
+            msg = yield RECEIVE
             if not self.alive:
                 continue
             self.p0_of[msg.sender] = msg.p0_db
             if self.params.detect_faults:
-                self.members.heard_from(msg.sender, self.env.now)  # evidence: it is alive
+                self.members.heard_from(msg.sender, self.clock.now)  # evidence: it is alive
                 if msg.gossip and self._merge_claims(msg.gossip, msg.sender):
                     self._check_complete()  # a confirmation I had not heard of
             if msg.epoch < self.epoch and not isinstance(msg, membership):
@@ -335,8 +339,8 @@ class UUVAgent:
                 epoch = self.epoch
                 yield from self._one_epoch()
                 if self.epoch == epoch:
-                    yield self.env.event()  # done: stand still until a rebuild interrupts
-            except simpy.Interrupt:
+                    yield Signal(self.effects)  # done: stand still until a rebuild interrupts
+            except Interrupted:
                 self.body.halt()
                 if not self.alive:
                     return
@@ -347,9 +351,8 @@ class UUVAgent:
             if not self.heard and self.epoch == 0:
                 self._outside = frozenset()  # hidden at the start? listen while I wait
                 self._nudge()
-            timer = self.env.timeout(self._isolation_delay())
             epoch = self.epoch
-            timer.callbacks.append(lambda _ev: self._check_isolated(epoch))
+            self.effects.after(self._isolation_delay(), lambda: self._check_isolated(epoch))
         yield self.started
         if not self.wait_list <= self.encountered:
             yield self._released
@@ -412,8 +415,7 @@ class UUVAgent:
         )
         if self.pending:
             version, epoch = self._broadcast_version, self.epoch
-            timer = self.env.timeout(self.params.ack_timeout_s)
-            timer.callbacks.append(lambda _ev: self._retry_hops(version, epoch))
+            self.effects.after(self.params.ack_timeout_s, lambda: self._retry_hops(version, epoch))
 
     def _retry_hops(self, version: int, epoch: int) -> None:
         """Neighbours that did not answer: ask again, then give up on them."""
@@ -526,13 +528,12 @@ class UUVAgent:
         left = self.params.max_retries if retries_left is None else retries_left
         if self.params.unreliable_channel and left > 0:
             epoch, parent = self.epoch, self.parent
-            timer = self.env.timeout(self.params.ack_timeout_s)
 
-            def again(_ev, epoch=epoch, parent=parent, left=left):
+            def again(epoch=epoch, parent=parent, left=left):
                 if epoch == self.epoch and parent == self.parent and not self.started.triggered:
                     self._send_report(left - 1)
 
-            timer.callbacks.append(again)
+            self.effects.after(self.params.ack_timeout_s, again)
 
     # ------------------------------------------------------------ Algorithm 2
     def _start(self) -> None:
@@ -542,9 +543,9 @@ class UUVAgent:
             if self.params.unreliable_channel:  # no acks for a flood: repeat it
                 epoch = self.epoch
                 for k in range(1, self.params.max_retries + 1):
-                    timer = self.env.timeout(k * self.params.ack_timeout_s)
-                    timer.callbacks.append(
-                        lambda _ev, epoch=epoch: self._send(Start) if epoch == self.epoch else None
+                    self.effects.after(
+                        k * self.params.ack_timeout_s,
+                        lambda epoch=epoch: self._send(Start) if epoch == self.epoch else None,
                     )
             if self.is_root:
                 self.telemetry.emit("start", self.id, epoch=self.epoch)
@@ -582,7 +583,7 @@ class UUVAgent:
         wanted = (target,) if after is None else (target, after)
         heard = False  # heard on this visit
         unanswered = 0  # encounter requests in a row with no reply
-        reply: simpy.Event | None = None
+        reply: Signal | None = None
         asked_at = 0.0
         carried, self._carry = self._carry, None
         while True:
@@ -593,8 +594,13 @@ class UUVAgent:
                 heard = heard or seen
             else:
                 tick = self.body.sense(wanted)
-                yield tick if reply is None or reply.triggered else (tick | reply)
-                if reply is not None and reply.triggered:
+                sensed = True
+                if reply.triggered:
+                    yield tick
+                else:  # the reply, or the next sample, whichever comes first
+                    first, _ = yield FirstOf(tick, reply)
+                    sensed = first == 0
+                if reply.triggered:
                     if reply.value:  # confirmed: my readings of `after` are one tick old
                         got = self.body.latest.get(after) if after is not None else None
                         self._carry = None if got is None else {after: got}
@@ -603,9 +609,9 @@ class UUVAgent:
                         self.telemetry.emit("encounter", self.id, target=target)
                         return
                     reply = None  # not yet confirmed: approach further, ask again
-                    if not tick.triggered:
+                    if not sensed:
                         continue
-                if reply is not None and self.env.now - asked_at >= p.encounter_timeout_s:
+                if reply is not None and self.clock.now - asked_at >= p.encounter_timeout_s:
                     reply = None  # no reply at all
                     self._encounter_reply = None
                     unanswered += 1
@@ -651,7 +657,7 @@ class UUVAgent:
                 return
             if st.above and reply is None:
                 reply = self._request_encounter(target)
-                asked_at = self.env.now
+                asked_at = self.clock.now
             self.body.command(st.direction, st.speed)
             moves.record(st.direction, st.speed)
 
@@ -685,9 +691,9 @@ class UUVAgent:
         self.body.halt()
         return None
 
-    def _request_encounter(self, target: int) -> simpy.Event:
-        """One request "I measure you above P_e"; the event fires with the reply."""
-        self._encounter_reply = reply = self.env.event()
+    def _request_encounter(self, target: int) -> Signal:
+        """One request "I measure you above P_e"; the signal fires with the reply."""
+        self._encounter_reply = reply = Signal(self.effects)
         self.encounter_requests += 1
         self._send(
             EncounterRequest, to=target, waypoints=self._wp_claims(self.met_waypoints),
@@ -713,7 +719,7 @@ class UUVAgent:
         self._heard_from(mover)
         if mover not in self._watching:
             self._watching.add(mover)
-            self.env.process(self._watch_encounter(mover, self.epoch))
+            self.effects.spawn(self._watch_encounter(mover, self.epoch))
 
     def _watch_encounter(self, mover: int, epoch: int):
         """Measure the mover every tick until my reading exceeds P_e (then confirm at once)
@@ -742,7 +748,7 @@ class UUVAgent:
     def _on_encounter_reply(self, msg: EncounterReply) -> None:
         if msg.to != self.id:
             return
-        self.members.alive(msg.sender, msg.incarnation, self.env.now)
+        self.members.alive(msg.sender, msg.incarnation, self.clock.now)
         self._local_evidence(msg.sender)
         self._learn_waypoints(msg.waypoints)
         reply = self._encounter_reply
@@ -786,7 +792,7 @@ class UUVAgent:
         hold too counts as ``sender``'s independent confirmation (Lifeguard). True when
         another member is now held faulty (my wait list may have shrunk)."""
         faulty = False
-        for c in self.members.receive(claims, sender, self.env.now):
+        for c in self.members.receive(claims, sender, self.clock.now):
             if c.member == self.id:
                 self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
                 self._announce((c,))
@@ -798,7 +804,7 @@ class UUVAgent:
 
     def _local_evidence(self, member: int) -> None:
         """A direct answer from ``member`` clears a suspicion I raised myself."""
-        if member in self._suspect_how and self.members.clear_suspicion(member, self.env.now):
+        if member in self._suspect_how and self.members.clear_suspicion(member, self.clock.now):
             self._suspect_how.pop(member, None)
             self.telemetry.emit("suspicion_refuted", self.id, member=member)
 
@@ -812,7 +818,7 @@ class UUVAgent:
                 self._suspect_how.setdefault(member, how)
                 self._probe(member, self._helpers(member))
             return
-        if self.members.suspect(member, self.env.now) is not None:
+        if self.members.suspect(member, self.clock.now) is not None:
             self._nudge()
             self._failed_heard.add(member)  # heard above P_e, my requests unanswered
             self._suspect_how[member] = how
@@ -838,18 +844,19 @@ class UUVAgent:
         """SWIM: a direct ping; after a round trip (twice ack_timeout), ping-req through
         helpers (two round trips). ``heard``: I hear it above P_thres as I probe (if it
         fails, that is evidence of a beacon that does not answer)."""
-        pr = self.members.probe(member, self.env.now, timeout_s, heard=heard)
+        pr = self.members.probe(member, self.clock.now, timeout_s, heard=heard)
         self._failed_heard.discard(member)
         if heard:
             self._probe_heard.add(pr.seq)
         self._send(Ping, to=member, seq=pr.seq, claims=self._claims_about(member))
-        timer = self.env.timeout(self.members.direct_wait_s)
-        timer.callbacks.append(lambda _ev: self._probe_timeout(pr.seq, member, helpers))
+        self.effects.after(
+            self.members.direct_wait_s, lambda: self._probe_timeout(pr.seq, member, helpers)
+        )
 
     def _probe_timeout(self, seq: int, member: int, helpers: list[int]) -> None:
         if not self.alive:
             return
-        res = self.members.timed_out(seq, helpers, self.env.now)
+        res = self.members.timed_out(seq, helpers, self.clock.now)
         if res is None:
             return  # acknowledged
         kind, value = res
@@ -857,8 +864,9 @@ class UUVAgent:
             claims = self._claims_about(member)
             for h in value:
                 self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
-            timer = self.env.timeout(self.members.indirect_wait_s)
-            timer.callbacks.append(lambda _ev: self._probe_timeout(seq, member, helpers))
+            self.effects.after(
+                self.members.indirect_wait_s, lambda: self._probe_timeout(seq, member, helpers)
+            )
         else:
             if seq in self._probe_heard:
                 self._failed_heard.add(member)
@@ -908,11 +916,11 @@ class UUVAgent:
             return
         probe = self.members.outstanding(msg.seq)
         if probe is None or probe.member != msg.subject:
-            self.members.alive(msg.subject, msg.incarnation, self.env.now)
+            self.members.alive(msg.subject, msg.incarnation, self.clock.now)
             return
         self._link_evidence(msg.subject, indirect=probe.indirect, standing=msg.standing)
         was_faulty = self.members.status(msg.subject) == Status.FAULTY
-        self.members.acked(msg.seq, msg.incarnation, self.env.now)
+        self.members.acked(msg.seq, msg.incarnation, self.clock.now)
         self._local_evidence(msg.subject)
         if was_faulty and self.members.status(msg.subject) == Status.ALIVE:
             self._revived(msg.subject)
@@ -968,34 +976,34 @@ class UUVAgent:
         p = self.params
         n = len(p.fleet)
         # staggered phases: probes of neighbours at the same instant would collide
-        yield self.env.timeout(p.ping_interval_s * (self.id % n) / n)
-        tick = self.env.now + self.members.interval_s
+        yield Sleep(p.ping_interval_s * (self.id % n) / n)
+        tick = self.clock.now + self.members.interval_s
         while self.alive:
             if self._nothing_to_watch():
-                self._idle = self.env.event()
+                self._idle = Signal(self.effects)
                 yield self._idle  # until a rebuild, a suspicion or the outside wakes me
                 self._idle = None
-                tick = self.env.now
+                tick = self.clock.now
             wake = tick
             expiry = self.members.next_expiry()
             if expiry is not None and expiry < wake:
                 wake = expiry
-            yield self.env.timeout(max(0.0, wake - self.env.now))
+            yield Sleep(max(0.0, wake - self.clock.now))
             if not self.alive:
                 return
             yield from self._expire()
             if not self.alive:
                 return
-            if self.env.now < tick - 1e-9:
+            if self.clock.now < tick - 1e-9:
                 continue  # woken for an expiry only
-            tick = self.env.now + self.members.interval_s
+            tick = self.clock.now + self.members.interval_s
             epoch = self.epoch
             if self._outside is not None:
                 yield from self._listen_outside()
                 continue
             if self._released.triggered or not self.discovered:
                 continue
-            now = self.env.now
+            now = self.clock.now
             if not self.started.triggered:
                 # building the tree: a child that accepted me but broke before its
                 # report would hold the convergecast (and the whole fleet) for good
@@ -1010,13 +1018,13 @@ class UUVAgent:
                 continue
             means = self._means()
             p_thres = self.params.p_thres_db
-            self.members.observe(means, self.env.now, p_thres)
+            self.members.observe(means, self.clock.now, p_thres)
             silenced = set(self.members.silent)  # fell silent, not heard nor answered since
             # heard above P_thres: a detection near the floor may be noise (model §2),
             # not a UUV the modem can reach
             heard = _above(means, p_thres)
             need = self._watched(heard, pending, silenced)
-            for m in self.members.next_probes(self.env.now, need, silenced, links=self._cut):
+            for m in self.members.next_probes(self.clock.now, need, silenced, links=self._cut):
                 timeout = self._suspicion_timeout(m, heard)
                 self._probe(m, self._helpers(m), timeout, heard=m in heard)
             self._recheck_faulty(heard)
@@ -1042,7 +1050,7 @@ class UUVAgent:
 
     def _expire(self):
         """Suspicions that timed out: confirm them, or probe afresh one heard again."""
-        for m in self.members.expired(self.env.now):
+        for m in self.members.expired(self.clock.now):
             yield self.body.sense((m,))  # is its beacon still on?
             if not self.alive:
                 return
@@ -1055,7 +1063,7 @@ class UUVAgent:
             self.members.drop_suspicion(m)
             if detected and not beacon:
                 # it failed out of my range and is detected now: probe it afresh
-                self.members.reprobe(m, self.env.now)
+                self.members.reprobe(m, self.clock.now)
                 self._probe(m, self._helpers(m), None, heard=True)
                 continue
             if not beacon and self._is_far_descendant(m):
@@ -1063,7 +1071,7 @@ class UUVAgent:
                 # confirmed faulty here (off my wait list, told to the UUVs above me
                 # when I reach them); no rebuild (it cannot bring a static UUV nearer),
                 # no waypoint (nobody met it); a message from it takes it back
-                self.members.confirm(m, self.env.now)
+                self.members.confirm(m, self.clock.now)
                 self.reported_faulty = self.reported_faulty | {m}
                 self.telemetry.emit("fault_detected", self.id, faulty=m, how=how, waypoint=False)
                 self._maybe_release()
@@ -1084,7 +1092,7 @@ class UUVAgent:
         made while an obstacle cut us apart, or by the other side of a split fleet): ping
         it directly, with my claim about it, so that it refutes; each unanswered recheck
         doubles the wait before the next (a static faulty beacon never answers)."""
-        now = self.env.now
+        now = self.clock.now
         for m in sorted(heard & self.members.faulty() - self.waypoints):
             due, gap = self._recheck.get(m, (now, self.params.ping_interval_s))
             if due > now + 1e-9 or self.members.probing(m):
@@ -1188,7 +1196,7 @@ class UUVAgent:
             self._name_waypoints((faulty,))
             self._check_complete()  # a child that broke before its report is dropped
             return
-        self.members.confirm(faulty, self.env.now)
+        self.members.confirm(faulty, self.clock.now)
         self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
         in_tree = faulty == self.root or faulty in self.heard or faulty in self.descendants
         if not in_tree and faulty not in self.path:
@@ -1208,7 +1216,7 @@ class UUVAgent:
     ) -> None:
         """Flood stop and rebuild the tree (section 4.3): a new epoch begins here."""
         for f in sorted(faulty):
-            self.members.confirm(f, self.env.now)
+            self.members.confirm(f, self.clock.now)
         stop = Stop(
             sender=self.id,
             epoch=self.epoch + 1,
@@ -1287,16 +1295,16 @@ class UUVAgent:
         self._carry = None
         self._reset_tree()
         self._nudge()
-        if self.pilot.is_alive and self.pilot is not self.env.active_process:
-            self.pilot.interrupt("rebuild")
+        if self.pilot is not self.active:
+            self.effects.interrupt(self.pilot, "rebuild")
 
     def crash(self) -> None:
         """Hardware failure: the software stops (no motion, no messages, no replies)."""
         self.alive = False
         self.body.halt()
         self.body.target = None
-        if self.pilot.is_alive and self.pilot is not self.env.active_process:
-            self.pilot.interrupt("crash")
+        if self.pilot is not self.active:
+            self.effects.interrupt(self.pilot, "crash")
 
 
 def _above(means: dict[int, float], p_db: float) -> set[int]:

@@ -16,9 +16,9 @@ from collections.abc import Iterable
 from typing import NamedTuple
 
 import numpy as np
-import simpy
 
 from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.robot.requests import AUTOPILOT, SENSE, Clock, _Marker
 
 Readings = dict[int, np.ndarray]  # emitter id -> six sensor intensities (dB), body frame
 
@@ -28,28 +28,29 @@ TelemetryRecord = tuple[float, str, int, dict]  # (time, kind, uuv, data)
 class Body:
     """Sensor and actuator port of one UUV.
 
-    ``sense`` queues a request for the world's next tick and returns that tick's event
-    (this UUV's own event, created in its own environment); once it has fired,
-    :attr:`latest` holds the readings of the requested emitters that the UUV detected.
+    ``sense`` queues a request for the world's next tick and returns the request to yield
+    (:data:`~uuvnet.robot.requests.SENSE`); once the activity resumes, :attr:`latest`
+    holds the readings of the requested emitters that the UUV detected.
     ``None`` asks for every emitter it can detect (neighbour discovery). Requests made
     before one tick are merged and share that tick's sample.
 
     ``autopilot`` hands the body this UUV's onboard autopilot (:mod:`uuvnet.robot.autopilot`)
-    and returns the event of its wake; a later ``command`` or ``halt`` takes control back.
+    and returns the request to yield for its wake
+    (:data:`~uuvnet.robot.requests.AUTOPILOT`); a later ``command`` or ``halt`` takes
+    control back.
     Every change marks the body for the world's next look (:meth:`World.sync_body`), so
     the world reads only bodies that changed.
     """
 
     __slots__ = (
-        "uuv_id", "_env", "_wanted", "_event", "direction", "speed", "p0_db", "_target",
+        "uuv_id", "_wanted", "_asked", "direction", "speed", "p0_db", "_target",
         "latest", "engaged", "_engage", "_following", "changed",
     )  # fmt: skip
 
-    def __init__(self, env: simpy.Environment, uuv_id: int, p0_db: float) -> None:
+    def __init__(self, uuv_id: int, p0_db: float) -> None:
         self.uuv_id = uuv_id
-        self._env = env  # this UUV's own environment (its own event queue)
         self._wanted: set[int] | None = set()  # emitters asked for; None = all
-        self._event: simpy.Event | None = None  # the pending tick's event, if asked
+        self._asked = False  # a sample is asked for the next tick
         self.direction: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)
         self.speed = 0.0
         self.p0_db = float(p0_db)
@@ -70,17 +71,18 @@ class Body:
         self._target = value
         self.changed = True
 
-    def sense(self, emitters: Iterable[int] | None = None) -> simpy.Event:
-        """Ask for one sample of the six sensors for ``emitters`` at the next tick."""
-        if self._event is None:
-            self._event = self._env.event()
+    def sense(self, emitters: Iterable[int] | None = None) -> _Marker:
+        """Ask for one sample of the six sensors for ``emitters`` at the next tick;
+        yield the returned request to wait for it."""
+        if not self._asked:
+            self._asked = True
             self._wanted = set()
             self.changed = True
         if emitters is None:
             self._wanted = None
         elif self._wanted is not None:
             self._wanted.update(emitters)
-        return self._event
+        return SENSE
 
     def reading(self, emitter: int) -> np.ndarray | None:
         """The six readings of ``emitter`` from the last sample, or None if not detected."""
@@ -111,18 +113,17 @@ class Body:
 
     def autopilot(
         self, target: int, p_e_db: float, law: AutopilotLaw, budget: int | None = None
-    ) -> simpy.Event:
+    ) -> _Marker:
         """From the next tick on, follow ``target``'s gradient with this UUV's ``law``
         (eqs 10-17) until its mean reading exceeds ``p_e_db``, it is not detected in a
-        tick, or ``budget`` moves have been made; the event's value is the
-        :class:`~uuvnet.robot.autopilot.Wake`. The current command stays in force until
-        the first tick's sample."""
-        event = self._env.event()
-        self._engage = Engagement(int(target), float(p_e_db), law, budget, event)
+        tick, or ``budget`` moves have been made; yield the returned request to sleep
+        until then: the activity resumes with the :class:`~uuvnet.robot.autopilot.Wake`.
+        The current command stays in force until the first tick's sample."""
+        self._engage = Engagement(int(target), float(p_e_db), law, budget)
         self.engaged = True
         self._following = int(target)
         self.changed = True
-        return event
+        return AUTOPILOT
 
     def set_power(self, p0_db: float) -> None:
         """Change the emission power P0 of this UUV's beacon (section 4.3); the world
@@ -131,14 +132,13 @@ class Body:
         self.changed = True
 
     # ------------------------------------------------------------ world side
-    def take_request(self) -> tuple[simpy.Event, set[int] | None] | None:
-        """For the world: this body's pending request (event, emitters or None = all),
+    def take_request(self) -> tuple[bool, set[int] | None] | None:
+        """For the world: this body's pending request (True, emitters or None = all),
         cleared; None when it asked for nothing since the last tick."""
-        event = self._event
-        if event is None:
+        if not self._asked:
             return None
-        self._event = None
-        return event, self._wanted
+        self._asked = False
+        return True, self._wanted
 
     def woken(self) -> None:
         """For the world: the autopilot woke the agent and handed control back, halted."""
@@ -153,34 +153,34 @@ class Body:
 
 
 class Engagement(NamedTuple):
-    """What :meth:`Body.autopilot` hands the world: target, P_e, law, budget, wake event."""
+    """What :meth:`Body.autopilot` hands the world: target, P_e, law, budget."""
 
     target: int
     p_e_db: float
     law: AutopilotLaw
     budget: int | None
-    event: simpy.Event
 
 
 class Telemetry:
     """One UUV's event log: it can only append events about itself.
 
-    It holds its UUV id, its own environment (for the time stamp) and its own queue;
-    no callback, no reference to the simulation or to other UUVs' events.
+    It holds its UUV id, its agent's :class:`~uuvnet.robot.requests.Clock` (for the
+    time stamp) and its own queue; no callback, no reference to the simulation or to
+    other UUVs' events.
     """
 
-    __slots__ = ("uuv_id", "_env", "_queue")
+    __slots__ = ("uuv_id", "_clock", "_queue")
 
-    def __init__(self, env: simpy.Environment, uuv_id: int) -> None:
+    def __init__(self, clock: Clock, uuv_id: int) -> None:
         self.uuv_id = uuv_id
-        self._env = env
+        self._clock = clock
         self._queue: deque[TelemetryRecord] = deque()
 
     def emit(self, kind: str, uuv: int, **data) -> None:
         """Queue one event about this UUV at the current simulation time."""
         if uuv != self.uuv_id:
             raise ValueError(f"telemetry of u{self.uuv_id} cannot report for u{uuv}")
-        self._queue.append((self._env.now, kind, uuv, data))
+        self._queue.append((self._clock.now, kind, uuv, data))
 
 
 class TelemetryFeed:
@@ -191,9 +191,9 @@ class TelemetryFeed:
     def __init__(self) -> None:
         self._handles: dict[int, Telemetry] = {}
 
-    def handle(self, env: simpy.Environment, uuv_id: int) -> Telemetry:
+    def handle(self, clock: Clock, uuv_id: int) -> Telemetry:
         """A new handle for ``uuv_id`` (give it to that UUV's agent only)."""
-        h = self._handles[uuv_id] = Telemetry(env, uuv_id)
+        h = self._handles[uuv_id] = Telemetry(clock, uuv_id)
         return h
 
     def drain(self, uuv_id: int) -> list[TelemetryRecord]:

@@ -1,8 +1,11 @@
-"""Wires one run together: world, acoustic channel and one agent per UUV on one clock.
+"""Wires one run together: world, acoustic channel and one agent per UUV on one agenda.
 
-Truth (world, channel, this simulation) runs in one SimPy environment and every agent in
-its own (:mod:`uuvnet.sim.scheduler`), so nothing an agent holds leads to truth or to
-another UUV (docs/architecture.md, "Sealed ports").
+The agenda (:mod:`uuvnet.sim.agenda`) is a SimPy environment (``driver="simpy"``, the
+default: :meth:`Simulation.run`) or the asyncio driver's (``driver="asyncio"``:
+:meth:`Simulation.arun`, in virtual or real time); both order every instant the same
+way, so they give the same run. Each agent is a program of plain requests
+(:mod:`uuvnet.robot.requests`) that its :class:`~uuvnet.sim.shell.Shell` carries out; it
+holds nothing that leads to truth or to another UUV (docs/architecture.md, "Sealed ports").
 
 The simulation is the only place that sees both truth and the agents: it injects the
 fault schedule, turns agent telemetry into :class:`~uuvnet.core.observe.Event` objects for the
@@ -12,6 +15,7 @@ observers, checks Theorem 1 and the BFS tree against references, and builds the
 
 from __future__ import annotations
 
+import asyncio
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -19,9 +23,9 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+import simpy
 
 from uuvnet.acoustics.channel import AcousticChannel
-from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.modem import Modem, Outbox
 from uuvnet.core.config import Scenario, config_hash
 from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
@@ -29,6 +33,8 @@ from uuvnet.core.version import __version__
 from uuvnet.physics.signal import SignalModel, thresholds
 from uuvnet.robot.agent import AgentParams, UUVAgent
 from uuvnet.robot.ports import TelemetryFeed
+from uuvnet.robot.requests import Clock
+from uuvnet.sim.asyncio_driver import AsyncAgenda
 from uuvnet.sim.checks import (
     Theorem1Monitor,
     bfs_check,
@@ -41,7 +47,7 @@ from uuvnet.sim.checks import (
 from uuvnet.sim.gcpolicy import tuned_gc
 from uuvnet.sim.handshakes import HandshakeClock
 from uuvnet.sim.results import RunResult
-from uuvnet.sim.scheduler import Scheduler
+from uuvnet.sim.shell import Shell
 from uuvnet.sim.trajectory import STREAM_ABOVE_BYTES, TrajectoryStore, projected_bytes
 from uuvnet.sim.world import World
 from uuvnet.sim.world_file import (
@@ -52,7 +58,10 @@ from uuvnet.sim.world_file import (
     world_hash,
 )
 
-__all__ = ["RNG_STREAMS", "Simulation", "rng_streams"]
+__all__ = ["DRIVERS", "RNG_STREAMS", "Simulation", "rng_streams"]
+
+#: The drivers a run can be carried out by (docs/architecture.md, "One program, two drivers").
+DRIVERS = ("simpy", "asyncio")
 
 
 class Simulation:
@@ -69,12 +78,17 @@ class Simulation:
         stream_trajectory: bool | None = None,
         trajectory_dir: str | Path | None = None,
         tune_gc: bool = True,
+        driver: str = "simpy",
     ) -> None:
         """``world``: run on this deployed world (a world file) instead of the seed's;
         ``stream_trajectory``: write the trajectory to disk as it grows (True), keep
         it in memory (False), or decide by its projected size (None, see
         :mod:`uuvnet.sim.trajectory`); ``trajectory_dir`` holds the streamed files;
-        ``tune_gc``: run under :func:`uuvnet.sim.gcpolicy.tuned_gc`."""
+        ``tune_gc``: run under :func:`uuvnet.sim.gcpolicy.tuned_gc`; ``driver``: ``"simpy"``
+        (:meth:`run`) or ``"asyncio"`` (:meth:`arun`, or :meth:`run` in virtual time)."""
+        if driver not in DRIVERS:
+            raise ValueError(f"driver = {driver!r}: expected one of {', '.join(DRIVERS)}")
+        self.driver = driver
         self.tune_gc = tune_gc
         self.wall_start = time.perf_counter()
         self.scenario = scenario
@@ -91,13 +105,17 @@ class Simulation:
         self.thresholds = thresholds(self.signal, scenario.fleet)
         positions = self.deployed.positions
         self.n = len(positions)
-        self.scheduler = sched = Scheduler()
-        self.env = sched.truth
-        agent_envs = [sched.environment(partial(self._after_agent_step, i)) for i in range(self.n)]
-        wake = sched.waker(1)  # UUV i's environment is the scheduler's i + 1
+        if driver == "simpy":
+            self.env = simpy.Environment()
+            world_agenda = self.env
+            timeouts = [self.env.timeout] * self.n
+        else:
+            self.env = AsyncAgenda()
+            world_agenda = self.env.view("world")
+            timeouts = [self.env.view(i).timeout for i in range(self.n)]
         th = self.thresholds
         self.world = World(
-            self.env,
+            world_agenda,
             scenario,
             positions,
             self.deployed.attitudes,
@@ -105,8 +123,7 @@ class Simulation:
             self.signal,
             detect_floor_db=th.p_thres_db - scenario.channel.comm_margin_db,
             rng=rngs["sensing"],
-            agent_envs=agent_envs,
-            wake=wake,
+            wake=self._sensed,
         )
         self.world.rot = np.array(self.deployed.rotations, dtype=float)  # a file's, exactly
         self.world.tracked = True  # every body change is read in _after_agent_step
@@ -118,19 +135,25 @@ class Simulation:
             self.observers,
             nominal_power_db=scenario.signal.p0_db,
         )
-        self.channel.wake = wake
         self.outboxes = [Outbox() for _ in range(self.n)]
         self.telemetry = TelemetryFeed()
         self.agents = []
-        for i, env in enumerate(agent_envs):
-            modem = Modem(i, Mailbox(env), self.outboxes[i])
-            self.channel.attach(modem)
+        self.shells: list[Shell] = []
+        for i in range(self.n):
+            modem = Modem(i, None, self.outboxes[i])
             params = AgentParams.from_scenario(
                 scenario, i, th.p_thres_db, th.p_e_db, self.world.offsets
             )
-            self.agents.append(
-                UUVAgent(env, params, self.world.bodies[i], modem, self.telemetry.handle(env, i))
-            )
+            clock = Clock()
+            telemetry = self.telemetry.handle(clock, i)
+            agent = UUVAgent(params, self.world.bodies[i], modem, telemetry, clock)
+            shell = Shell(
+                i, agent, self.env, timeouts[i], partial(self._after_agent_step, i),
+                self.outboxes[i], telemetry,
+            )  # fmt: skip
+            self.channel.attach(modem, shell.deliver)
+            self.agents.append(agent)
+            self.shells.append(shell)
         self.root = scenario.fleet.root_id
         # fault detection, rebuilds and power raising: the agents' protocol switch
         self.fault_handling = self.agents[0].params.detect_faults
@@ -152,6 +175,7 @@ class Simulation:
         self._winding_down = False
         self.tree_epoch = 0
         self.done = self.env.event()
+        self.interrupted = False  # an asyncio run cancelled (Ctrl-C) before its end
         if stream_trajectory is None:
             ticks = scenario.run.t_max_s / scenario.motion.dt_s
             stream_trajectory = projected_bytes(self.n, ticks) > STREAM_ABOVE_BYTES
@@ -192,9 +216,14 @@ class Simulation:
         )
 
     # ------------------------------------------------------------ processes
-    def _wake_agent(self, uuv: int) -> None:
-        """Truth scheduled an event for UUV ``uuv`` (a sense tick, a delivery, a crash)."""
-        self.scheduler.wake(uuv + 1)
+    def on_board(self, uuv: int, fn) -> None:
+        """Run ``fn()`` on board UUV ``uuv`` now (its clock set, what it asks for carried
+        out): how truth breaks a UUV, and how a test makes one act."""
+        self.shells[uuv].call(fn)
+
+    def _sensed(self, uuv: int, wake) -> None:
+        """The world took UUV ``uuv``'s sample, or its autopilot woke it."""
+        self.shells[uuv].sensed(wake)
 
     def _after_agent_step(self, uuv: int) -> None:
         """Right after UUV ``uuv``'s step: the world reads its body if it changed; transmit
@@ -211,7 +240,6 @@ class Simulation:
             self.channel.drain(outbox)
         for t, kind, u, data in records:
             self._handle(t, kind, u, data)
-        self.scheduler.wake(0)  # truth may have new events (deliveries, the wind-down)
 
     def _handle(self, t: float, kind: str, uuv: int | None, data: dict) -> None:
         pos = self.world.positions
@@ -228,14 +256,15 @@ class Simulation:
             self.arrival_epoch[uuv] = data["epoch"]
         elif kind == "stop" and self._after_stop:
             # faults timed from the first stop flood: inside the rebuild it starts
-            env = self.env
-            env.process(self._fault_schedule(self._after_stop, t0=env.now))
+            self._fault_schedule(self._after_stop, t0=self.env.now)
             self._after_stop = []
         elif kind == "rendezvous":
             self.rendezvous_t = t
             if not self._winding_down:
                 self._winding_down = True
-                self.env.process(self._wind_down())
+                m = self.scenario.motion
+                wait = m.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
+                self.env.timeout(m.dt_s, self.env.now + wait).callbacks.append(self._wind_down)
         self.handshakes.on_event(t, kind, uuv, data)
         self._emit(Event(t, kind, uuv, data))
 
@@ -250,19 +279,22 @@ class Simulation:
     def _all_arrived(self) -> bool:
         return self._arrived_now() == self._required()
 
-    def _wind_down(self):
+    def _wind_down(self, entry) -> None:
         """After the root's rendezvous, let the movers hear their last confirmation (on a
-        lossy channel a reply may need a retry, at most a few encounter timeouts). With
-        fault handling on, UUVs left out of the tree may still raise their power and
-        rebuild: then the run goes on until they too have arrived (or ``t_max``)."""
-        m = self.scenario.motion
-        deadline = self.env.now + m.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
-        patient = self.fault_handling
-        while True:
-            yield self.env.timeout(m.dt_s)
-            if self._all_arrived() or (self.env.now >= deadline and not patient):
-                break
-        self.done.succeed()
+        lossy channel a reply may need a retry, at most a few encounter timeouts), one
+        tick at a time until the deadline (the entry's value). With fault handling on,
+        UUVs left out of the tree may still raise their power and rebuild: then the run
+        goes on until they too have arrived (or ``t_max``)."""
+        deadline = entry.value
+        if self._all_arrived() or (self.env.now >= deadline and not self.fault_handling):
+            self._stop()
+        else:
+            self.env.timeout(self.scenario.motion.dt_s, deadline).callbacks.append(self._wind_down)
+
+    def _stop(self, _entry=None) -> None:
+        """End the run at this instant (after what is already due now)."""
+        if not self.done.triggered:
+            self.done.succeed()
 
     def _snapshot_tree(self, epoch: int, root: int) -> dict:
         """Read the tree the agents built (instrumentation, not protocol)."""
@@ -296,26 +328,28 @@ class Simulation:
             self.bfs = check
         return {"edges": edges, "hops": hops, "depth": depth, "rebuilt": epoch > 0, **check}
 
-    def _fault_schedule(self, faults, t0: float = 0.0):
+    def _fault_schedule(self, faults, t0: float = 0.0) -> None:
         """Break the UUVs of the resolved schedule (the world's) at their times, counted
         from ``t0`` (0, or the first stop flood for faults ``after = "stop"``)."""
-        for fault in faults:
-            at = t0 + fault.time_s
-            if at > self.env.now:
-                yield self.env.timeout(at - self.env.now)
-            u = fault.uuv
-            if u in self.faulty:
-                continue
-            self.faulty[u] = fault.kind
-            self.world.break_uuv(u, fault.kind)
-            self.agents[u].crash()
-            self.world.sync_body(u)
-            self._wake_agent(u)
-            self.channel.disable(u)
-            self.fault_log.append(
-                {"uuv": u, "time_s": self.env.now, "kind": fault.kind, "after": fault.after}
-            )
-            self._emit(Event(self.env.now, "fault", u, {"kind": fault.kind, "after": fault.after}))
+        now = self.env.now
+        for fault in sorted(faults, key=lambda f: f.time_s):
+            delay = max(0.0, t0 + fault.time_s - now)
+            self.env.timeout(delay, fault).callbacks.append(self._break)
+
+    def _break(self, entry) -> None:
+        fault = entry.value
+        u = fault.uuv
+        if u in self.faulty:
+            return
+        self.faulty[u] = fault.kind
+        self.world.break_uuv(u, fault.kind)
+        self.on_board(u, self.agents[u].crash)
+        self.world.sync_body(u)
+        self.channel.disable(u)
+        self.fault_log.append(
+            {"uuv": u, "time_s": self.env.now, "kind": fault.kind, "after": fault.after}
+        )
+        self._emit(Event(self.env.now, "fault", u, {"kind": fault.kind, "after": fault.after}))
 
     def _on_tick(self, t: float) -> None:
         world = self.world
@@ -369,26 +403,52 @@ class Simulation:
         return "target_disconnected"
 
     # ------------------------------------------------------------ run
-    def run(self) -> RunResult:
-        """Run to rendezvous or ``t_max``; return the results."""
+    def _begin(self) -> RunSetup:
         setup = self._setup()
         for obs in self.observers:
             obs.on_setup(setup)
         self._emit(Event(0.0, "deployed", None, {"n": self.n, "root": self.root}))
-        env = self.env
-        env.process(self.world.run())
+        self.world.start()
+        for shell in self.shells:
+            shell.start()
         timed = [f for f in self.deployed.faults if f.after == "time"]
         if timed:
-            env.process(self._fault_schedule(timed))
-        t_max = self.scenario.run.t_max_s
-        with tuned_gc(self.tune_gc):
-            self.scheduler.run(until=t_max, stop=self.done)
+            self._fault_schedule(timed)
+        self.env.timeout(self.scenario.run.t_max_s).callbacks.append(self._stop)
+        return setup
+
+    def _end(self, setup: RunSetup) -> RunResult:
         if self.rendezvous_t is None:
-            self._emit(Event(env.now, "timeout", None, {"t_max_s": t_max}))
+            t_max = self.scenario.run.t_max_s
+            self._emit(Event(self.env.now, "timeout", None, {"t_max_s": t_max}))
         result = self._result(setup)
         for obs in self.observers:
             obs.on_finish(result)
         return result
+
+    def run(self) -> RunResult:
+        """Run to rendezvous or ``t_max``; return the results. With the asyncio driver,
+        in virtual time on a new event loop (from inside one, ``await`` :meth:`arun`)."""
+        if self.driver == "asyncio":
+            return asyncio.run(self.arun())
+        setup = self._begin()
+        with tuned_gc(self.tune_gc):
+            self.env.run(until=self.done)
+        return self._end(setup)
+
+    async def arun(self, realtime: bool = False, speed: float = 1.0) -> RunResult:
+        """The run on the running asyncio loop (driver ``"asyncio"``): in virtual time, or
+        in real time at ``speed`` simulated seconds per wall second. Cancelled (Ctrl-C),
+        it stops between two instants and returns what it has (``summary["interrupted"]``)."""
+        if self.driver != "asyncio":
+            raise RuntimeError('arun() needs Simulation(..., driver="asyncio")')
+        setup = self._begin()
+        try:
+            with tuned_gc(self.tune_gc):
+                await self.env.run(self.done, realtime=realtime, speed=speed)
+        except asyncio.CancelledError:
+            self.interrupted = True
+        return self._end(setup)
 
     def _fault_report(self) -> dict:
         """What happened to each fault (who detected it, how, how late), suspicions
@@ -501,6 +561,8 @@ class Simulation:
                 "p_e_db": self.thresholds.p_e_db,
             },
             "sim_time_s": float(self.env.now),
+            # stopped by the user (Ctrl-C on a real-time run) before rendezvous or t_max
+            "interrupted": self.interrupted,
             "ticks": w.ticks,
             "seed": self.seed,
             "scenario": self.scenario.name,

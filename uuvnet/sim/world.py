@@ -7,7 +7,7 @@ line-of-sight occlusion; an emitter is detected in a sample when the mean of its
 noisy readings, eq 6, reaches the detection floor), and runs the onboard autopilot of
 every engaged UUV in one vectorised pass (:mod:`uuvnet.robot.autopilot`). It copies a
 body's commands, power and requests into its own arrays only when that body changed
-(:meth:`World.sync_body`, called after each step of the agent's environment), so a tick
+(:meth:`World.sync_body`, called after each step of the agent), so a tick
 has no Python loop over the fleet. It also implements the channel's
 :class:`Medium` (who can hear whom, and each beacon's power). Agents reach it only
 through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of it.
@@ -15,11 +15,10 @@ through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from itertools import repeat
 
 import numpy as np
-import simpy
 from scipy.spatial import cKDTree
 
 from uuvnet.core.config import Scenario
@@ -30,6 +29,7 @@ from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel
 from uuvnet.robot.autopilot import FOLLOW, LOST, REASONS, Wake, step_rows
 from uuvnet.robot.ports import Body, Engagement
+from uuvnet.sim.agenda import Agenda
 
 TickHook = Callable[[float], None]
 
@@ -61,7 +61,7 @@ class World:
 
     def __init__(
         self,
-        env: simpy.Environment,
+        env: Agenda,
         scenario: Scenario,
         positions: np.ndarray,
         attitudes: np.ndarray,
@@ -69,11 +69,11 @@ class World:
         signal: SignalModel,
         detect_floor_db: float,
         rng: np.random.Generator,
-        agent_envs: Sequence[simpy.Environment] | None = None,
-        wake: Callable[[int], None] | None = None,
+        wake: Callable[[int, Wake | None], None] | None = None,
     ) -> None:
-        """``agent_envs[i]`` is UUV i's own environment (its body's events live there;
-        default: ``env``); ``wake(i)`` is called after the world fires UUV i's sense event."""
+        """``env``: the run's agenda (``now``, ``timeout``: a SimPy environment or the
+        asyncio driver's); ``wake(i, value)`` is called for each UUV whose sample was
+        taken (``None``) or whose autopilot woke it (its ``Wake``), in UUV order."""
         self.env = env
         self.scenario = scenario
         self.n = len(positions)
@@ -93,8 +93,7 @@ class World:
         self.health = np.full(self.n, int(UUVStatus.IDLE))  # IDLE = healthy
         self.moving = np.zeros(self.n, dtype=bool)
         self.p0 = np.full(self.n, scenario.signal.p0_db)
-        envs = [env] * self.n if agent_envs is None else list(agent_envs)
-        self.bodies = [Body(envs[i], i, scenario.signal.p0_db) for i in range(self.n)]
+        self.bodies = [Body(i, scenario.signal.p0_db) for i in range(self.n)]
         self._wake = wake
         # the bodies' commands as the world last read them (sync_body)
         self.speed = np.zeros(self.n)
@@ -284,11 +283,13 @@ class World:
         self.sync_body(uuv)
 
     # ----------------------------------------------------------------- the tick
-    def run(self):
-        """SimPy process: tick every dt forever (the simulation bounds the run)."""
-        while True:
-            yield self.env.timeout(self.dt)
-            self.tick()
+    def start(self) -> None:
+        """Tick every dt from now on, for ever (the simulation bounds the run)."""
+        self.env.timeout(self.dt).callbacks.append(self._tick)
+
+    def _tick(self, _entry: object) -> None:
+        self.tick()
+        self.env.timeout(self.dt).callbacks.append(self._tick)
 
     def tick(self) -> None:
         """Advance truth by one dt and answer the pending sense requests."""
@@ -317,7 +318,7 @@ class World:
         self.p0[uuv] = body.p0_db
         target = body.target
         self.target[uuv] = -1 if target is None else target
-        if body._event is not None:
+        if body._asked:
             self._asking.add(uuv)
         engage = body.take_engagement()
         if engage is not None:  # its command stays in force until the first sample
@@ -389,7 +390,7 @@ class World:
     def _serve_requests(self) -> None:
         """One vectorised measurement pass for every body that asked since the last tick
         and every engaged autopilot (its target), then the autopilot pass, then each
-        asking or waking UUV's own event fires (in UUV order).
+        asking or waking UUV is handed to ``wake`` (in UUV order).
 
         Candidates are culled cheaply (emitting, decreasing-branch range at the cull floor,
         line of sight clear: occluded means not detected at all, model §2); each candidate
@@ -403,7 +404,7 @@ class World:
             return
         asking = sorted(self._asking)
         self._asking.clear()
-        asked: list[tuple[int, simpy.Event]] = []
+        asked: list[int] = []
         recv: list[int] = []
         emit: list[int] = []
         shared: dict[int, int] = {}  # engaged UUV that also asked -> its target's row
@@ -419,8 +420,8 @@ class World:
         for uuv, request in requests:
             if request is None:
                 continue
-            event, wanted = request
-            asked.append((uuv, event))
+            wanted = request[1]
+            asked.append(uuv)
             self.bodies[uuv].latest = {}
             if wanted is None:
                 wanted = next(near)
@@ -433,7 +434,7 @@ class World:
                 t = int(aps.target[uuv])
                 shared[uuv] = next((start + k for k, e in enumerate(wanted) if e == t), -1)
         if asked:
-            self.sensed_tick[[uuv for uuv, _ in asked]] = self.ticks
+            self.sensed_tick[asked] = self.ticks
         solo = engaged
         if shared:
             solo = engaged[~np.isin(engaged, np.fromiter(shared, np.int64, len(shared)))]
@@ -460,22 +461,19 @@ class World:
             for a, b in zip(starts, ends, strict=True):
                 own = got[a:b].copy()
                 bodies[int(who[a])].latest.update(zip(emitters[a:b], own, strict=True))
-        woken: list[tuple[int, simpy.Event, Wake | None]] = []
+        woken: list[tuple[int, Wake | None]] = []
         if engaged.size:
             where = np.empty(self.n, dtype=np.int64)
             where[solo] = rank[n_asked + np.arange(solo.size)]
             for uuv, row in shared.items():
                 where[uuv] = rank[row] if row >= 0 else -1
             woken = aps.tick(self, engaged, where[engaged], readings, detected)
-        woken.extend((uuv, event, None) for uuv, event in asked)
+        woken.extend((uuv, None) for uuv in asked)
         woken.sort(key=lambda item: item[0])  # stable: a wake before that UUV's sense
         wake = self._wake
-        last = -1
-        for uuv, event, value in woken:
-            event.succeed(value)
-            if wake is not None and uuv != last:
-                wake(uuv)
-            last = uuv
+        if wake is not None:
+            for uuv, value in woken:
+                wake(uuv, value)
 
     def _sample(self, recv_a: np.ndarray, emit_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Readings (B, 6) and detection (B,) of the (receiver, emitter) pairs; rows culled
@@ -553,7 +551,6 @@ class _Autopilots:
         self.log_speed = np.zeros((len(self._free), self.size))
         self.log_count = np.zeros(n, dtype=np.int64)
         self.log_head = np.zeros(n, dtype=np.int64)
-        self.events: list[simpy.Event | None] = [None] * n
 
     def engaged(self) -> np.ndarray:
         return np.flatnonzero(self.on)
@@ -577,12 +574,10 @@ class _Autopilots:
         self.has_last[uuv] = False
         self.log_count[uuv] = 0
         self.log_head[uuv] = 0
-        self.events[uuv] = e.event
 
     def disengage(self, uuv: int) -> None:
         if self.on[uuv]:
             self.on[uuv] = False
-            self.events[uuv] = None
             self._release_slot(uuv)
 
     def _take_slot(self, uuv: int) -> None:
@@ -617,10 +612,10 @@ class _Autopilots:
     def tick(
         self, world: World, rows: np.ndarray, at: np.ndarray, readings: np.ndarray,
         detected: np.ndarray,
-    ) -> list[tuple[int, simpy.Event, Wake]]:  # fmt: skip
+    ) -> list[tuple[int, Wake]]:  # fmt: skip
         """One autopilot pass: ``rows`` engaged UUVs, ``at`` their target's sample row in
         ``readings`` (-1: not sampled). Commands the followers, logs their moves, halts
-        the others and returns their (uuv, event, Wake)."""
+        the others and returns their (uuv, Wake)."""
         seen = at >= 0
         det = seen.copy()
         det[seen] = detected[at[seen]]
@@ -645,7 +640,7 @@ class _Autopilots:
         self.log_count[f] = np.minimum(self.log_count[f] + 1, self.memory[f])
         self.ticks[f] += 1
         self.budget[f] -= self.budget[f] > 0
-        out: list[tuple[int, simpy.Event, Wake]] = []
+        out: list[tuple[int, Wake]] = []
         if follow.all():
             return out
         for k in np.flatnonzero(~follow).tolist():
@@ -659,12 +654,9 @@ class _Autopilots:
                 self.last[uuv].copy() if self.has_last[uuv] else None
             )  # fmt: skip
             wake = Wake(REASONS[c], last, moves, int(self.ticks[uuv]))
-            event = self.events[uuv]
             self.on[uuv] = False
-            self.events[uuv] = None
             self._release_slot(uuv)
             world.bodies[uuv].woken()
             world.speed[uuv] = 0.0
-            assert event is not None
-            out.append((uuv, event, wake))
+            out.append((uuv, wake))
         return out

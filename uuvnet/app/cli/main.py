@@ -323,8 +323,18 @@ def _summary_table(summary: dict[str, Any]) -> Table:
 )  # fmt: skip
 @click.option("--live", is_flag=True, help="Stream the run to a Rerun viewer while it runs.")
 @click.option(
-    "--realtime", type=click.FloatRange(min=0, min_open=True), default=None, metavar="FACTOR",
-    help="With --live: pace the run at FACTOR x real time.",
+    "--driver", type=click.Choice(["simpy", "asyncio"]), default=None,
+    help="What runs the UUVs' programs: simpy (simulated time, the default) or asyncio "
+    "(virtual or real time; the same results).",
+)  # fmt: skip
+@click.option(
+    "--realtime", type=click.FloatRange(min=0, min_open=True), is_flag=False, flag_value=1.0,
+    default=None, metavar="[FACTOR]",
+    help="Run in real time on the asyncio driver (FACTOR: simulated s per wall s, as --speed).",
+)  # fmt: skip
+@click.option(
+    "--speed", type=click.FloatRange(min=0, min_open=True), default=None, metavar="X",
+    help="With --realtime: X simulated seconds per wall second (implies --realtime).",
 )  # fmt: skip
 @click.option("--messages", is_flag=True, help="Record messages in flight as arrows.")
 @click.option(
@@ -344,7 +354,9 @@ def run(
     out_dir: Path | None,
     record: Path | None,
     live: bool,
+    driver: str | None,
     realtime: float | None,
+    speed: float | None,
     messages: bool,
     with_trajectory: bool,
     world_file: Path | None,
@@ -354,6 +366,7 @@ def run(
     from uuvnet.sim.simulation import Simulation
 
     user_json, user_record = json_out is not None, record is not None
+    driver, pace = _driver_and_pace(driver, realtime, speed)
     sc, path = load_from_cli(scenario, sets, seed, allow_import)
     world = None
     if world_file is not None:
@@ -382,7 +395,6 @@ def run(
                 record,
                 live="spawn" if live else None,
                 show_messages=messages,
-                realtime_factor=realtime,
                 recording_name=f"{sc.name} seed {sc.run.seed}",
             )
         )
@@ -391,7 +403,8 @@ def run(
 
     with run_progress(Console(stderr=True), enabled=not quiet) as lines:  # a terminal only
         observers += lines.observers(f"{sc.name} seed {sc.run.seed}", sc)
-        result = Simulation(sc, base_dir=path.parent, observers=observers, world=world).run()
+        sim = Simulation(sc, base_dir=path.parent, observers=observers, world=world, driver=driver)
+        result = sim.run() if pace is None else _run_in_real_time(sim, pace)
     if json_out == "-":
         try:
             click.echo(result.to_json(with_trajectory=with_trajectory))
@@ -418,8 +431,51 @@ def run(
 
             hint = f"recording: {record}  (replay: {tool_path('uuvnet')} replay {record})"
             console.print(hint, soft_wrap=True)  # one line, to copy as it is
+    if result.summary.get("interrupted"):
+        click.echo(
+            f"interrupted at t = {result.summary['sim_time_s']:.1f} s: what ran is written",
+            err=True,
+        )
+        raise SystemExit(130)
     if not result.success:
         raise SystemExit(1)
+
+
+def _driver_and_pace(
+    driver: str | None, realtime: float | None, speed: float | None
+) -> tuple[str, float | None]:
+    """The driver and the real-time speed (None: as fast as possible) the options ask for;
+    exit 2 on options that contradict each other."""
+    if realtime is not None and speed is not None and realtime not in (1.0, speed):
+        raise click.UsageError(f"--realtime {realtime:g} and --speed {speed:g} disagree: give one")
+    pace = speed if speed is not None else realtime
+    if pace is not None and driver == "simpy":
+        raise click.UsageError(
+            "--realtime/--speed run on the asyncio driver: drop --driver simpy (or use "
+            "--driver asyncio)"
+        )
+    return (driver or ("asyncio" if pace is not None else "simpy")), pace
+
+
+def _run_in_real_time(sim: Any, speed: float) -> Any:
+    """The run on the asyncio driver in real time at ``speed``; Ctrl-C or SIGTERM stops it
+    between two instants, and the result holds what ran (``summary["interrupted"]``)."""
+    import asyncio
+    import signal
+
+    async def main() -> Any:
+        task = asyncio.current_task()
+        loop = asyncio.get_running_loop()
+        assert task is not None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, task.cancel)
+        try:
+            return await sim.arun(realtime=True, speed=speed)
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+
+    return asyncio.run(main())
 
 
 @contextlib.contextmanager
