@@ -10,6 +10,8 @@ Cases (each in its own child process, so its peak RSS is its own and a hung case
 killed; ``--timeout`` is a per-case wall budget, after which a run stops at the next tick
 and reports what it measured up to then):
 
+* ``events`` — Python calls per timeout and per message delivery on the SimPy driver and
+  in plain SimPy (``tools/event_costs.py``: counted, not timed).
 * ``paper``  — the paper scenario (50 UUVs), seeds 0-4, median wall time.
 * ``batch``  — a 100-run paper batch (``--quick``: 20) with :func:`uuvnet.app.batch.run_batch` on
   2 worker processes (peak RSS: the largest worker's, from ``RUSAGE_CHILDREN``).
@@ -68,9 +70,9 @@ from bench_common import (  # noqa: E402
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("paper", "batch", "scale", "record", "scaling", "startup", "gc")
+CASES = ("events", "paper", "batch", "scale", "record", "scaling", "startup", "gc")
 #: cases run when ``--only`` is not given (the study and the diagnostics are asked for)
-DEFAULT_CASES = ("paper", "batch", "scale", "record")
+DEFAULT_CASES = ("events", "paper", "batch", "scale", "record")
 #: Extra seconds the parent waits beyond a case's own budget before killing it.
 KILL_GRACE_S = 60.0
 
@@ -242,6 +244,7 @@ CHILDREN: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "scaling": lambda spec: bench_scaling.child_scaling(spec, maxrss_mb),
     "startup": lambda spec: bench_scaling.child_startup(spec, ROOT),
     "gc": lambda spec: bench_scaling.child_gc(spec, maxrss_mb),
+    "events": lambda spec: __import__("event_costs").event_costs(),
 }
 
 
@@ -363,6 +366,12 @@ def main(argv: list[str] | None = None) -> int:
     info = machine()
     print(f"# uuvnet bench: {info}", flush=True)
     results: dict[str, Any] = {"machine": info}
+
+    if "events" in only:
+        print("events: Python calls per timeout and per delivery (sys.setprofile) ...", flush=True)
+        res = in_child({"case": "events"}, args.timeout)
+        results["events"] = res
+        print("  " + ", ".join(f"{k} {v:.2f}" for k, v in res.items()), flush=True)
 
     if "paper" in only:
         print("paper: 50 UUVs, seeds 0-4 ...", flush=True)

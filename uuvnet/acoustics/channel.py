@@ -509,13 +509,13 @@ class AcousticChannel:
         group = self._groups.get(t_arr)
         if group is None:
             group = self._groups[t_arr] = []
-            self.env.timeout(delay).callbacks.append(self._arrive)
+            self.env.timeout(delay, t_arr).callbacks.append(self._arrive)
         self._seq += 1
         group.append((rx.receiver, self._seq, rx))
         self._in_flight += 1
 
-    def _arrive(self, _event: simpy.Event) -> None:
-        group = self._groups.pop(self.env.now)
+    def _arrive(self, entry: simpy.Event) -> None:
+        group = self._groups.pop(entry._value)  # its arrival time (no property call)
         if len(group) > 1:
             group.sort(key=_group_key)
         for _, _, rx in group:

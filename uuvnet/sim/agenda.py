@@ -2,7 +2,9 @@
 
 World, channel and simulation use only ``agenda.now`` and
 ``agenda.timeout(delay, value).callbacks.append(fn)`` (``fn(entry)`` runs at ``now +
-delay``; ``entry.value`` is ``value``). A :class:`simpy.Environment` is such an agenda
+delay``; ``entry.value`` is ``value``; hot paths read the attributes ``entry._value`` and
+``agenda._now``, as SimPy keeps them, to save a property call per event). A
+:class:`simpy.Environment` is such an agenda
 (a ``Timeout`` with a callback, SimPy's cheapest event); so is the asyncio driver's
 (:class:`uuvnet.sim.asyncio_driver.AsyncAgenda`). Both run entries in time order and
 entries of one instant in the order they were made, which is why the two drivers give

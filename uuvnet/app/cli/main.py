@@ -469,6 +469,7 @@ def _run_in_real_time(sim: Any, speed: float) -> Any:
         assert task is not None
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, task.cancel)
+        click.echo(f"real time at {speed:g}x: Ctrl-C stops the run and writes what ran", err=True)
         try:
             return await sim.arun(realtime=True, speed=speed)
         finally:
