@@ -26,7 +26,10 @@ def tuned_gc(enabled: bool = True) -> Iterator[None]:
         yield
         return
     old = gc.get_threshold()
-    gc.collect()
+    # the young generations only: a full collection scans every object of the process
+    # (some 40 ms after the imports, a tenth of a paper run); older garbage frozen here
+    # returns to the oldest generation when the run ends
+    gc.collect(1)
     gc.freeze()
     gc.set_threshold(*RUN_THRESHOLDS)
     try:
