@@ -1,4 +1,5 @@
-"""The world's autopilot pass: wake reasons by hand, and runs identical to the per-tick loop."""
+"""The fleet-wide autopilot pass (uuvnet.sim.autopilots) in the world: wake reasons by hand,
+and runs identical to the per-tick loop."""
 
 from __future__ import annotations
 
@@ -8,12 +9,13 @@ import numpy as np
 import pytest
 from test_world import make_world
 
+import uuvnet.sim.autopilots
 import uuvnet.sim.simulation
-import uuvnet.sim.world
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.physics.frames import sensor_offsets
 from uuvnet.robot.agent import UUVAgent
 from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.sim.autopilots import Autopilots
 from uuvnet.sim.simulation import Simulation
 
 
@@ -109,14 +111,14 @@ def _run(name: str, seed: int, agent_cls, monkeypatch, overrides=None, wakes=Fal
     steps = [0]
     reasons: Counter[str] = Counter()
     with monkeypatch.context() as m:
-        tick = uuvnet.sim.world._Autopilots.tick
+        tick = Autopilots.tick
 
         def counted(self, *args):
             out = tick(self, *args)
             reasons.update(w.reason for _, _, w in out)
             return out
 
-        m.setattr(uuvnet.sim.world._Autopilots, "tick", counted)
+        m.setattr(Autopilots, "tick", counted)
         m.setattr(uuvnet.sim.simulation, "UUVAgent", agent_cls)
         sim = Simulation(scenario, seed, base_dir=path.parent)
         hook = sim._after_agent_step
@@ -176,14 +178,14 @@ def test_negative_control_a_different_law_changes_the_trajectory(monkeypatch):
 def _slot_run(monkeypatch, slots: int, shared: bool = False):
     """The dead-target quick run (lost wakes and backtracking) with ``slots`` move-log
     slots at the start; ``shared``: a planted fault, every UUV logs into slot 0."""
-    monkeypatch.setattr(uuvnet.sim.world, "INITIAL_LOG_SLOTS", slots)
+    monkeypatch.setattr(uuvnet.sim.autopilots, "INITIAL_LOG_SLOTS", slots)
     if shared:
         monkeypatch.setattr(
-            uuvnet.sim.world._Autopilots,
+            Autopilots,
             "_take_slot",
             lambda self, uuv: self.slot.__setitem__(uuv, 0),
         )
-        monkeypatch.setattr(uuvnet.sim.world._Autopilots, "_release_slot", lambda self, uuv: None)
+        monkeypatch.setattr(Autopilots, "_release_slot", lambda self, uuv: None)
     sc, path = load_scenario_with_path(
         "quick", {"faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}]}
     )
