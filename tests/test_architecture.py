@@ -158,9 +158,15 @@ def onboard_violations() -> set[str]:
 def test_the_autopilot_imports_only_physics():
     assert "uuvnet.physics.gradient" in set(graph().successors("uuvnet.robot.autopilot"))
     assert not onboard_violations()
-    # the world runs it; the agent and its body hand it over; nothing else reaches in
+    # the world's autopilot pass runs it (the world hands out its wakes); the agent and
+    # its body hand it over; nothing else reaches in
     users = {m for m in graph().predecessors("uuvnet.robot.autopilot")}
-    assert users == {"uuvnet.robot.agent", "uuvnet.robot.ports", "uuvnet.sim.world"}
+    assert users == {
+        "uuvnet.robot.agent",
+        "uuvnet.robot.ports",
+        "uuvnet.sim.autopilots",
+        "uuvnet.sim.world",
+    }
 
 
 def test_negative_control_a_planted_autopilot_import_is_found(tmp_path, monkeypatch):

@@ -73,9 +73,9 @@ def _check_cut(sim, root, child, t_block, pos0, seed):
     # the world's own test agrees at that time, with the deployed ends; clear at t = 0
     world = Simulation(sim.scenario, seed=seed).world
     world.obstacles.advance(t_block)
-    assert world.los_blocked(np.array([root]), np.array([child]))[0], seed
+    assert world.medium.los_blocked(np.array([root]), np.array([child]))[0], seed
     world.obstacles.advance(0.0)
-    assert not world.los_blocked(np.array([root]), np.array([child]))[0], seed
+    assert not world.medium.los_blocked(np.array([root]), np.array([child]))[0], seed
 
 
 def test_moving_obstacle_cuts_a_tree_link_between_standing_uuvs():

@@ -112,6 +112,7 @@ def test_start_is_flooded_and_leaves_are_leaves():
 FORBIDDEN_MODULES = {
     "uuvnet.sim.world",
     "uuvnet.sim.autopilots",
+    "uuvnet.sim.medium",
     "uuvnet.acoustics.channel",
     "uuvnet.physics.obstacles",
     "uuvnet.sim.deployment",

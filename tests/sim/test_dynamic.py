@@ -82,13 +82,13 @@ def test_moving_sphere_cuts_a_true_root_link_at_the_crossing(seed):
     i, j = np.array([root]), np.array([child])
     th = thresholds(world.signal, sc.fleet)
     # a true link at t = 0 (the true-link rule, the world's own line-of-sight test)
-    assert linked(world.signal, pos, p0, i, j, th.p_thres_db, world.los_blocked)[0]
+    assert linked(world.signal, pos, p0, i, j, th.p_thres_db, world.medium.los_blocked)[0]
     a, b = pos[root].tolist(), pos[child].tolist()
     half = spec.path_m / 2.0 / spec.speed_m_s
     for t, cut in [(0.0, False), (spec.cross_at_s, True), (spec.cross_at_s + half + 1, False)]:
         world.obstacles.advance(t)
         c = sphere.centers[0]
-        assert bool(world.los_blocked(i, j)[0]) is cut, t
+        assert bool(world.medium.los_blocked(i, j)[0]) is cut, t
         assert (_hand_distance(a, b, c.tolist()) <= spec.radius_m) is cut, t
         assert _trimesh_blocks(pos[root], pos[child], c, spec.radius_m) is cut, t
         if t == spec.cross_at_s:
@@ -120,7 +120,7 @@ def test_moving_sphere_aimed_elsewhere_misses_the_link():
     dw2 = deploy_world(late, 0)
     world = _world(late, dw2)
     world.obstacles.advance(spec.cross_at_s)
-    assert not world.los_blocked(np.array([root]), np.array([child]))[0]
+    assert not world.medium.los_blocked(np.array([root]), np.array([child]))[0]
 
 
 def test_moving_sphere_start_stop_motion():
@@ -158,9 +158,9 @@ def test_hidden_uuv_has_no_link_at_start_and_one_after_the_reveal(seed):
     assert g0.degree(h) == 0  # outside G0
     assert nx.is_connected(g0.subgraph(set(g0) - {h}))  # the others are connected
     # nobody hears it at the channel's detection floor, and it hears nobody
-    heard_by, _ = world.audience(h, p0)
+    heard_by, _ = world.medium.audience(h, p0)
     assert heard_by.size == 0
-    assert all(h not in world.audience(u, p0)[0] for u in range(world.n) if u != h)
+    assert all(h not in world.medium.audience(u, p0)[0] for u in range(world.n) if u != h)
     dw.obstacles.advance(spec.reveal_at_s + spec.path_m / spec.speed_m_s)
     after = _g0(sc, dw.positions, dw.obstacles, p0)
     assert after.degree(h) >= 1 and nx.is_connected(after)

@@ -17,8 +17,8 @@ HIDDEN = 8
 def _hide(sim, u, until):
     """Plant a hiding place in the world's truth: every line of sight to u is blocked
     until ``until`` (sensing and messages both read it)."""
-    w = sim.world
-    los, reach = w.los_blocked, w.reach
+    m = sim.world.medium
+    los, reach = m.los_blocked, m.reach
 
     def blocked(i, j):
         out = los(i, j)
@@ -29,7 +29,7 @@ def _hide(sim, u, until):
     def reaches(s, r, p0_db):
         return None if sim.env.now < until and u in (s, r) else reach(s, r, p0_db)
 
-    w.los_blocked, w.reach = blocked, reaches
+    m.los_blocked, m.reach = blocked, reaches
     sim.channel._reach = reaches  # the channel's unicast shortcut, bound at construction
 
 

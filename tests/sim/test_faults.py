@@ -274,7 +274,8 @@ def test_paper_waypoint_seed_0_reaches_rendezvous_through_the_static_beacons():
 def _occlude(sim, pair, t0, t1):
     """Plant an occlusion in the world's truth: the line of sight between ``pair`` is
     blocked from t0 to t1 (sensing and messages both read it)."""
-    los = sim.world.los_blocked
+    medium = sim.world.medium
+    los = medium.los_blocked
     a, b = pair
 
     def blocked(i, j):
@@ -284,15 +285,15 @@ def _occlude(sim, pair, t0, t1):
             out = out | (((i == a) & (j == b)) | ((i == b) & (j == a)))
         return out
 
-    reach = sim.world.reach
+    reach = medium.reach
 
     def reaches(sender, receiver, p0_db):  # the unicast fast path
         if t0 <= sim.env.now < t1 and {sender, receiver} == {a, b}:
             return None
         return reach(sender, receiver, p0_db)
 
-    sim.world.los_blocked = blocked
-    sim.world.reach = reaches
+    medium.los_blocked = blocked
+    medium.reach = reaches
     sim.channel._reach = reaches  # the channel's unicast shortcut, bound at construction
 
 

@@ -1,4 +1,5 @@
-"""World physics: eq 8/16 motion, reactive avoidance, the vectorised sense pass, audience."""
+"""World physics: eq 8/16 motion, reactive avoidance, the vectorised sense pass (the medium:
+test_medium.py)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,7 @@ import scipy.stats
 import simpy
 import trimesh
 
-from uuvnet.acoustics.channel import AcousticChannel
-from uuvnet.acoustics.messages import HopCount
-from uuvnet.core.config import ChannelConfig, Scenario
+from uuvnet.core.config import Scenario
 from uuvnet.physics.frames import rotation, sensor_offsets
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel, thresholds
@@ -119,21 +118,9 @@ def test_occluded_emitter_is_not_detected_and_not_in_audience():
     assert ev.triggered and set(world.bodies[0].latest) == {
         2
     }  # u1 hidden behind the sphere, u2 in the clear
-    ids, d = world.audience(0, 100.0)
+    ids, d = world.medium.audience(0, 100.0)
     assert ids.tolist() == [2]
     np.testing.assert_allclose(d, [6.0])
-
-
-def test_audience_range_matches_the_detection_floor():
-    floor = 80.45 - 3.0
-    signal = SignalModel(Scenario().signal)
-    r = signal.range_for_power(floor)
-    pos = np.array([[50.0, 50.0, 50.0], [50.0 + r - 0.05, 50, 50], [50.0 + r + 0.05, 50, 50]])
-    env, world, _ = make_world(pos)
-    ids, _ = world.audience(0, 100.0)
-    assert ids.tolist() == [1]
-    ids, _ = world.audience(0, 110.0)  # raising P0 grows the range (section 4.3)
-    assert ids.tolist() == [1, 2]
 
 
 def test_dead_uuv_stops_emitting_static_beacon_keeps_emitting():
@@ -173,34 +160,6 @@ def test_analytic_occlusion_agrees_with_trimesh_ray_casts_in_the_world():
     clear = gap > 0.02 * radii.max()
     assert clear.sum() > 40
     np.testing.assert_array_equal(ours[clear], theirs[clear])
-
-
-def test_cached_line_of_sight_equals_a_fresh_test_after_motion():
-    rng, _, _, _, world = random_world(11, 20, (2, 6), 30, (10, 90))
-    i, j = np.triu_indices(30, 1)
-    for step in range(12):
-        movers = rng.choice(30, size=5, replace=False)
-        for m in movers:
-            world.bodies[m].command(rng.normal(size=3), 2.0)
-        world.tick()
-        for m in movers:
-            world.bodies[m].halt()
-        cached = world.los_blocked(i, j)
-        fresh = world.obstacles.segment_blocked(world.positions[i], world.positions[j])
-        np.testing.assert_array_equal(cached, fresh, err_msg=f"step {step}")
-    assert len(world._los) <= i.size  # each pair cached at most once
-
-
-def test_reach_agrees_with_audience_for_every_pair():
-    *_, world = random_world(5, 10, (2, 5), 40, (30, 70))
-    for s in range(40):
-        ids, dists = world.audience(s, 100.0)
-        heard = dict(zip(ids.tolist(), dists.tolist(), strict=True))
-        for r in range(40):
-            d = world.reach(s, r, 100.0)
-            assert (d is not None) == (r in heard)
-            if d is not None:
-                assert d == pytest.approx(heard[r])
 
 
 # ------------------------------------------------------------ detection per sample (eq 6)
@@ -268,84 +227,7 @@ def test_requests_before_one_tick_merge_and_fire_one_event_per_uuv():
     assert world.bodies[2].take_request() is None  # u2 asked for nothing
 
 
-# ------------------------------------------------------------ transmit power (Medium)
-
-
-def test_the_audience_follows_the_beacon_power_not_the_message_field():
-    """A message that lies about its P0 reaches the same audience; raising the power
-    through the body (the beacon's physical state) grows it (section 4.3)."""
-    signal = SignalModel(Scenario().signal)
-    floor = 80.45 - 3.0
-    r = signal.range_for_power(floor)
-    pos = np.array([[50.0, 50.0, 50.0], [50.0 + r - 1.0, 50, 50], [50.0 + r + 5.0, 50, 50]])
-    env, world, _ = make_world(pos)
-    channel = AcousticChannel(env, ChannelConfig(), world, np.random.default_rng(0))
-    modems = [channel.modem(i) for i in range(3)]
-
-    def heard_by(p0_field: float) -> list[int]:
-        for m in modems:
-            m.inbox.items.clear()
-        t = env.now
-        env.timeout(0.0).callbacks.append(
-            lambda _ev: modems[0].send(HopCount(sender=0, epoch=0, p0_db=p0_field, hops=0))
-        )
-        env.run(until=t + 1.0)
-        return [i for i, m in enumerate(modems) if m.inbox.items]
-
-    assert world.power_db(0) == 100.0
-    assert heard_by(100.0) == [1]
-    assert heard_by(200.0) == [1]  # the lie changes nothing
-    world.bodies[0].set_power(110.0)
-    assert world.power_db(0) == 110.0
-    assert heard_by(100.0) == [1, 2]  # the physical power decides, even when under-stated
-
-
-# ------------------------------------------------------------ fast paths (same answers)
-
-
-def _reach_vs_fresh(world, rng) -> int:
-    """Move a few UUVs, then compare reach (one-pair cache) and los_blocked (batch
-    cache) with a fresh segment test for every pair; returns the blocked pairs seen."""
-    n = world.n
-    i, j = np.triu_indices(n, 1)
-    blocked_seen = 0
-    for step in range(8):
-        for m in rng.choice(n, size=4, replace=False):
-            world.bodies[m].command(rng.normal(size=3), 2.0)
-        world.tick()
-        for m in range(n):
-            world.bodies[m].halt()
-        world.tick()
-        fresh = world.obstacles.segment_blocked(world.positions[i], world.positions[j])
-        # half the pairs through the batch cache first, so reach reads their entries
-        half = slice(0, i.size, 2)
-        np.testing.assert_array_equal(world.los_blocked(i[half], j[half]), fresh[half])
-        for a, b, blocked in zip(i.tolist(), j.tolist(), fresh.tolist(), strict=True):
-            d = float(np.linalg.norm(world.positions[a] - world.positions[b]))
-            in_range = d <= world.hearing_range(world.detect_floor_db, 100.0) and (
-                world.signal.mean_power(d, 100.0) >= world.detect_floor_db
-            )
-            got = world.reach(a, b, 100.0)
-            assert (got is not None) == (in_range and not blocked), (step, a, b)
-            blocked_seen += blocked and in_range
-        np.testing.assert_array_equal(world.los_blocked(i, j), fresh)
-    return blocked_seen
-
-
-def test_one_pair_and_batch_line_of_sight_caches_agree_with_a_fresh_test():
-    rng, *_, world = random_world(7, 25, (3, 7), 24, (25, 75))
-    assert _reach_vs_fresh(world, rng) > 20  # occlusion does happen in this field
-
-
-def test_line_of_sight_cache_check_catches_a_wrong_missing_code(monkeypatch):
-    """Negative control: if a pair never tested read as 'tested at tick 0, clear', the
-    comparison above fails."""
-    import uuvnet.sim.world as world_mod
-
-    monkeypatch.setattr(world_mod, "_LOS_MISSING", 0)
-    rng, *_, world = random_world(7, 25, (3, 7), 24, (25, 75))
-    with pytest.raises(AssertionError):
-        _reach_vs_fresh(world, rng)
+# ------------------------------------------------------------ sensor grouping (same answers)
 
 
 def _near(world, r: int, e: int) -> bool:
@@ -365,7 +247,9 @@ def _reference_sample(world, recv, emit, rng):
     keep = [
         k
         for k, (r, e) in enumerate(zip(recv, emit, strict=True))
-        if r != e and _near(world, r, e) and not world.los_blocked(np.array([r]), np.array([e]))[0]
+        if r != e
+        and _near(world, r, e)
+        and not world.medium.los_blocked(np.array([r]), np.array([e]))[0]
     ]
     out = np.zeros((len(recv), len(off)))
     noise = rng.normal(0.0, world.signal.sigma_db, size=(len(keep), len(off)))

@@ -113,7 +113,7 @@ class Simulation:
         self.channel = AcousticChannel(
             self.env,
             scenario.channel,
-            self.world,
+            self.world.medium,
             rngs["channel"],
             self.observers,
             nominal_power_db=scenario.signal.p0_db,
@@ -164,7 +164,7 @@ class Simulation:
         self.min_distance = np.inf
         self.p_link = th.p_thres_db - scenario.run.theorem1_margin_db
         self.t1_monitor = Theorem1Monitor(
-            self.obstacles, self.signal, self.p_link, blocked=self.world.los_blocked
+            self.obstacles, self.signal, self.p_link, blocked=self.world.medium.los_blocked
         )
         self.world.tick_hooks.append(self._on_tick)
 
@@ -281,7 +281,7 @@ class Simulation:
             raised = np.maximum(w.p0, self.scenario.faults.power_max_db)
             linked = connected_at_raised_power(
                 root, w.positions, p0, raised, w.healthy, self.obstacles, self.signal,
-                self.thresholds.p_thres_db, blocked=w.los_blocked,
+                self.thresholds.p_thres_db, blocked=w.medium.los_blocked,
             )  # fmt: skip
         else:
             pairs = link_pairs(

@@ -9,14 +9,14 @@ every engaged UUV in one vectorised pass (:mod:`uuvnet.sim.autopilots`). It copi
 body's commands, power and requests into its own arrays only when that body changed
 (:meth:`World.sync_body`, called after each step of the agent's environment), so a tick
 has no Python loop over the fleet. It also implements the channel's
-:class:`Medium` (who can hear whom, and each beacon's power). Agents reach it only
+:class:`Medium` through its own (:attr:`World.medium`, :mod:`uuvnet.sim.medium`: who
+can hear whom, and each beacon's power); the medium holds no truth. Agents reach the world only
 through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from itertools import repeat
 
 import numpy as np
 import simpy
@@ -25,12 +25,13 @@ from scipy.spatial import cKDTree
 from uuvnet.core.config import Scenario
 from uuvnet.core.observe import UUVStatus
 from uuvnet.physics.frames import drift_attitudes, rotation, sensor_offsets
-from uuvnet.physics.links import heard, heard_range
+from uuvnet.physics.links import heard_range
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel
 from uuvnet.robot.autopilot import Wake
 from uuvnet.robot.ports import Body
 from uuvnet.sim.autopilots import Autopilots
+from uuvnet.sim.medium import Medium
 
 TickHook = Callable[[float], None]
 
@@ -49,9 +50,6 @@ DETECT_CULL_SPREAD_DB = 1.0
 #: sensor positions are computed once per receiver when a sense batch has at least this
 #: many pairs per receiver on average (below it, once per pair costs less)
 SENSOR_GROUPING_PAIRS = 4
-
-#: line-of-sight cache code of a pair never tested (tick -2: older than any move)
-_LOS_MISSING = -4
 
 
 class World:
@@ -114,7 +112,6 @@ class World:
         self.ticks = 0
         self._tree: cKDTree | None = None
         self.last_moved = np.full(self.n, -1, dtype=np.int64)  # tick each UUV last moved
-        self._audience: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         # clearance: distance to the nearest obstacle surface, a free ball around each UUV
         # (spheres only: a mesh distance query per tick would cost more than it saves)
         self._moving_obstacles = bool(obstacles.moving)
@@ -122,9 +119,9 @@ class World:
         self.clearance = np.zeros(self.n)
         if self._use_clearance and not obstacles.moving:
             self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
-        self._los: dict[int, int] = {}  # pair key -> 2 * tick tested + blocked
-        self._diagonal = float(np.linalg.norm(self.box)) + 1.0
-        self._ranges: dict[tuple[float, float], float] = {}  # hearing_range per (floor, p0)
+        #: who hears whom in this truth: the channel's medium (its caches are forgotten
+        #: after each motion step)
+        self.medium = Medium(self)
 
     # ----------------------------------------------------------------- queries
     @property
@@ -141,126 +138,6 @@ class World:
         if self._tree is None:
             self._tree = cKDTree(self.positions)
         return self._tree
-
-    def los_blocked(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        """Is the segment between UUVs i and j blocked? Cached for pairs that have not
-        moved since they were last tested (static obstacles only)."""
-        i = np.asarray(i, dtype=np.int64)
-        j = np.asarray(j, dtype=np.int64)
-        if self._moving_obstacles:
-            return self.obstacles.segment_blocked(self.positions[i], self.positions[j])
-        out = np.zeros(len(i), dtype=bool)
-        # a segment shorter than either end's clearance lies in an obstacle-free ball
-        d = np.linalg.norm(self.positions[i] - self.positions[j], axis=1)
-        need = d > np.maximum(self.clearance[i], self.clearance[j])
-        if need.all():
-            return self._los_cached(i, j)
-        if need.any():
-            out[need] = self._los_cached(i[need], j[need])
-        return out
-
-    def _los_cached(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        """Cache lookups by pair; an entry is valid if neither end moved since it was made.
-
-        An entry is one int, ``2 * tick tested + blocked``, so a whole batch is looked up
-        and checked without a Python loop (a missing pair reads as tick -2, never valid:
-        ``last_moved`` starts at -1)."""
-        lo, hi = np.minimum(i, j), np.maximum(i, j)
-        keys = (lo * self.n + hi).tolist()
-        since = np.maximum(self.last_moved[lo], self.last_moved[hi])
-        cache = self._los
-        codes = np.fromiter(map(cache.get, keys, repeat(_LOS_MISSING)), np.int64, len(keys))
-        out = (codes & 1).astype(bool)
-        todo = np.flatnonzero((codes >> 1) < since)
-        if todo.size:
-            pos = self.positions
-            fresh = self.obstacles.segment_blocked(pos[lo[todo]], pos[hi[todo]])
-            out[todo] = fresh
-            codes = (2 * self.ticks + fresh.astype(np.int64)).tolist()
-            cache.update(zip([keys[k] for k in todo.tolist()], codes, strict=True))
-        return out
-
-    def _los_pair(self, i: int, j: int) -> bool:
-        """:meth:`_los_cached` for one pair of distinct UUVs, on plain ints (the same
-        cache entries, tested and stored the same way)."""
-        lo, hi = (i, j) if i < j else (j, i)
-        key = lo * self.n + hi
-        moved = max(int(self.last_moved[lo]), int(self.last_moved[hi]))
-        code = self._los.get(key, _LOS_MISSING)
-        if code >> 1 >= moved:
-            return bool(code & 1)
-        p = self.positions
-        fresh = bool(self.obstacles.segment_blocked(p[lo : lo + 1], p[hi : hi + 1])[0])
-        self._los[key] = 2 * self.ticks + fresh
-        return fresh
-
-    def hearing_range(self, floor_db: float, p0_db: float) -> float:
-        """Largest distance at which an emitter of power p0 is above ``floor_db``, capped
-        at the box diagonal (SignalModel.range_for_power caches the solve)."""
-        key = (floor_db, p0_db)
-        r = self._ranges.get(key)
-        if r is None:
-            r = min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
-            self._ranges[key] = r
-        return r
-
-    def power_db(self, sender: int) -> float:
-        """Medium protocol: ``sender``'s beacon power now, from its body (set_power)."""
-        p = self.bodies[sender].p0_db
-        if p != self.p0[sender]:
-            self.p0[sender] = p
-        return float(self.p0[sender])
-
-    def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
-        """Medium protocol: who hears ``sender`` now (LOS clear, above the detection floor).
-
-        Cached until the next motion: a UUV answering several messages between two
-        ticks is heard by the same UUVs each time.
-        """
-        key = (sender, p0_db)
-        hit = self._audience.get(key)
-        if hit is None:
-            hit = self._audience[key] = self._compute_audience(sender, p0_db)
-        return hit
-
-    def reach(self, sender: int, receiver: int, p0_db: float) -> float | None:
-        """Distance from sender to receiver if the receiver is in the sender's audience.
-
-        The same rule as :meth:`audience` for one pair (the channel's unicast fast path).
-        """
-        if receiver == sender:
-            return None
-        a, b = self.positions[sender].tolist(), self.positions[receiver].tolist()
-        d = ((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2) ** 0.5
-        # physics.links.heard for one pair: the range (cached per power; no distance in
-        # the box exceeds the diagonal cap), then the noise-free power
-        floor = self.detect_floor_db
-        if d > self.hearing_range(floor, p0_db) or self.signal.mean_power(d, p0_db) < floor:
-            return None
-        free = max(self.clearance[sender], self.clearance[receiver])
-        if d <= free:
-            return d  # the segment lies in an obstacle-free ball
-        if self._moving_obstacles or d - free < 1e-9:
-            # los_blocked's own distance may round to the other side of the ball test
-            blocked = self.los_blocked(np.array([sender]), np.array([receiver]))[0]
-        else:
-            blocked = self._los_pair(sender, receiver)
-        return None if blocked else d
-
-    def _compute_audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
-        r = self.hearing_range(self.detect_floor_db, p0_db)
-        ids = np.asarray(self.kdtree().query_ball_point(self.positions[sender], r), dtype=int)
-        ids = ids[ids != sender]
-        if ids.size == 0:
-            return ids, np.zeros(0)
-        ids.sort()
-        d = np.linalg.norm(self.positions[ids] - self.positions[sender], axis=1)
-        ok = heard(self.signal, d, p0_db, self.detect_floor_db)
-        ids, d = ids[ok], d[ok]
-        if ids.size:
-            clear = ~self.los_blocked(np.full(ids.size, sender), ids)
-            ids, d = ids[clear], d[clear]
-        return ids, d
 
     def autopilot_reading(self, uuv: int) -> np.ndarray | None:
         """Instrumentation: the target readings UUV ``uuv``'s autopilot used at this tick
@@ -382,7 +259,7 @@ class World:
         elif moved.size:  # only those that changed place can have entered anything
             self.penetrations += int(self.obstacles.contains(self.positions[moved]).sum())
         self._tree = None
-        self._audience.clear()
+        self.medium.moved()
 
     def _serve_requests(self) -> None:
         """One vectorised measurement pass for every body that asked since the last tick
@@ -410,7 +287,7 @@ class World:
         # every discovery request of this tick in one k-d tree query
         everyone = [uuv for uuv, req in requests if req is not None and req[1] is None]
         if everyone:
-            r = self.hearing_range(self.cull_floor_db, float(self.p0.max()))
+            r = self.medium.hearing_range(self.cull_floor_db, float(self.p0.max()))
             near = iter(
                 self.kdtree().query_ball_point(self.positions[everyone], r, return_sorted=False)
             )  # unsorted, as a single-point query
@@ -490,7 +367,7 @@ class World:
         ok &= self.signal.mean_power(d, p0) >= self.cull_floor_db
         idx = np.flatnonzero(ok)
         if idx.size:
-            clear = ~self.los_blocked(recv_a[idx], emit_a[idx])
+            clear = ~self.medium.los_blocked(recv_a[idx], emit_a[idx])
             idx = idx[clear]
         if not idx.size:
             return readings, detected
