@@ -4,7 +4,7 @@ An emitter of power P0 is *heard* at distance d above a level p_db when the nois
 eq 5 power is >= p_db on the decreasing branch of eq 5 (with +gamma the power rises
 again beyond the turning distance, 173.7 m in the paper profile, and that rising branch
 never counts). Two UUVs are *linked* when each hears the other, each at its own P0, and
-the line of sight between them is clear. Deployment, the world's audience, the Theorem 1
+the line of sight between them is clear. Deployment, the medium's audience, the Theorem 1
 monitor and the graph checks all ask these two functions.
 """
 

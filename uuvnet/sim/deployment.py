@@ -389,7 +389,7 @@ def neighbour_pairs(
         return np.empty((0, 2), dtype=np.intp)
     extent = float(np.linalg.norm(pos.max(axis=0) - pos.min(axis=0)))
     p0_max = float(p0.max())
-    # Only the monotone-decreasing branch of eq 5 counts (as in World.audience): with
+    # Only the monotone-decreasing branch of eq 5 counts (as in Medium.audience): with
     # +gamma the power rises again beyond the turning distance (173.7 m in the paper
     # profile), and pairs on that rising branch are not neighbours.
     radius = min(signal.range_for_power(p_link_db, p0_max), extent)
