@@ -5,18 +5,18 @@ its true attitude (eqs 8, 16), keeps it out of obstacles with a reactive push-ou
 4.4) and answers every pending sense request in one vectorised pass (eq 5 per sensor,
 line-of-sight occlusion; an emitter is detected in a sample when the mean of its six
 noisy readings, eq 6, reaches the detection floor), and runs the onboard autopilot of
-every engaged UUV in one vectorised pass (:mod:`uuvnet.robot.autopilot`). It copies a
+every engaged UUV in one vectorised pass (:mod:`uuvnet.sim.autopilots`). It copies a
 body's commands, power and requests into its own arrays only when that body changed
 (:meth:`World.sync_body`, called after each step of the agent), so a tick
 has no Python loop over the fleet. It also implements the channel's
-:class:`Medium` (who can hear whom, and each beacon's power). Agents reach it only
+:class:`Medium` through its own (:attr:`World.medium`, :mod:`uuvnet.sim.medium`: who
+can hear whom, and each beacon's power); the medium holds no truth. Agents reach the world only
 through their own :class:`~uuvnet.robot.ports.Body` ports, which hold nothing of it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from itertools import repeat
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -24,12 +24,14 @@ from scipy.spatial import cKDTree
 from uuvnet.core.config import Scenario
 from uuvnet.core.observe import UUVStatus
 from uuvnet.physics.frames import drift_attitudes, rotation, sensor_offsets
-from uuvnet.physics.links import heard, heard_range
+from uuvnet.physics.links import heard_range
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel
-from uuvnet.robot.autopilot import FOLLOW, LOST, REASONS, Wake, step_rows
-from uuvnet.robot.ports import Body, Engagement
+from uuvnet.robot.autopilot import Wake
+from uuvnet.robot.ports import Body
 from uuvnet.sim.agenda import Agenda
+from uuvnet.sim.autopilots import Autopilots
+from uuvnet.sim.medium import Medium
 
 TickHook = Callable[[float], None]
 
@@ -48,12 +50,6 @@ DETECT_CULL_SPREAD_DB = 1.0
 #: sensor positions are computed once per receiver when a sense batch has at least this
 #: many pairs per receiver on average (below it, once per pair costs less)
 SENSOR_GROUPING_PAIRS = 4
-
-#: move-log slots of the autopilots at the start (the pool doubles when they are taken)
-INITIAL_LOG_SLOTS = 64
-
-#: line-of-sight cache code of a pair never tested (tick -2: older than any move)
-_LOS_MISSING = -4
 
 
 class World:
@@ -104,7 +100,7 @@ class World:
         self.tracked = False
         self._asking: set[int] = set()  # bodies with a pending sense request
         self.sensed_tick = np.full(self.n, -1, dtype=np.int64)  # last tick a body asked
-        self._autopilots = _Autopilots(self.n, len(self.offsets), scenario.motion.backtrack_memory)
+        self._autopilots = Autopilots(self.n, len(self.offsets), scenario.motion.backtrack_memory)
         sample_sigma = float(signal.sigma_db) / np.sqrt(len(self.offsets))
         cull = DETECT_CULL_SIGMAS * sample_sigma + DETECT_CULL_SPREAD_DB
         self.cull_floor_db = self.detect_floor_db - cull
@@ -115,7 +111,6 @@ class World:
         self.ticks = 0
         self._tree: cKDTree | None = None
         self.last_moved = np.full(self.n, -1, dtype=np.int64)  # tick each UUV last moved
-        self._audience: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         # clearance: distance to the nearest obstacle surface, a free ball around each UUV
         # (spheres only: a mesh distance query per tick would cost more than it saves)
         self._moving_obstacles = bool(obstacles.moving)
@@ -123,9 +118,9 @@ class World:
         self.clearance = np.zeros(self.n)
         if self._use_clearance and not obstacles.moving:
             self.clearance = np.maximum(obstacles.signed_distance(self.positions), 0.0)
-        self._los: dict[int, int] = {}  # pair key -> 2 * tick tested + blocked
-        self._diagonal = float(np.linalg.norm(self.box)) + 1.0
-        self._ranges: dict[tuple[float, float], float] = {}  # hearing_range per (floor, p0)
+        #: who hears whom in this truth: the channel's medium (its caches are forgotten
+        #: after each motion step)
+        self.medium = Medium(self)
 
     # ----------------------------------------------------------------- queries
     @property
@@ -142,126 +137,6 @@ class World:
         if self._tree is None:
             self._tree = cKDTree(self.positions)
         return self._tree
-
-    def los_blocked(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        """Is the segment between UUVs i and j blocked? Cached for pairs that have not
-        moved since they were last tested (static obstacles only)."""
-        i = np.asarray(i, dtype=np.int64)
-        j = np.asarray(j, dtype=np.int64)
-        if self._moving_obstacles:
-            return self.obstacles.segment_blocked(self.positions[i], self.positions[j])
-        out = np.zeros(len(i), dtype=bool)
-        # a segment shorter than either end's clearance lies in an obstacle-free ball
-        d = np.linalg.norm(self.positions[i] - self.positions[j], axis=1)
-        need = d > np.maximum(self.clearance[i], self.clearance[j])
-        if need.all():
-            return self._los_cached(i, j)
-        if need.any():
-            out[need] = self._los_cached(i[need], j[need])
-        return out
-
-    def _los_cached(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        """Cache lookups by pair; an entry is valid if neither end moved since it was made.
-
-        An entry is one int, ``2 * tick tested + blocked``, so a whole batch is looked up
-        and checked without a Python loop (a missing pair reads as tick -2, never valid:
-        ``last_moved`` starts at -1)."""
-        lo, hi = np.minimum(i, j), np.maximum(i, j)
-        keys = (lo * self.n + hi).tolist()
-        since = np.maximum(self.last_moved[lo], self.last_moved[hi])
-        cache = self._los
-        codes = np.fromiter(map(cache.get, keys, repeat(_LOS_MISSING)), np.int64, len(keys))
-        out = (codes & 1).astype(bool)
-        todo = np.flatnonzero((codes >> 1) < since)
-        if todo.size:
-            pos = self.positions
-            fresh = self.obstacles.segment_blocked(pos[lo[todo]], pos[hi[todo]])
-            out[todo] = fresh
-            codes = (2 * self.ticks + fresh.astype(np.int64)).tolist()
-            cache.update(zip([keys[k] for k in todo.tolist()], codes, strict=True))
-        return out
-
-    def _los_pair(self, i: int, j: int) -> bool:
-        """:meth:`_los_cached` for one pair of distinct UUVs, on plain ints (the same
-        cache entries, tested and stored the same way)."""
-        lo, hi = (i, j) if i < j else (j, i)
-        key = lo * self.n + hi
-        moved = max(int(self.last_moved[lo]), int(self.last_moved[hi]))
-        code = self._los.get(key, _LOS_MISSING)
-        if code >> 1 >= moved:
-            return bool(code & 1)
-        p = self.positions
-        fresh = bool(self.obstacles.segment_blocked(p[lo : lo + 1], p[hi : hi + 1])[0])
-        self._los[key] = 2 * self.ticks + fresh
-        return fresh
-
-    def hearing_range(self, floor_db: float, p0_db: float) -> float:
-        """Largest distance at which an emitter of power p0 is above ``floor_db``, capped
-        at the box diagonal (SignalModel.range_for_power caches the solve)."""
-        key = (floor_db, p0_db)
-        r = self._ranges.get(key)
-        if r is None:
-            r = min(self.signal.range_for_power(floor_db, p0_db), self._diagonal)
-            self._ranges[key] = r
-        return r
-
-    def power_db(self, sender: int) -> float:
-        """Medium protocol: ``sender``'s beacon power now, from its body (set_power)."""
-        p = self.bodies[sender].p0_db
-        if p != self.p0[sender]:
-            self.p0[sender] = p
-        return float(self.p0[sender])
-
-    def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
-        """Medium protocol: who hears ``sender`` now (LOS clear, above the detection floor).
-
-        Cached until the next motion: a UUV answering several messages between two
-        ticks is heard by the same UUVs each time.
-        """
-        key = (sender, p0_db)
-        hit = self._audience.get(key)
-        if hit is None:
-            hit = self._audience[key] = self._compute_audience(sender, p0_db)
-        return hit
-
-    def reach(self, sender: int, receiver: int, p0_db: float) -> float | None:
-        """Distance from sender to receiver if the receiver is in the sender's audience.
-
-        The same rule as :meth:`audience` for one pair (the channel's unicast fast path).
-        """
-        if receiver == sender:
-            return None
-        a, b = self.positions[sender].tolist(), self.positions[receiver].tolist()
-        d = ((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2) ** 0.5
-        # physics.links.heard for one pair: the range (cached per power; no distance in
-        # the box exceeds the diagonal cap), then the noise-free power
-        floor = self.detect_floor_db
-        if d > self.hearing_range(floor, p0_db) or self.signal.mean_power(d, p0_db) < floor:
-            return None
-        free = max(self.clearance[sender], self.clearance[receiver])
-        if d <= free:
-            return d  # the segment lies in an obstacle-free ball
-        if self._moving_obstacles or d - free < 1e-9:
-            # los_blocked's own distance may round to the other side of the ball test
-            blocked = self.los_blocked(np.array([sender]), np.array([receiver]))[0]
-        else:
-            blocked = self._los_pair(sender, receiver)
-        return None if blocked else d
-
-    def _compute_audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
-        r = self.hearing_range(self.detect_floor_db, p0_db)
-        ids = np.asarray(self.kdtree().query_ball_point(self.positions[sender], r), dtype=int)
-        ids = ids[ids != sender]
-        if ids.size == 0:
-            return ids, np.zeros(0)
-        ids.sort()
-        d = np.linalg.norm(self.positions[ids] - self.positions[sender], axis=1)
-        ok = heard(self.signal, d, p0_db, self.detect_floor_db)
-        ids, d = ids[ok], d[ok]
-        if ids.size:
-            clear = ~self.los_blocked(np.full(ids.size, sender), ids)
-            ids, d = ids[clear], d[clear]
-        return ids, d
 
     def autopilot_reading(self, uuv: int) -> np.ndarray | None:
         """Instrumentation: the target readings UUV ``uuv``'s autopilot used at this tick
@@ -385,7 +260,7 @@ class World:
         elif moved.size:  # only those that changed place can have entered anything
             self.penetrations += int(self.obstacles.contains(self.positions[moved]).sum())
         self._tree = None
-        self._audience.clear()
+        self.medium.moved()
 
     def _serve_requests(self) -> None:
         """One vectorised measurement pass for every body that asked since the last tick
@@ -413,7 +288,7 @@ class World:
         # every discovery request of this tick in one k-d tree query
         everyone = [uuv for uuv, req in requests if req is not None and req[1] is None]
         if everyone:
-            r = self.hearing_range(self.cull_floor_db, float(self.p0.max()))
+            r = self.medium.hearing_range(self.cull_floor_db, float(self.p0.max()))
             near = iter(
                 self.kdtree().query_ball_point(self.positions[everyone], r, return_sorted=False)
             )  # unsorted, as a single-point query
@@ -490,7 +365,7 @@ class World:
         ok &= self.signal.mean_power(d, p0) >= self.cull_floor_db
         idx = np.flatnonzero(ok)
         if idx.size:
-            clear = ~self.los_blocked(recv_a[idx], emit_a[idx])
+            clear = ~self.medium.los_blocked(recv_a[idx], emit_a[idx])
             idx = idx[clear]
         if not idx.size:
             return readings, detected
@@ -515,148 +390,3 @@ class World:
         readings[idx] = sample
         detected[idx] = sample.mean(axis=1) >= self.detect_floor_db  # eq 6, per sample
         return readings, detected
-
-
-class _Autopilots:
-    """Truth's copy of every engaged UUV's onboard autopilot, one row per UUV.
-
-    A row holds what that UUV handed its body (target, P_e, law, budget) and the
-    autopilot's own state (moves commanded since engaging, in a log slot held while it
-    is engaged, and last readings); the tick runs
-    :func:`~uuvnet.robot.autopilot.step_rows` over the engaged rows at once. No body holds
-    any of these arrays: a wake hands back copies.
-    """
-
-    def __init__(self, n: int, k: int, memory: int) -> None:
-        self.on = np.zeros(n, dtype=bool)
-        self.target = np.zeros(n, dtype=np.int64)
-        self.p_e = np.zeros(n)
-        self.pinv = np.zeros((n, 3, k))
-        self.row_sums = np.zeros((n, 3))
-        self.beta = np.zeros(n)
-        self.s_max = np.zeros(n)
-        self.budget = np.full(n, -1, dtype=np.int64)  # moves left; -1 unlimited
-        self.memory = np.ones(n, dtype=np.int64)
-        self.ticks = np.zeros(n, dtype=np.int64)
-        self.last = np.zeros((n, k))
-        self.has_last = np.zeros(n, dtype=bool)
-        self.last_tick = np.full(n, -1, dtype=np.int64)  # tick of ``last`` (instrumentation)
-        self.size = max(int(memory), 1)  # ring length of the move logs
-        # Move logs live in slots held only while a UUV is engaged (a ring of
-        # backtrack_memory moves is 64 kB: one per UUV was 640 MB at 10,000 UUVs);
-        # the pool doubles when every slot is taken.
-        self.slot = np.full(n, -1, dtype=np.int64)
-        self._free: list[int] = list(range(min(n, INITIAL_LOG_SLOTS)))[::-1]
-        self.log_dir = np.zeros((len(self._free), self.size, 3))
-        self.log_speed = np.zeros((len(self._free), self.size))
-        self.log_count = np.zeros(n, dtype=np.int64)
-        self.log_head = np.zeros(n, dtype=np.int64)
-
-    def engaged(self) -> np.ndarray:
-        return np.flatnonzero(self.on)
-
-    def engage(self, uuv: int, e: Engagement) -> None:
-        law = e.law
-        if law.memory > self.size:
-            self._grow(law.memory)
-        self.on[uuv] = True
-        if self.slot[uuv] < 0:
-            self._take_slot(uuv)
-        self.target[uuv] = e.target
-        self.p_e[uuv] = e.p_e_db
-        self.pinv[uuv] = law.pinv
-        self.row_sums[uuv] = law.row_sums
-        self.beta[uuv] = law.beta
-        self.s_max[uuv] = law.s_max
-        self.budget[uuv] = -1 if e.budget is None else max(int(e.budget), 0)
-        self.memory[uuv] = law.memory
-        self.ticks[uuv] = 0
-        self.has_last[uuv] = False
-        self.log_count[uuv] = 0
-        self.log_head[uuv] = 0
-
-    def disengage(self, uuv: int) -> None:
-        if self.on[uuv]:
-            self.on[uuv] = False
-            self._release_slot(uuv)
-
-    def _take_slot(self, uuv: int) -> None:
-        if not self._free:  # every slot taken: double the pool (at most one per UUV)
-            k = len(self.log_dir)
-            more = min(k, len(self.on) - k)
-            self.log_dir = np.concatenate([self.log_dir, np.zeros((more, self.size, 3))])
-            self.log_speed = np.concatenate([self.log_speed, np.zeros((more, self.size))])
-            self._free = list(range(k + more - 1, k - 1, -1))
-        self.slot[uuv] = self._free.pop()
-
-    def _release_slot(self, uuv: int) -> None:
-        self._free.append(int(self.slot[uuv]))
-        self.slot[uuv] = -1
-
-    def _grow(self, size: int) -> None:
-        """Longer move logs: re-lay every log oldest first."""
-        k = len(self.log_dir)
-        log_dir, log_speed = np.zeros((k, size, 3)), np.zeros((k, size))
-        for uuv in np.flatnonzero((self.slot >= 0) & (self.log_count > 0)).tolist():
-            idx = self._log_index(uuv)
-            slot = int(self.slot[uuv])
-            log_dir[slot, : idx.size] = self.log_dir[slot, idx]
-            log_speed[slot, : idx.size] = self.log_speed[slot, idx]
-            self.log_head[uuv] = idx.size % size
-        self.size, self.log_dir, self.log_speed = size, log_dir, log_speed
-
-    def _log_index(self, uuv: int) -> np.ndarray:
-        c = int(self.log_count[uuv])
-        return (int(self.log_head[uuv]) - c + np.arange(c)) % self.size
-
-    def tick(
-        self, world: World, rows: np.ndarray, at: np.ndarray, readings: np.ndarray,
-        detected: np.ndarray,
-    ) -> list[tuple[int, Wake]]:  # fmt: skip
-        """One autopilot pass: ``rows`` engaged UUVs, ``at`` their target's sample row in
-        ``readings`` (-1: not sampled). Commands the followers, logs their moves, halts
-        the others and returns their (uuv, Wake)."""
-        seen = at >= 0
-        det = seen.copy()
-        det[seen] = detected[at[seen]]
-        r = np.zeros((rows.size, readings.shape[1]))
-        r[seen] = readings[at[seen]]
-        code, heading, s, _ = step_rows(
-            r, det, self.p_e[rows], self.pinv[rows], self.row_sums[rows], self.beta[rows],
-            self.s_max[rows], self.budget[rows],
-        )  # fmt: skip
-        self.last[rows[det]] = r[det]
-        self.has_last[rows[det]] = True
-        self.last_tick[rows[det]] = world.ticks
-        follow = code == FOLLOW
-        f = rows[follow]
-        world.direction[f] = heading[follow]
-        world.speed[f] = s[follow]
-        head = self.log_head[f]
-        slots = self.slot[f]
-        self.log_dir[slots, head] = heading[follow]
-        self.log_speed[slots, head] = s[follow]
-        self.log_head[f] = (head + 1) % self.size
-        self.log_count[f] = np.minimum(self.log_count[f] + 1, self.memory[f])
-        self.ticks[f] += 1
-        self.budget[f] -= self.budget[f] > 0
-        out: list[tuple[int, Wake]] = []
-        if follow.all():
-            return out
-        for k in np.flatnonzero(~follow).tolist():
-            uuv = int(rows[k])
-            idx = self._log_index(uuv)
-            slot = int(self.slot[uuv])
-            dirs, speeds = self.log_dir[slot, idx].tolist(), self.log_speed[slot, idx].tolist()
-            moves = tuple((tuple(d), v) for d, v in zip(dirs, speeds, strict=True))
-            c = int(code[k])
-            last = r[k].copy() if c != LOST else (
-                self.last[uuv].copy() if self.has_last[uuv] else None
-            )  # fmt: skip
-            wake = Wake(REASONS[c], last, moves, int(self.ticks[uuv]))
-            self.on[uuv] = False
-            self._release_slot(uuv)
-            world.bodies[uuv].woken()
-            world.speed[uuv] = 0.0
-            out.append((uuv, wake))
-        return out
