@@ -148,6 +148,19 @@ def test_negative_control_an_upward_import_is_found(tmp_path, monkeypatch):
     assert list(nx.simple_cycles(graph()))  # world imports signal: a cycle now
 
 
+def test_negative_control_acoustics_importing_the_robot_is_found(tmp_path, monkeypatch):
+    """The channel knows no message of the protocol: a planted import of the robot's
+    messages in the acoustics package breaks its seal (and the layering)."""
+    fake = _copy_package(tmp_path)
+    channel = fake / "acoustics" / "channel.py"
+    channel.write_text(channel.read_text() + "\nfrom uuvnet.robot.messages import HopCount\n")
+    monkeypatch.setattr(__import__(__name__), "PKG", fake)
+    with pytest.raises(AssertionError, match="uuvnet.robot.messages"):
+        test_sealed_peers("uuvnet.acoustics")
+    monkeypatch.undo()
+    test_sealed_peers("uuvnet.acoustics")  # the real package keeps the seal
+
+
 def onboard_violations() -> set[str]:
     """What the onboard autopilot imports beyond physics maths: it is the UUV's own
     controller (eqs 10-17), run by the world row by row, so it may know nothing of the

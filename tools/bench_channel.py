@@ -19,8 +19,8 @@ import numpy as np
 import simpy
 
 from uuvnet.acoustics.channel import AcousticChannel
-from uuvnet.acoustics.messages import HopCount
 from uuvnet.core.config import ChannelConfig
+from uuvnet.robot.messages import HopCount
 
 
 class StarMedium:

@@ -21,10 +21,10 @@ from uuvnet.acoustics.channel import (
     sound_speed,
 )
 from uuvnet.acoustics.mailbox import Mailbox
-from uuvnet.acoustics.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
 from uuvnet.acoustics.modem import Outbox
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
+from uuvnet.robot.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
 from uuvnet.sim.scheduler import Scheduler
 
 
@@ -378,9 +378,7 @@ def test_half_duplex(t1: float, half_duplex: bool, u1_gets: int) -> None:
 
 def test_stats_by_kind_and_stable_json() -> None:
     env, ch, _, _, m = build(LINE)
-    assert set(ch.stats()) == set(COUNTERS)
-    for by_kind in ch.stats().values():
-        assert list(by_kind) == list(MESSAGE_KINDS) and set(by_kind.values()) == {0}
+    assert ch.stats() == {name: {} for name in COUNTERS}  # no kind before a send
     at(env, 0.0, lambda: m[0].send(hop(0)))
     at(env, 0.5, lambda: m[1].send(ping(1, to=2)))
     at(env, 0.7, lambda: m[3].send(Start(sender=3, epoch=0, p0_db=100.0)))
@@ -391,6 +389,9 @@ def test_stats_by_kind_and_stable_json() -> None:
     assert s["delivered"]["ping"] == 1
     assert s["delivered"]["start"] == 3
     assert json.loads(json.dumps(s)) == s
+    # the first message lists its protocol's every kind (at 0) under every counter
+    for by_kind in s.values():
+        assert list(by_kind) == list(MESSAGE_KINDS)
     s["sent"]["ping"] = 99  # a copy
     assert ch.stats()["sent"]["ping"] == 1
 

@@ -16,7 +16,14 @@ from scipy.integrate import quad
 
 import uuvnet
 from uuvnet.acoustics.channel import AcousticChannel, PropagationDelay
-from uuvnet.acoustics.messages import (
+from uuvnet.acoustics.noise import WenzNoise
+from uuvnet.acoustics.profiles import PROFILE_KEYS, PROFILES, resolve
+from uuvnet.acoustics.propagation import NoDelay, SoundSpeedProfile
+from uuvnet.acoustics.reception import LinkBudget, bit_error_rate, packet_error_rate
+from uuvnet.acoustics.registry import ModelError, build_all, import_permission
+from uuvnet.app.scenarios import ScenarioError, load_scenario
+from uuvnet.core.config import ChannelConfig
+from uuvnet.robot.messages import (
     HEADER_BITS,
     ID_BITS,
     MESSAGE_KINDS,
@@ -33,13 +40,6 @@ from uuvnet.acoustics.messages import (
     Stop,
     SubtreeReport,
 )
-from uuvnet.acoustics.noise import WenzNoise
-from uuvnet.acoustics.profiles import PROFILE_KEYS, PROFILES, resolve
-from uuvnet.acoustics.propagation import NoDelay, SoundSpeedProfile
-from uuvnet.acoustics.reception import LinkBudget, bit_error_rate, packet_error_rate
-from uuvnet.acoustics.registry import ModelError, build_all, import_permission
-from uuvnet.app.scenarios import ScenarioError, load_scenario
-from uuvnet.core.config import ChannelConfig
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_channel import LINE, FakeMedium, Log, at, hop, inbox, ping  # noqa: E402

@@ -140,7 +140,7 @@ def test_agent_module_imports_no_truth(name):
     allowed_uuvnet = {
         "uuvnet.core.config",
         "uuvnet.physics.gradient",
-        "uuvnet.acoustics.messages",
+        "uuvnet.robot.messages",
         "uuvnet.acoustics.modem",
         "uuvnet.robot.autopilot",
         "uuvnet.robot.ports",

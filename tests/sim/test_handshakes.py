@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uuvnet.acoustics.messages import EncounterRequest, HopCount
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.observe import Observer
+from uuvnet.robot.messages import EncounterRequest, HopCount
 from uuvnet.sim.handshakes import HandshakeClock
 from uuvnet.sim.simulation import Simulation
 

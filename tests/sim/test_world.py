@@ -9,11 +9,11 @@ import simpy
 import trimesh
 
 from uuvnet.acoustics.channel import AcousticChannel
-from uuvnet.acoustics.messages import HopCount
 from uuvnet.core.config import ChannelConfig, Scenario
 from uuvnet.physics.frames import rotation, sensor_offsets
 from uuvnet.physics.obstacles import ObstacleField, SphereSet
 from uuvnet.physics.signal import SignalModel, thresholds
+from uuvnet.robot.messages import HopCount
 from uuvnet.sim.world import World
 
 

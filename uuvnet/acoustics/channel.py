@@ -41,8 +41,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import simpy
 
+from uuvnet.acoustics.header import Header
 from uuvnet.acoustics.mailbox import Mailbox
-from uuvnet.acoustics.messages import MESSAGE_KINDS, Message
 from uuvnet.acoustics.modem import Modem, Outbox
 from uuvnet.acoustics.propagation import (
     NoDelay,
@@ -75,7 +75,8 @@ COUNTERS: tuple[str, ...] = (
     "unreachable",  # unicast whose addressee was not in the audience at send time
     "disabled",  # reception due at a disabled (dead) receiver
 )
-"""Keys of :meth:`AcousticChannel.stats`; each maps every message kind to a count."""
+"""Keys of :meth:`AcousticChannel.stats`; each maps every kind carried (and the rest of
+its protocol's ``vocabulary``, :class:`~uuvnet.acoustics.header.Header`) to a count."""
 
 
 # --------------------------------------------------------------------------- medium
@@ -112,7 +113,7 @@ class _Rx:
     def __init__(
         self,
         receiver: int,
-        msg: Message,
+        msg: Header,
         t_sent: float,
         start: float,
         end: float,
@@ -204,9 +205,7 @@ class AcousticChannel:
         self._outbox = Mailbox(env)
         self._modems: dict[int, Modem] = {}
         self._disabled: set[int] = set()
-        self._counts: dict[str, dict[str, int]] = {
-            name: dict.fromkeys(MESSAGE_KINDS, 0) for name in COUNTERS
-        }
+        self._counts: dict[str, dict[str, int]] = {name: {} for name in COUNTERS}
         self._sent = self._counts["sent"]  # the two counts of every message, at hand
         self._delivered = self._counts["delivered"]
         self._groups: dict[float, list[tuple[int, int, _Rx]]] = {}
@@ -214,7 +213,7 @@ class AcousticChannel:
         self._in_flight = 0
         self._tx_free: dict[int, float] = {}  # when each transmitter is next idle
         # carrier sense: packets waiting per modem (message, t_sent, first attempt)
-        self._queue: dict[int, deque[tuple[Message, float, float]]] = {}
+        self._queue: dict[int, deque[tuple[Header, float, float]]] = {}
         # Occupancy, only kept when half-duplex, collisions or carrier sense can happen.
         self._rx: dict[int, list[_Rx]] = {}
         self._tx: dict[int, list[tuple[float, float]]] = {}
@@ -276,6 +275,13 @@ class AcousticChannel:
 
     # ----------------------------------------------------------------- internals
 
+    def _learn(self, msg: Header) -> None:
+        """A kind sent for the first time: every counter lists it (and the other kinds of
+        its protocol's vocabulary, in that order) at 0."""
+        for kind in (*getattr(msg, "vocabulary", ()), msg.kind):
+            for by_kind in self._counts.values():
+                by_kind.setdefault(kind, 0)
+
     def _count(self, counter: str, kind: str) -> None:
         by_kind = self._counts[counter]
         by_kind[kind] = by_kind.get(kind, 0) + 1
@@ -291,11 +297,13 @@ class AcousticChannel:
                 sender, msg = items.popleft()
                 self._transmit(sender, msg)
 
-    def _transmit(self, sender: int, msg: Message) -> None:
+    def _transmit(self, sender: int, msg: Header) -> None:
         """A send handed over now: ask the MAC when it goes out, then emit it."""
         now = self.env.now
         sent = self._sent
-        sent[msg.kind] = sent.get(msg.kind, 0) + 1
+        if msg.kind not in sent:
+            self._learn(msg)
+        sent[msg.kind] += 1
         if not self._finite:
             self._emit(sender, msg, now, 0.0, 0.0)
             return
@@ -408,7 +416,7 @@ class AcousticChannel:
             )
         return arr
 
-    def _emit(self, sender: int, msg: Message, t_sent: float, lead: float, dur: float) -> None:
+    def _emit(self, sender: int, msg: Header, t_sent: float, lead: float, dur: float) -> None:
         """The packet leaves ``lead`` s from now: occupy the listeners, schedule deliveries."""
         now = self.env.now
         kind = msg.kind
@@ -459,7 +467,7 @@ class AcousticChannel:
                 self._schedule(rx, lead + dl + dur + proc)
 
     def _emit_unicast(
-        self, sender: int, msg: Message, t_sent: float, lead: float, dur: float, p0: float
+        self, sender: int, msg: Header, t_sent: float, lead: float, dur: float, p0: float
     ) -> None:
         """:meth:`_emit` for a unicast with no occupancy to track, on plain floats: only
         its one link is asked (:meth:`Medium.reach`, the audience's rule for one pair);
@@ -480,7 +488,7 @@ class AcousticChannel:
         self._schedule(rx, lead + dl + dur + self._processing)
 
     def _draw_losses(
-        self, sender: int, msg: Message, live: list[tuple[int, float, float]]
+        self, sender: int, msg: Header, live: list[tuple[int, float, float]]
     ) -> list[bool]:
         """One uniform draw per live reception against its packet error rate (none at PER 0)."""
         n = len(live)

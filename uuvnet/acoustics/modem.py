@@ -5,14 +5,14 @@ from __future__ import annotations
 from collections import deque
 from typing import Protocol
 
+from uuvnet.acoustics.header import Header
 from uuvnet.acoustics.mailbox import Mailbox
-from uuvnet.acoustics.messages import Message
 
 
 class Sink(Protocol):
     """Where a modem puts ``(sender, message)`` pairs: an :class:`Outbox` or a Mailbox."""
 
-    def put(self, item: tuple[int, Message]) -> None: ...
+    def put(self, item: tuple[int, Header]) -> None: ...
 
 
 class Outbox:
@@ -26,9 +26,9 @@ class Outbox:
     __slots__ = ("items",)
 
     def __init__(self) -> None:
-        self.items: deque[tuple[int, Message]] = deque()
+        self.items: deque[tuple[int, Header]] = deque()
 
-    def put(self, item: tuple[int, Message]) -> None:
+    def put(self, item: tuple[int, Header]) -> None:
         self.items.append(item)
 
     def __len__(self) -> int:
@@ -50,7 +50,7 @@ class Modem:
         self._outbox = outbox
         self.enabled = True
 
-    def send(self, msg: Message) -> None:
+    def send(self, msg: Header) -> None:
         """Queue ``msg`` for transmission now; a disabled modem silently sends nothing."""
         if msg.sender != self.uuv_id:
             raise ValueError(f"modem {self.uuv_id} cannot send a message from {msg.sender}")

@@ -21,7 +21,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import simpy
 
-from uuvnet.acoustics.messages import (
+from uuvnet.acoustics.modem import Modem
+from uuvnet.core.config import Scenario
+from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.robot.membership import Membership, Status, Update
+from uuvnet.robot.messages import (
     Announce,
     EncounterReply,
     EncounterRequest,
@@ -35,10 +39,6 @@ from uuvnet.acoustics.messages import (
     Stop,
     SubtreeReport,
 )
-from uuvnet.acoustics.modem import Modem
-from uuvnet.core.config import Scenario
-from uuvnet.robot.autopilot import AutopilotLaw
-from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.pilot import Backtrack, Pilot
 from uuvnet.robot.ports import Body, Telemetry
 from uuvnet.robot.tree import Offer, TreeState, isolation_delay

@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from uuvnet.acoustics.messages import EncounterRequest, Message
+from uuvnet.robot.messages import EncounterRequest, Message
 
 
 class HandshakeClock:

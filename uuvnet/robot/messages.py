@@ -1,16 +1,20 @@
-"""Acoustic messages exchanged by UUVs (model §5).
+"""The protocol's messages, exchanged by UUVs over the acoustic channel (model §5).
 
-Physically every message is a broadcast; ``to`` names the addressee of a unicast (the
-channel delivers it to that UUV only, but it occupies the medium for every listener).
-Every message carries the sender's tree ``epoch`` (so messages of an abandoned tree are
-ignored) and its current emission power ``p0_db`` (so a receiver scales the encounter
-threshold P_e for that emitter, section 4.3).
+Each is a :class:`~uuvnet.acoustics.header.Header` (``sender``, ``to``, ``kind``, ``bits``:
+all the channel reads); the rest is the protocol's own. ``to`` names the addressee of a
+unicast (the channel delivers it to that UUV only, but it occupies the medium for every
+listener). Every message carries the sender's tree ``epoch`` (so messages of an abandoned
+tree are ignored), its current emission power ``p0_db`` (so a receiver scales the
+encounter threshold P_e for that emitter, section 4.3) and piggybacked membership
+``gossip``; the 64-bit header on the wire holds kind, sender, addressee, epoch and power.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import ClassVar
+
+from uuvnet.acoustics.header import Header
 
 HEADER_BITS = 64  # kind, sender, addressee, epoch, power
 ID_BITS = 16
@@ -24,8 +28,8 @@ Waypoints = frozenset[tuple[int, int]]
 
 
 @dataclass(frozen=True, slots=True)
-class Message:
-    """Common header of every message."""
+class Message(Header):
+    """Common fields of every protocol message."""
 
     kind: ClassVar[str] = "message"
     sender: int
@@ -227,3 +231,4 @@ MESSAGE_KINDS: tuple[str, ...] = tuple(
         Announce,
     )
 )
+Message.vocabulary = MESSAGE_KINDS  # the channel lists each kind from the first message on
