@@ -1,10 +1,13 @@
 """Medium access (MAC) models: when a modem may start a packet (docs/model.md §5).
 
-One model object serves every modem of a run (it holds no per-modem state; the channel
-keeps the queues). The channel asks :meth:`MediumAccess.first_attempt` when a packet is
-handed over, then, for a model with ``senses_carrier``, :meth:`MediumAccess.retry` at each
-attempt with the end of the reception the modem is hearing (``busy_until == now`` when its
-receiver is idle). Built in (ns-3's ``UanMacAloha`` / ``UanMacCw`` family):
+One model object serves every modem of a run and holds no per-modem state: the
+channel's :class:`Mac` puts it to work, keeps a carrier-sensing modem's packets waiting
+for the medium and runs its attempts; what a modem hears is its transducer's
+(:mod:`uuvnet.acoustics.transducer`). :meth:`MediumAccess.first_attempt` is asked when a
+packet is handed over, then, for a model with ``senses_carrier``,
+:meth:`MediumAccess.retry` at each attempt with the end of the reception the modem is
+hearing (``busy_until == now`` when its receiver is idle). Built in (ns-3's
+``UanMacAloha`` / ``UanMacCw`` family):
 
 * ``none``: send at once (packets of one modem go back to back);
 * ``aloha``: the same as ``none`` here (pure ALOHA: no sensing; the protocol's own
@@ -17,11 +20,20 @@ receiver is idle). Built in (ns-3's ``UanMacAloha`` / ``UanMacCw`` family):
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections import deque
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["AlohaBackoff", "CarrierSense", "Immediate", "MediumAccess"]
+from uuvnet.acoustics.header import Header
+
+if TYPE_CHECKING:
+    import simpy
+
+    from uuvnet.acoustics.transducer import Transducer
+
+__all__ = ["AlohaBackoff", "CarrierSense", "Immediate", "Mac", "MediumAccess"]
 
 
 @runtime_checkable
@@ -90,3 +102,107 @@ class CarrierSense:
             return None
         extra = rng.uniform(0.0, self.backoff_s) if self.backoff_s > 0 else 0.0
         return busy_until + extra
+
+
+class Mac:
+    """A medium-access model at work in one channel (ns-3's ``UanMac``): when each packet
+    handed over goes on the air, through its modem's transducer.
+
+    The model's :meth:`MediumAccess.first_attempt` is asked when a packet is handed over
+    (``check_first``: its time checked, for a plug-in). Without carrier sense the packet
+    goes out then, or back to back after the modem's packet on the air. With it the
+    modem's packets wait in send order (its per-modem state, the queue of ns-3's
+    ``UanMacCw``): at each attempt :meth:`MediumAccess.retry` is asked with the end of
+    what the modem's transducer hears; ``None`` puts the head packet on the air now, a
+    time (always checked) defers it, and the next packet is attempted when the
+    transmitter is free again, not before its own first attempt. A packet on the air is
+    ``emit(sender, packet, t_sent, duration, lead)``, the channel's emission (``t_sent``
+    the time of its send, ``lead`` the wait from now). ``check(method, value, now,
+    now_ok)`` validates a time (the registry's ``checked_time``). It uses only
+    ``env.now`` and ``env.timeout(delay).callbacks``, as the channel does.
+    """
+
+    __slots__ = (
+        "model",
+        "_env",
+        "_rng",
+        "_transducers",
+        "_bitrate",
+        "_emit",
+        "_check",
+        "_check_first",
+        "_sensing",
+        "_queues",
+    )
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        model: MediumAccess,
+        rng: np.random.Generator,
+        transducers: Mapping[int, Transducer],
+        bitrate_bps: float,
+        emit: Callable[[int, Header, float, float, float], None],
+        check: Callable[[str, Any, float, bool], float],
+        check_first: bool = False,
+    ) -> None:
+        self.model = model
+        self._env = env
+        self._rng = rng
+        self._transducers = transducers
+        self._bitrate = float(bitrate_bps)
+        self._emit = emit
+        self._check = check
+        self._check_first = check_first
+        self._sensing = bool(model.senses_carrier)
+        #: per carrier-sensing modem: (packet, time of its send, time of its first attempt)
+        self._queues: dict[int, deque[tuple[Header, float, float]]] = {}
+
+    def hand_over(self, sender: int, msg: Header) -> None:
+        """A packet of ``sender`` handed over now."""
+        now = self._env.now
+        dur = msg.bits / self._bitrate
+        start = self.model.first_attempt(now, self._rng)
+        if self._check_first:
+            start = self._check("first_attempt", start, now, True)
+        transducer = self._transducers[sender]
+        if self._sensing:
+            queue = self._queues.get(sender)
+            if queue is None:
+                queue = self._queues[sender] = deque()
+            queue.append((msg, now, start))
+            if len(queue) == 1:  # the modem was idle: listen when its transmitter is free
+                self._attempt_at(sender, transducer.free_at(start))
+            return
+        # A modem sends one packet at a time: a send made while it is still transmitting
+        # starts when the previous packet is out (back-to-back, never overlapping).
+        t_tx = transducer.free_at(start)
+        transducer.transmit(t_tx, dur, now)
+        self._emit(sender, msg, now, dur, t_tx - now)
+
+    def waiting(self, sender: int) -> int:
+        """How many packets of ``sender`` wait for the medium (carrier sense)."""
+        return len(self._queues.get(sender, ()))
+
+    def _attempt_at(self, sender: int, t: float) -> None:
+        """Carrier sense: listen at time ``t`` (now or later) before the head packet."""
+        env = self._env
+        if t <= env.now:
+            self._attempt(sender)
+        else:
+            env.timeout(t - env.now).callbacks.append(lambda _ev: self._attempt(sender))
+
+    def _attempt(self, sender: int) -> None:
+        now = self._env.now
+        transducer = self._transducers[sender]
+        later = self.model.retry(now, transducer.busy_until(now), self._rng)
+        if later is not None:
+            self._attempt_at(sender, self._check("retry", later, now, False))
+            return
+        queue = self._queues[sender]
+        msg, t_sent, _ = queue.popleft()
+        dur = msg.bits / self._bitrate
+        transducer.transmit(now, dur, now)
+        self._emit(sender, msg, t_sent, dur, 0.0)
+        if queue:
+            self._attempt_at(sender, max(now + dur, queue[0][2]))

@@ -13,8 +13,8 @@ mean of c).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -22,11 +22,13 @@ from numpy.typing import ArrayLike, NDArray
 from uuvnet.core.config import ChannelConfig
 
 __all__ = [
+    "Delays",
     "NoDelay",
     "PropagationDelay",
     "PropagationModel",
     "SoundSpeedProfile",
     "mackenzie_sound_speed",
+    "scalar_delay",
     "sound_speed",
 ]
 
@@ -38,7 +40,10 @@ class PropagationModel(Protocol):
     """Travel time of sound from one sender to K receivers (ns-3 ``UanPropModel::GetDelay``).
 
     ``uses_depth``: when True the channel passes the depths (m, positive down) of the
-    sender and of each receiver; otherwise it passes ``None`` for both.
+    sender and of each receiver; otherwise it passes ``None`` for both. A model whose
+    delay depends on the distance alone may also declare ``scalar_delay(d) -> float``
+    (optional, read by :func:`scalar_delay`): the same delay for one float distance, the
+    channel's fast path for a unicast's one link.
     """
 
     uses_depth: bool
@@ -51,6 +56,14 @@ class PropagationModel(Protocol):
     ) -> FloatArray:
         """Travel times (s), shape (K,), for distances (m), shape (K,)."""
         ...
+
+
+def scalar_delay(model: PropagationModel) -> Callable[[float], float] | None:
+    """``model``'s one-link delay ``scalar_delay(d)``, or None when it declares none (a
+    plug-in need not) or needs depths."""
+    if getattr(model, "uses_depth", False):
+        return None
+    return getattr(model, "scalar_delay", None)
 
 
 def mackenzie_sound_speed(temperature_c: float, salinity_ppt: float, depth_m: float) -> float:
@@ -100,6 +113,10 @@ class NoDelay:
         """Zeros, one per receiver."""
         return np.zeros(np.shape(distance_m))
 
+    def scalar_delay(self, distance_m: float) -> float:
+        """Zero, for one link."""
+        return 0.0
+
 
 class PropagationDelay:
     """Constant-speed delay ``d / c`` (ns-3 ``ConstantSpeedPropagationDelayModel``)."""
@@ -125,6 +142,10 @@ class PropagationDelay:
     ) -> FloatArray:
         """Travel time (s) over ``distance_m`` (scalars or arrays)."""
         return distance_m / self.speed_m_s  # type: ignore[operator,return-value]
+
+    def scalar_delay(self, distance_m: float) -> float:
+        """``d / c`` for one link: the same IEEE division as :meth:`delay`'s."""
+        return distance_m / self.speed_m_s
 
 
 class SoundSpeedProfile:
@@ -203,3 +224,53 @@ class SoundSpeedProfile:
             level, 1.0 / self.speed(np.where(level, z1, z2)), ds / np.where(level, 1.0, dz)
         )
         return d * mean_slowness
+
+
+class Delays:
+    """A propagation model at work in one channel (ns-3's ``GetDelay``): the delays of a
+    transmission's links, one call of the model for all of them (:meth:`batch`) or one
+    link (:meth:`one`; ``scalar``, the model's ``scalar_delay`` when it declares one, or
+    None).
+
+    A model with ``uses_depth`` is given the depths ``depth_m + z`` (m, positive down) of
+    the sender and of each receiver, ``z`` read from ``medium.positions`` (N, 3), NED;
+    the others ``None``. ``check(value, n, lo, hi, rule)`` and ``check_one(scalar_delay)``,
+    when given, validate a plug-in's values (the registry's ``checked_batch`` and
+    ``checked_scalar_delay``).
+    """
+
+    __slots__ = ("model", "scalar", "_medium", "_depth0", "_uses_depth", "_check")
+
+    def __init__(
+        self,
+        model: PropagationModel,
+        medium: Any,
+        depth_m: float = 0.0,
+        check: Callable[[Any, int, float, float, str], FloatArray] | None = None,
+        check_one: Callable[[Callable[[float], float]], Callable[[float], float]] | None = None,
+    ) -> None:
+        self.model = model
+        self._medium = medium
+        self._depth0 = float(depth_m)
+        self._uses_depth = bool(model.uses_depth)
+        one = scalar_delay(model)
+        self.scalar = one if one is None or check_one is None else check_one(one)
+        self._check = check
+
+    def batch(self, sender: int, ids: NDArray[np.int64], dists: FloatArray) -> FloatArray:
+        """Delays (s) from ``sender`` to receivers ``ids`` at distances ``dists`` (m)."""
+        if self._uses_depth:
+            z = self._medium.positions[:, 2]
+            out = self.model.delay(dists, self._depth0 + z[sender], self._depth0 + z[ids])
+        else:
+            out = self.model.delay(dists, None, None)
+        if self._check is not None:
+            return self._check(out, len(ids), 0.0, math.inf, "finite delays >= 0 s")
+        return out
+
+    def one(self, sender: int, receiver: int, distance_m: float) -> float:
+        """The delay (s) of one link."""
+        if self.scalar is not None:
+            return self.scalar(distance_m)
+        ids = np.array([receiver], dtype=np.int64)
+        return float(self.batch(sender, ids, np.array([distance_m], dtype=float))[0])

@@ -20,11 +20,13 @@ Thorp's a(f) as in :func:`uuvnet.physics.signal.thorp_db_per_km`.)
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uuvnet.acoustics.header import Header
 from uuvnet.acoustics.noise import NoiseModel
 from uuvnet.physics.signal import thorp_db_per_km
 
@@ -33,8 +35,10 @@ __all__ = [
     "BernoulliLoss",
     "LinkBudget",
     "NoLoss",
+    "Phy",
     "ReceptionModel",
     "bit_error_rate",
+    "never_loses",
     "packet_error_rate",
 ]
 
@@ -48,7 +52,9 @@ class ReceptionModel(Protocol):
     """Packet error rate of the receptions of one transmission (ns-3 ``UanPhy`` PER).
 
     ``uses_source_level``: when True the channel passes the sender's source level (dB re
-    1 uPa at 1 m); otherwise it passes ``nan`` and saves the look-up.
+    1 uPa at 1 m); otherwise it passes ``nan`` and saves the look-up. A model may also
+    declare ``never_loses = True`` (optional, read by :func:`never_loses`): its PER is 0
+    for every reception, so the channel neither calls it nor draws.
     """
 
     uses_source_level: bool
@@ -58,6 +64,12 @@ class ReceptionModel(Protocol):
     ) -> FloatArray | float:
         """PER in [0, 1] per receiver (shape (K,)), or one value for all of them."""
         ...
+
+
+def never_loses(model: ReceptionModel) -> bool:
+    """Whether ``model`` declares that it loses nothing (``never_loses``); False for a
+    model that does not say (a plug-in need not declare it)."""
+    return bool(getattr(model, "never_loses", False))
 
 
 def bit_error_rate(modulation: str, ebn0: ArrayLike) -> FloatArray:
@@ -82,6 +94,7 @@ class NoLoss:
     """Every reception survives (the ``ideal`` and ``paper`` profiles)."""
 
     uses_source_level = False
+    never_loses = True
 
     def packet_error_rate(self, source_level_db: float, distance_m: FloatArray, bits: int) -> float:
         return 0.0
@@ -99,6 +112,11 @@ class BernoulliLoss:
         self.p = float(p)
         self.rng = rng
 
+    @property
+    def never_loses(self) -> bool:
+        """p = 0 (the ``paper`` profile): nothing is lost, no number is drawn."""
+        return self.p == 0.0
+
     def packet_error_rate(self, source_level_db: float, distance_m: FloatArray, bits: int) -> float:
         return self.p
 
@@ -115,6 +133,7 @@ class LinkBudget:
     """Sonar-equation reception: SNR from spreading, Thorp absorption and ambient noise."""
 
     uses_source_level = True
+    never_loses = False
 
     def __init__(
         self,
@@ -164,3 +183,52 @@ class LinkBudget:
         self, source_level_db: float, distance_m: FloatArray, bits: int
     ) -> FloatArray:
         return packet_error_rate(self.bit_error_rate(source_level_db, distance_m), bits)
+
+
+class Phy:
+    """A reception model at work in one channel (ns-3's ``UanPhy``): which receptions of
+    one transmission are lost.
+
+    One uniform draw per reception against its packet error rate, and none when the model
+    declares that it ``never_loses`` or when every PER is 0 (so the ``paper`` profile
+    draws no number). A model with ``uses_source_level`` is given ``p0_db +
+    sl_offset_db`` (the sender's power now, shifted to the channel's source level at the
+    nominal power), the others ``nan``. ``check(value, n, lo, hi, rule)``, when given,
+    turns a plug-in's PERs into an array or raises (the registry's ``checked_batch``).
+    """
+
+    __slots__ = ("model", "never_loses", "_rng", "_uses_sl", "_sl_offset", "_check")
+
+    def __init__(
+        self,
+        model: ReceptionModel,
+        rng: np.random.Generator,
+        sl_offset_db: float = 0.0,
+        check: Callable[[Any, int, float, float, str], FloatArray] | None = None,
+    ) -> None:
+        self.model = model
+        self._rng = rng
+        self.never_loses = never_loses(model)
+        self._uses_sl = bool(model.uses_source_level)
+        self._sl_offset = sl_offset_db
+        self._check = check
+
+    def losses(
+        self, p0_db: float, msg: Header, links: Sequence[tuple[int, float, float]]
+    ) -> set[int]:
+        """The receivers whose reception of ``msg`` is lost, of ``links`` (receiver,
+        distance, delay): one draw per link, in their order."""
+        n = len(links)
+        if not n or self.never_loses:
+            return set()
+        sl = p0_db + self._sl_offset if self._uses_sl else math.nan
+        dists = np.fromiter((p[1] for p in links), dtype=float, count=n)
+        per = self.model.packet_error_rate(sl, dists, msg.bits)
+        if self._check is not None:
+            per = self._check(per, n, 0.0, 1.0, "probabilities in [0, 1]")
+        else:
+            per = np.asarray(per, dtype=float)
+        if not np.any(per > 0.0):
+            return set()
+        flags = (self._rng.random(n) < per).tolist()
+        return {link[0] for link, lost in zip(links, flags, strict=True) if lost}

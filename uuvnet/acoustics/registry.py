@@ -10,6 +10,11 @@ A model's factory must be a class or a Python function; it is called with the re
 :class:`~uuvnet.core.config.ChannelConfig` (its own parameters are in
 ``cfg.model_options``) and must return an object of the slot's protocol. Every problem
 is a :class:`ModelError` naming the key (docs/channel.md, "Trust").
+
+:class:`ChannelModels` also puts the models to work for a channel (``Delays``, ``Phy``,
+``Mac``): there a plug-in's outputs are checked where they enter (:func:`checked_batch`,
+:func:`checked_scalar_delay`, :func:`checked_time`, raising :class:`ModelOutputError`);
+uuvnet's own models (:func:`is_builtin`) skip the checks.
 """
 
 from __future__ import annotations
@@ -18,24 +23,35 @@ import importlib
 import inspect
 import math
 import numbers
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from contextvars import ContextVar
+from functools import partial
 from importlib.metadata import entry_points
 from typing import Any
 
+import numpy as np
+
 from uuvnet.acoustics.duplex import DuplexRule, FullDuplex, HalfDuplex
-from uuvnet.acoustics.mac import AlohaBackoff, CarrierSense, Immediate, MediumAccess
+from uuvnet.acoustics.mac import (
+    AlohaBackoff,
+    CarrierSense,
+    Immediate,
+    Mac,
+    MediumAccess,
+)
 from uuvnet.acoustics.noise import NoiseModel, WenzNoise
 from uuvnet.acoustics.profiles import resolve
 from uuvnet.acoustics.propagation import (
+    Delays,
     NoDelay,
     PropagationDelay,
     PropagationModel,
     SoundSpeedProfile,
     mackenzie_sound_speed,
 )
-from uuvnet.acoustics.reception import BernoulliLoss, LinkBudget, NoLoss, ReceptionModel
+from uuvnet.acoustics.reception import BernoulliLoss, LinkBudget, NoLoss, Phy, ReceptionModel
+from uuvnet.acoustics.transducer import Transducer
 from uuvnet.core.config import ChannelConfig
 
 __all__ = [
@@ -48,6 +64,9 @@ __all__ = [
     "build",
     "build_all",
     "check_channel",
+    "checked_batch",
+    "checked_scalar_delay",
+    "checked_time",
     "import_permission",
     "is_builtin",
     "plugin_names",
@@ -77,6 +96,71 @@ class ModelError(ValueError):
 class ModelOutputError(ModelError):
     """A plug-in model returned a value outside its contract while a run was going on
     (a NaN delay, a probability of 1.7, an array of the wrong length)."""
+
+
+def checked_time(cfg: ChannelConfig, method: str, value: Any, now: float, now_ok: bool) -> float:
+    """A MAC's time as a float: finite and >= now (``first_attempt``, ``now_ok``) or > now
+    (``retry``), or :class:`ModelOutputError` naming the key and the value."""
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    t = float(value) if ok else math.nan
+    if not (math.isfinite(t) and (t >= now if now_ok else t > now)):
+        rule = ">= now" if now_ok else "> now, or None"
+        raise ModelOutputError(
+            "channel.mac",
+            cfg.mac,
+            f"{method} returned {value!r} at t = {now:g} s: expected a finite time {rule}",
+        )
+    return t
+
+
+def checked_batch(
+    cfg: ChannelConfig,
+    slot: str,
+    method: str,
+    value: Any,
+    n: int,
+    lo: float,
+    hi: float,
+    rule: str,
+) -> np.ndarray:
+    """A plug-in's batch of ``n`` values in [lo, hi] (one value for all is allowed only
+    for the PER) as a float array, or :class:`ModelOutputError` naming the key and the
+    value."""
+    name = getattr(cfg, slot)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelOutputError(
+            f"channel.{slot}", name, f"{method} returned {value!r}: expected {rule}"
+        ) from None
+    if arr.shape != (n,) and not (arr.shape == () and slot == "reception"):
+        raise ModelOutputError(
+            f"channel.{slot}",
+            name,
+            f"{method} returned shape {arr.shape} for {n} receivers: expected {n} values",
+        )
+    bad = ~(np.isfinite(arr) & (arr >= lo) & (arr <= hi))
+    if bad.any():
+        v = float(arr.flat[int(np.flatnonzero(bad)[0])])
+        raise ModelOutputError(f"channel.{slot}", name, f"{method} returned {v!r}: expected {rule}")
+    return arr
+
+
+def checked_scalar_delay(
+    cfg: ChannelConfig, scalar_delay: Callable[[float], float]
+) -> Callable[[float], float]:
+    """A plug-in's one-link ``scalar_delay`` whose every value is checked: a finite delay
+    >= 0 s, or :class:`ModelOutputError` naming the key and the value."""
+
+    def checked(distance_m: float) -> float:
+        value = scalar_delay(distance_m)
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        if not (ok and math.isfinite(value) and value >= 0.0):
+            why = f"scalar_delay returned {value!r}: expected a finite delay >= 0 s"
+            raise ModelOutputError("channel.propagation", cfg.propagation, why)
+        return float(value)
+
+    return checked
 
 
 def _mackenzie(cfg: ChannelConfig) -> PropagationDelay:
@@ -281,7 +365,8 @@ def build(slot: str, cfg: ChannelConfig, allow_import: bool = False) -> Any:
 
 
 class ChannelModels:
-    """The models of one channel, built from a (resolved) config."""
+    """The models of one channel, built from a (resolved) config, and put to work in it:
+    a plug-in's outputs are checked where they enter (the built-ins' need no check)."""
 
     __slots__ = ("cfg", "duplex", "mac", "propagation", "reception")
 
@@ -291,6 +376,38 @@ class ChannelModels:
         self.reception: ReceptionModel = build("reception", cfg, allow_import)
         self.mac: MediumAccess = build("mac", cfg, allow_import)
         self.duplex: DuplexRule = build("duplex", cfg, allow_import)
+
+    def propagation_at_work(self, medium: Any) -> Delays:
+        """The propagation model at work over ``medium`` (its ``positions`` for depths)."""
+        cfg = self.cfg
+        if is_builtin(self.propagation):
+            return Delays(self.propagation, medium, cfg.depth_m)
+        check = partial(checked_batch, cfg, "propagation", "delay")
+        return Delays(
+            self.propagation, medium, cfg.depth_m, check, partial(checked_scalar_delay, cfg)
+        )
+
+    def reception_at_work(self, rng: np.random.Generator, nominal_power_db: float) -> Phy:
+        """The reception model at work: the source level is ``source_level_db`` at the
+        nominal power ``nominal_power_db`` (or the sender's power when it is unset)."""
+        sl = self.cfg.source_level_db
+        offset = 0.0 if sl is None else float(sl) - float(nominal_power_db)
+        if is_builtin(self.reception):
+            return Phy(self.reception, rng, offset)
+        check = partial(checked_batch, self.cfg, "reception", "packet_error_rate")
+        return Phy(self.reception, rng, offset, check)
+
+    def mac_at_work(
+        self,
+        env: Any,
+        rng: np.random.Generator,
+        transducers: Mapping[int, Transducer],
+        emit: Callable[[int, Any, float, float, float], None],
+    ) -> Mac:
+        """The MAC at work (a plug-in's first attempts checked; retries always are)."""
+        bitrate = float(self.cfg.bitrate_bps)  # type: ignore[arg-type]
+        check = partial(checked_time, self.cfg)
+        return Mac(env, self.mac, rng, transducers, bitrate, emit, check, not is_builtin(self.mac))
 
 
 def build_all(cfg: ChannelConfig, allow_import: bool = False) -> ChannelModels:
