@@ -22,6 +22,7 @@ from uuvnet.acoustics.channel import (
 )
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.modem import Outbox
+from uuvnet.acoustics.registry import build_all
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
 from uuvnet.robot.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
@@ -169,8 +170,14 @@ def test_sound_speed_selection() -> None:
     # the channel's delays come from its PropagationDelay, nothing computed inline
     env, ch, _, log, m = build(LINE, sound_speed_m_s=1480.0)
     assert isinstance(ch.propagation, PropagationDelay) and ch.propagation.speed_m_s == 1480.0
-    ch.propagation = PropagationDelay(740.0)
-    at(env, 0.0, lambda: m[0].send(hop(0)))
+    models = build_all(ChannelConfig(sound_speed_m_s=1480.0))
+    models.propagation = PropagationDelay(740.0)  # the model object it is given
+    env, log = simpy.Environment(), Log()
+    ch = AcousticChannel(
+        env, models.cfg, FakeMedium(LINE), np.random.default_rng(0), [log], models=models
+    )
+    assert ch.propagation is models.propagation
+    at(env, 0.0, lambda: ch.modem(0).send(hop(0)))
     env.run(until=1)
     assert {r: t for (_, t, _, _, r) in log.rows}[3] == PropagationDelay(740.0).delay(30.0)
 
@@ -646,7 +653,7 @@ def test_unicast_fast_path_comparison_catches_a_wrong_delay(monkeypatch) -> None
 
     def planted(self, *a, **k):
         real(self, *a, **k)
-        self._scalar_delay = lambda _s, _r, d: d / 1485.0
+        self._delays.scalar = lambda d: d / 1485.0
 
     monkeypatch.setattr(AcousticChannel, "__init__", planted)
     fast = _unicast_run(ReachMedium(pos, hears), {})

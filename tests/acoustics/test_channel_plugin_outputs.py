@@ -157,7 +157,9 @@ def test_the_builtin_models_are_not_checked() -> None:
         ch = AcousticChannel(
             env, ChannelConfig(profile=profile), FakeMedium(LINE), np.random.default_rng(0)
         )
-        assert not (ch._check_delays or ch._check_per or ch._check_mac), profile
+        checks = (ch._delays._check, ch._delays.scalar, ch._phy._check)
+        assert checks[0] is None and checks[2] is None and not ch._mac._check_first, profile
+        assert checks[1] is None or checks[1].__self__ is ch.propagation, profile  # unwrapped
 
 
 def test_a_bad_plugin_output_in_a_run_is_one_line_exit_1(plugins: str, tmp_path: Path) -> None:

@@ -3,6 +3,7 @@ is carried, and its kinds are counted as they appear (no list of the protocol's 
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,3 +66,23 @@ def test_the_robots_messages_declare_their_vocabulary() -> None:
     assert Message.vocabulary == MESSAGE_KINDS
     assert issubclass(Message, Header) and Header.vocabulary == ()
     assert not hasattr(HopCount(0, 0, 100.0), "__dict__")  # still slotted
+
+
+def test_the_acoustics_package_loads_nothing_of_the_robot() -> None:
+    """At run time too: importing every acoustics module loads no ``uuvnet.robot`` module
+    (control: importing the robot's messages does, and the probe sees it)."""
+    load_all = (
+        "import sys, importlib, pkgutil, uuvnet.acoustics as a\n"
+        "for m in pkgutil.iter_modules(a.__path__):\n"
+        "    importlib.import_module('uuvnet.acoustics.' + m.name)\n"
+    )
+    show = "print(sorted(m for m in sys.modules if m.startswith('uuvnet.robot')))"
+    for extra, expect in [
+        ("", "[]"),
+        ("import uuvnet.robot.messages\n", "'uuvnet.robot.messages'"),
+    ]:
+        out = subprocess.run(
+            [sys.executable, "-c", load_all + extra + show],
+            capture_output=True, text=True, check=True, timeout=120,
+        )  # fmt: skip
+        assert expect in out.stdout, out.stdout

@@ -1,23 +1,30 @@
 """Acoustic channel (model §5): who hears a message, when it arrives, and whether it survives.
 
-The channel is composed of models, as ns-3's ``UanChannel`` is (docs/channel.md): a
-propagation model (:mod:`uuvnet.acoustics.propagation`, ``GetDelay``), a reception model
-(:mod:`uuvnet.acoustics.reception`: none, Bernoulli, or the link budget SNR -> BER -> PER
-with an ambient-noise model of :mod:`uuvnet.acoustics.noise`), a medium-access model per
-modem (:mod:`uuvnet.acoustics.mac`) and the transducer's duplex rule
-(:mod:`uuvnet.acoustics.duplex`), chosen by name in the scenario
-(:mod:`uuvnet.acoustics.registry`, :mod:`uuvnet.acoustics.profiles`). The channel asks the
-:class:`Medium` (the world) who can hear a sender and schedules one delivery per receiver, at
+The channel is composed as ns-3's UAN is (docs/channel.md). It reads a message's header
+only (:mod:`uuvnet.acoustics.header`: sender, addressee, kind, size), asks the
+:class:`Medium` (the world) who can hear the sender and the propagation model
+(:mod:`uuvnet.acoustics.propagation`, ``GetDelay``) how long sound takes, and schedules one
+reception per listener, delivered at
 
     t_arrival = t_sent + (lead + delay(d) + bits / bitrate + processing_s)
 
-(``bits / bitrate`` is 0 for an infinite bitrate; ``lead`` is the MAC's wait and the
-modem's serialisation). With a finite bitrate a modem is on the air during
-``[t_tx, t_tx + bits / bitrate]`` (``t_tx = t_sent + lead``: sends of one modem go back to
-back) and a reception occupies the receiver during ``[t_tx + delay, t_tx + delay + bits /
-bitrate]``; two overlapping receptions at one receiver both fail (``collisions``) and a
-reception that the duplex rule deafens fails (``half_duplex``). Intervals that only touch
-do not overlap, so with an infinite bitrate (zero durations) nothing ever collides.
+(``bits / bitrate`` is 0 for an infinite bitrate). The reception model, ns-3's PHY
+(:mod:`uuvnet.acoustics.reception`: none, Bernoulli, or the link budget SNR -> BER -> PER
+with an ambient-noise model of :mod:`uuvnet.acoustics.noise`), decides losses. The
+medium-access model (:mod:`uuvnet.acoustics.mac`) decides when a packet goes out
+(``lead``; a carrier-sensing modem's waiting packets are its
+:class:`~uuvnet.acoustics.mac.SendQueue`). Each modem's transducer
+(:mod:`uuvnet.acoustics.transducer`, with the duplex rule of :mod:`uuvnet.acoustics.duplex`)
+owns its occupancy: with a finite bitrate a modem is on the air during ``[t_tx, t_tx +
+bits / bitrate]`` (``t_tx = t_sent + lead``: sends of one modem go back to back) and a
+reception occupies the receiver during ``[t_tx + delay, t_tx + delay + bits / bitrate]``;
+two overlapping receptions at one receiver both fail (``collisions``) and a reception that
+the duplex rule deafens fails (``half_duplex``). Intervals that only touch do not overlap,
+so with an infinite bitrate (zero durations) nothing ever collides. The models are chosen
+by name in the scenario (:mod:`uuvnet.acoustics.registry`,
+:mod:`uuvnet.acoustics.profiles`) and declare what the channel may skip (``never_loses``,
+``scalar_delay``, ``uses_source_level``, ``uses_depth``); a plug-in that declares nothing
+optional takes the general path.
 
 A :class:`Modem` is the agent's only handle: it holds its ``inbox`` and an outgoing sink,
 nothing of the channel or of the world. In a simulation every modem has its own
@@ -33,8 +40,6 @@ identical seeds give identical runs."""
 from __future__ import annotations
 
 import math
-import numbers
-from collections import deque
 from collections.abc import Callable, Generator, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -44,14 +49,10 @@ import simpy
 from uuvnet.acoustics.header import Header
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.modem import Modem, Outbox
-from uuvnet.acoustics.propagation import (
-    NoDelay,
-    PropagationDelay,
-    mackenzie_sound_speed,
-    sound_speed,
-)
-from uuvnet.acoustics.reception import BernoulliLoss, NoLoss
-from uuvnet.acoustics.registry import ChannelModels, ModelOutputError, build_all, is_builtin
+from uuvnet.acoustics.propagation import PropagationDelay, mackenzie_sound_speed, sound_speed
+from uuvnet.acoustics.reception import BernoulliLoss
+from uuvnet.acoustics.registry import ChannelModels, build_all
+from uuvnet.acoustics.transducer import Reception, Transducers
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
 
@@ -78,6 +79,9 @@ COUNTERS: tuple[str, ...] = (
 """Keys of :meth:`AcousticChannel.stats`; each maps every kind carried (and the rest of
 its protocol's ``vocabulary``, :class:`~uuvnet.acoustics.header.Header`) to a count."""
 
+#: A link of one transmission: (receiver, distance m, propagation delay s).
+Link = tuple[int, float, float]
+
 
 # --------------------------------------------------------------------------- medium
 
@@ -87,7 +91,9 @@ class Medium(Protocol):
     """Who can hear a sender now, and how loud it is; implemented by the world.
 
     A medium whose propagation model needs depths also has ``positions`` (N, 3), NED
-    (z down, m below the plane at ``channel.depth_m``).
+    (z down, m below the plane at ``channel.depth_m``). A medium may also have
+    ``reach(sender, receiver, p0_db) -> distance | None``, the audience's rule for one
+    pair (the channel's fast path for a unicast when it tracks no occupancy).
     """
 
     def audience(self, sender: int, p0_db: float) -> tuple[np.ndarray, np.ndarray]:
@@ -105,32 +111,6 @@ class Medium(Protocol):
         ...
 
 
-class _Rx:
-    """One reception at one receiver: its occupancy interval and its fate."""
-
-    __slots__ = ("receiver", "msg", "t_sent", "start", "end", "deliver", "lost", "hd", "col")
-
-    def __init__(
-        self,
-        receiver: int,
-        msg: Header,
-        t_sent: float,
-        start: float,
-        end: float,
-        deliver: bool,
-        lost: bool,
-    ) -> None:
-        self.receiver = receiver
-        self.msg = msg
-        self.t_sent = t_sent
-        self.start = start
-        self.end = end
-        self.deliver = deliver  # False: a unicast's occupancy at a non-addressee
-        self.lost = lost
-        self.hd = False
-        self.col = False
-
-
 # --------------------------------------------------------------------------- channel
 
 
@@ -139,14 +119,13 @@ class AcousticChannel:
 
     Who hears a message is asked of the ``medium`` when the packet goes out, with the
     positions the world holds then: UUVs move at <= 2 m/s and sound at ~1500 m/s, so
-    motion during the flight (< 2 cm over 14 m) is neglected. A message's fate is decided
-    once, with precedence disabled > half_duplex > collided > lost; each reception counts
-    under exactly one of ``delivered``, ``lost``, ``collided``, ``half_duplex``,
-    ``disabled``; a unicast with no addressee in the audience counts under ``unreachable``.
-    The source level of a sender is ``channel.source_level_db + medium.power_db(sender) -
-    nominal_power_db`` (a UUV that raises its power by 10 dB is 10 dB louder), or
-    ``medium.power_db(sender)`` when ``source_level_db`` is unset. ``allow_import``:
-    honour import paths in ``cfg`` (docs/channel.md, "User models and trust").
+    motion during the flight (< 2 cm over 14 m) is neglected. Each reception ends under
+    exactly one counter, by precedence ``disabled`` > ``half_duplex`` > ``collided`` >
+    ``lost`` > ``delivered``; a unicast with no addressee in the audience counts under
+    ``unreachable``. The source level of a sender is ``channel.source_level_db +
+    medium.power_db(sender) - nominal_power_db``, or ``medium.power_db(sender)`` when
+    ``source_level_db`` is unset. ``allow_import``: honour import paths in ``cfg``
+    (docs/channel.md, "User models and trust").
     """
 
     def __init__(
@@ -161,46 +140,26 @@ class AcousticChannel:
         allow_import: bool = False,
     ) -> None:
         self.env = env
-        self.models = models if models is not None else build_all(cfg, allow_import)
-        self.cfg = cfg = self.models.cfg  # the profile resolved
+        self.models = models = models if models is not None else build_all(cfg, allow_import)
+        self.cfg = cfg = models.cfg  # the profile resolved
         self.medium = medium
         self._reach = getattr(medium, "reach", None)  # optional fast path for unicasts
-        self.propagation = self.models.propagation
-        self.reception = self.models.reception
-        self.mac = self.models.mac
-        self.duplex = self.models.duplex
-        rec = self.reception
-        self._never_lost = isinstance(rec, NoLoss) or (
-            isinstance(rec, BernoulliLoss) and rec.p == 0.0
-        )
-        self._uses_sl = bool(getattr(rec, "uses_source_level", False))
-        sl = cfg.source_level_db
-        self._sl_offset = 0.0 if sl is None else float(sl) - float(nominal_power_db)
-        self._uses_depth = bool(getattr(self.propagation, "uses_depth", False))
-        # a plug-in's outputs are checked where they enter; the built-ins' need no check
-        self._check_delays = not is_builtin(self.propagation)
-        self._check_per = not is_builtin(rec)
-        self._check_mac = not is_builtin(self.mac)
-        self._depth0 = float(cfg.depth_m)
-        self._rng = rng
-        self._bitrate = float(cfg.bitrate_bps)  # type: ignore[arg-type]
+        self.propagation, self.reception = models.propagation, models.reception
+        self.mac, self.duplex = models.mac, models.duplex
         self._processing = float(cfg.processing_s)
-        self._finite = finite = math.isfinite(self._bitrate)
-        self._half_duplex = (not self.duplex.hears_while_sending) and finite
-        self._collisions = bool(cfg.collisions) and finite
-        self._sensing = bool(self.mac.senses_carrier) and finite
-        self._track = self._half_duplex or self._collisions or self._sensing
-        # a unicast with nothing to track needs only its one link; the delay of one
-        # distance is a plain float division for the constant-speed and no-delay models
+        self._finite = finite = math.isfinite(float(cfg.bitrate_bps))  # type: ignore[arg-type]
+        # the models at work; a plug-in's outputs are checked where they enter
+        self._delays = models.propagation_at_work(medium)
+        self._phy = models.reception_at_work(rng, nominal_power_db)
+        self._never_lost = self._phy.never_loses  # declared by the model: no call, no draw
+        half_duplex = (not self.duplex.hears_while_sending) and finite
+        collisions = bool(cfg.collisions) and finite
+        # Occupancy (each modem's transducer), only kept when half-duplex, collisions or
+        # carrier sense can happen; a unicast with none to keep needs only its one link.
+        self._track = half_duplex or collisions or (bool(self.mac.senses_carrier) and finite)
+        self._transducers = Transducers(self.duplex.deafened if half_duplex else None, collisions)
+        self._mac = models.mac_at_work(env, rng, self._transducers, self._emit)
         self._unicast_fast = not self._track and self._reach is not None
-        prop = self.propagation
-        if type(prop) is PropagationDelay:
-            speed = prop.speed_m_s
-            self._scalar_delay: Callable[[int, int, float], float] = lambda _s, _r, d: d / speed
-        elif type(prop) is NoDelay:
-            self._scalar_delay = lambda _s, _r, d: 0.0
-        else:
-            self._scalar_delay = self._model_delay
         self._msg_observers = [o for o in observers if o.wants_messages]
         self._outbox = Mailbox(env)
         self._modems: dict[int, Modem] = {}
@@ -208,15 +167,9 @@ class AcousticChannel:
         self._counts: dict[str, dict[str, int]] = {name: {} for name in COUNTERS}
         self._sent = self._counts["sent"]  # the two counts of every message, at hand
         self._delivered = self._counts["delivered"]
-        self._groups: dict[float, list[tuple[int, int, _Rx]]] = {}
+        self._groups: dict[float, list[tuple[int, int, Reception]]] = {}
         self._seq = 0
         self._in_flight = 0
-        self._tx_free: dict[int, float] = {}  # when each transmitter is next idle
-        # carrier sense: packets waiting per modem (message, t_sent, first attempt)
-        self._queue: dict[int, deque[tuple[Header, float, float]]] = {}
-        # Occupancy, only kept when half-duplex, collisions or carrier sense can happen.
-        self._rx: dict[int, list[_Rx]] = {}
-        self._tx: dict[int, list[tuple[float, float]]] = {}
         #: called with a receiver's id after each delivery into its inbox (the
         #: simulation's scheduler uses it to wake that UUV's environment)
         self.wake: Callable[[int], None] | None = None
@@ -276,15 +229,13 @@ class AcousticChannel:
     # ----------------------------------------------------------------- internals
 
     def _learn(self, msg: Header) -> None:
-        """A kind sent for the first time: every counter lists it (and the other kinds of
-        its protocol's vocabulary, in that order) at 0."""
+        """A kind sent for the first time: each counter lists its vocabulary, then it, at 0."""
         for kind in (*getattr(msg, "vocabulary", ()), msg.kind):
             for by_kind in self._counts.values():
                 by_kind.setdefault(kind, 0)
 
-    def _count(self, counter: str, kind: str) -> None:
-        by_kind = self._counts[counter]
-        by_kind[kind] = by_kind.get(kind, 0) + 1
+    def _count(self, counter: str, kind: str, n: int = 1) -> None:
+        self._counts[counter][kind] += n  # every kind counted was sent, hence listed
 
     def _run(self) -> Generator[simpy.Event, Any, None]:
         """The one channel process: drain the outbox at each send's instant."""
@@ -298,216 +249,79 @@ class AcousticChannel:
                 self._transmit(sender, msg)
 
     def _transmit(self, sender: int, msg: Header) -> None:
-        """A send handed over now: ask the MAC when it goes out, then emit it."""
-        now = self.env.now
+        """A send handed over now: count it; the MAC decides when it goes out (a packet
+        has no duration and goes out at once with an infinite bitrate)."""
         sent = self._sent
         if msg.kind not in sent:
             self._learn(msg)
         sent[msg.kind] += 1
-        if not self._finite:
-            self._emit(sender, msg, now, 0.0, 0.0)
-            return
-        dur = msg.bits / self._bitrate
-        start = self.mac.first_attempt(now, self._rng)
-        if self._check_mac:
-            start = self._checked_time("first_attempt", start, now, True)
-        if self._sensing:
-            queue = self._queue.get(sender)
-            if queue is None:
-                queue = self._queue[sender] = deque()
-            queue.append((msg, now, start))
-            if len(queue) == 1:
-                self._attempt_at(sender, max(start, self._tx_free.get(sender, start)))
-            return
-        # A modem sends one packet at a time: a send made while it is still transmitting
-        # starts when the previous packet is out (back-to-back, never overlapping).
-        t_tx = max(start, self._tx_free.get(sender, start))
-        self._tx_free[sender] = t_tx + dur
-        if self._half_duplex:
-            self._register_tx(sender, t_tx, t_tx + dur)
-        self._emit(sender, msg, now, t_tx - now, dur)
-
-    def _attempt_at(self, sender: int, t: float) -> None:
-        """Carrier sense: listen at time ``t`` (now or later) before the head packet."""
-        if t <= self.env.now:
-            self._attempt(sender)
+        if self._finite:
+            self._mac.hand_over(sender, msg)
         else:
-            self.env.timeout(t - self.env.now).callbacks.append(lambda _ev: self._attempt(sender))
+            self._emit(sender, msg, self.env.now, 0.0, 0.0)
 
-    def _attempt(self, sender: int) -> None:
+    def _emit(self, sender: int, msg: Header, t_sent: float, dur: float, lead: float) -> None:
+        """The packet leaves ``lead`` s from now for ``dur`` s: occupy the listeners,
+        schedule the deliveries."""
         now = self.env.now
-        queue = self._queue[sender]
-        later = self.mac.retry(now, self._busy_until(sender, now), self._rng)
-        if later is not None:
-            later = self._checked_time("retry", later, now, False)
-            self._attempt_at(sender, later)
-            return
-        msg, t_sent, _ = queue.popleft()
-        dur = msg.bits / self._bitrate
-        self._tx_free[sender] = now + dur
-        if self._half_duplex:
-            self._register_tx(sender, now, now + dur)
-        self._emit(sender, msg, t_sent, 0.0, dur)
-        if queue:
-            self._attempt_at(sender, max(now + dur, queue[0][2]))
-
-    def _checked_time(self, method: str, value: Any, now: float, now_ok: bool) -> float:
-        """A MAC's time: a finite number >= now (``first_attempt``) or > now (``retry``)."""
-        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
-        t = float(value) if ok else math.nan
-        if not (math.isfinite(t) and (t >= now if now_ok else t > now)):
-            rule = ">= now" if now_ok else "> now, or None"
-            raise ModelOutputError(
-                "channel.mac",
-                self.cfg.mac,
-                f"{method} returned {value!r} at t = {now:g} s: expected a finite time {rule}",
-            )
-        return t
-
-    def _busy_until(self, uuv: int, t: float) -> float:
-        """End of the receptions ``uuv`` hears at ``t`` (``t`` when it hears none)."""
-        busy = t
-        for rx in self._rx.get(uuv, ()):
-            if rx.start <= t < rx.end and rx.end > busy:
-                busy = rx.end
-        return busy
-
-    def _model_delay(self, sender: int, receiver: int, d: float) -> float:
-        """The propagation model's delay of one link, asked as a one-receiver array."""
-        ids = np.array([receiver], dtype=np.int64)
-        return float(self._delays(sender, ids, np.array([d], dtype=float))[0])
-
-    def _delays(self, sender: int, ids: np.ndarray, dists: np.ndarray) -> np.ndarray:
-        """The propagation model's delays, one call for every receiver of a transmission."""
-        if self._uses_depth:
-            z = self.medium.positions[:, 2]  # type: ignore[attr-defined]
-            out = self.propagation.delay(dists, self._depth0 + z[sender], self._depth0 + z[ids])
-        else:
-            out = self.propagation.delay(dists, None, None)
-        if self._check_delays:
-            return self._checked(
-                "propagation", "delay", out, len(ids), 0.0, math.inf, "finite delays >= 0 s"
-            )
-        return out
-
-    def _checked(
-        self, slot: str, method: str, value: Any, n: int, lo: float, hi: float, rule: str
-    ) -> np.ndarray:
-        """A plug-in's batch of ``n`` values (one value for all is allowed only for the
-        PER) as a float array, or :class:`ModelOutputError` naming the key and the value."""
-        name = getattr(self.cfg, slot)
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ModelOutputError(
-                f"channel.{slot}", name, f"{method} returned {value!r}: expected {rule}"
-            ) from None
-        if arr.shape != (n,) and not (arr.shape == () and slot == "reception"):
-            raise ModelOutputError(
-                f"channel.{slot}",
-                name,
-                f"{method} returned shape {arr.shape} for {n} receivers: expected {n} values",
-            )
-        bad = ~(np.isfinite(arr) & (arr >= lo) & (arr <= hi))
-        if bad.any():
-            v = float(arr.flat[int(np.flatnonzero(bad)[0])])
-            raise ModelOutputError(
-                f"channel.{slot}", name, f"{method} returned {v!r}: expected {rule}"
-            )
-        return arr
-
-    def _emit(self, sender: int, msg: Header, t_sent: float, lead: float, dur: float) -> None:
-        """The packet leaves ``lead`` s from now: occupy the listeners, schedule deliveries."""
-        now = self.env.now
-        kind = msg.kind
         to = msg.to
-        p0 = self.medium.power_db(sender)  # the beacon's physical power, not msg.p0_db
-        if to is not None and self._unicast_fast:
-            self._emit_unicast(sender, msg, t_sent, lead, dur, p0)
-            return
-        ids, dists = self.medium.audience(sender, p0)
+        p0 = self.medium.power_db(sender)  # the beacon's physical power, never a message's
+        if to is None or not self._unicast_fast:
+            links = self._audience(sender, p0)
+            targets = links if to is None else [p for p in links if p[0] == to]
+        else:  # nothing to occupy: the addressee's link is all a unicast needs
+            links = targets = self._link(sender, to, p0)
         modems = self._modems
-        if len(ids):
-            delays = self._delays(sender, ids, dists)
-            pairs = sorted(zip(ids.tolist(), dists.tolist(), delays.tolist(), strict=True))
-        else:
-            pairs = []
-        for r, _, _ in pairs:
+        for r, _, _ in links:
             if r not in modems:  # every UUV the medium names has a modem
                 self.modem(r)
-        if to is None:
-            targets = pairs
-        else:
-            targets = [p for p in pairs if p[0] == to]
-            if not targets:
-                self._count("unreachable", kind)
-
+        if to is not None and not targets:
+            self._count("unreachable", msg.kind)
         disabled = self._disabled
-        live = [p for p in targets if p[0] not in disabled] if disabled else targets
-        for _ in range(len(targets) - len(live)):
-            self._count("disabled", kind)
-        lost = self._draw_losses(sender, msg, live)
-
-        if self._track:
-            # Every listener is occupied (a unicast too); only the live targets get a delivery.
-            lost_of = {p[0]: flag for p, flag in zip(live, lost, strict=True)}
-            for r, _, dl in pairs:
-                if r in disabled:
-                    continue
-                start = now + (lead + dl)
-                deliver = r in lost_of
-                rx = _Rx(r, msg, t_sent, start, start + dur, deliver, deliver and lost_of[r])
-                self._register_rx(rx)
-                if deliver:
-                    self._schedule(rx, lead + dl + dur + self._processing)
+        live = targets
+        if disabled:
+            live = [p for p in targets if p[0] not in disabled]
+            if len(live) < len(targets):
+                self._count("disabled", msg.kind, len(targets) - len(live))
+        # the receivers whose reception is lost (the PHY's draws; none for a lossless model)
+        lost = self._phy.losses(p0, msg, live) if live and not self._never_lost else ()
+        proc = self._processing
+        if self._track:  # every listener is occupied (a unicast too), the live targets served
+            transducers = self._transducers
+            for r, _, dl in links:
+                if r not in disabled:
+                    start = now + (lead + dl)
+                    deliver = to is None or r == to
+                    rx = Reception(r, msg, t_sent, start, start + dur, deliver, r in lost)
+                    transducers[r].receive(rx, now)
+                    if deliver:
+                        self._schedule(rx, lead + dl + dur + proc)
         else:
-            proc = self._processing
-            for (r, _, dl), is_lost in zip(live, lost, strict=True):
-                rx = _Rx(r, msg, t_sent, 0.0, 0.0, True, is_lost)
+            for r, _, dl in live:
+                rx = Reception(r, msg, t_sent, 0.0, 0.0, True, r in lost)
                 self._schedule(rx, lead + dl + dur + proc)
 
-    def _emit_unicast(
-        self, sender: int, msg: Header, t_sent: float, lead: float, dur: float, p0: float
-    ) -> None:
-        """:meth:`_emit` for a unicast with no occupancy to track, on plain floats: only
-        its one link is asked (:meth:`Medium.reach`, the audience's rule for one pair);
-        the same counts, draws and arrival time as the general path."""
-        to = msg.to
+    def _audience(self, sender: int, p0: float) -> list[Link]:
+        """Every listener of ``sender`` now, in receiver-id order, with its delay (one call
+        of the propagation model for all of them)."""
+        ids, dists = self.medium.audience(sender, p0)
+        if not len(ids):
+            return []
+        delays = self._delays.batch(sender, ids, dists)
+        return sorted(zip(ids.tolist(), dists.tolist(), delays.tolist(), strict=True))
+
+    def _link(self, sender: int, to: int, p0: float) -> list[Link]:
+        """The addressee's link alone, on floats (:meth:`Medium.reach`, the audience's rule
+        for one pair), or none; a dead addressee's delay is not asked (it is never used)."""
         d = self._reach(sender, to, p0)  # type: ignore[misc]
         if d is None:
-            self._count("unreachable", msg.kind)
-            return
-        if to not in self._modems:  # every UUV the medium names has a modem
-            self.modem(to)
+            return []
         if to in self._disabled:
-            self._count("disabled", msg.kind)
-            return
-        dl = self._scalar_delay(sender, to, d)
-        is_lost = not self._never_lost and self._draw_losses(sender, msg, [(to, d, dl)])[0]
-        rx = _Rx(to, msg, t_sent, 0.0, 0.0, True, is_lost)
-        self._schedule(rx, lead + dl + dur + self._processing)
+            return [(to, d, math.nan)]
+        one = self._delays.scalar  # a link's delay on floats, when the model declares one
+        return [(to, d, one(d) if one is not None else self._delays.one(sender, to, d))]
 
-    def _draw_losses(
-        self, sender: int, msg: Header, live: list[tuple[int, float, float]]
-    ) -> list[bool]:
-        """One uniform draw per live reception against its packet error rate (none at PER 0)."""
-        n = len(live)
-        if not n or self._never_lost:
-            return [False] * n
-        sl = self.medium.power_db(sender) + self._sl_offset if self._uses_sl else math.nan
-        dists = np.fromiter((p[1] for p in live), dtype=float, count=n)
-        per = self.reception.packet_error_rate(sl, dists, msg.bits)
-        if self._check_per:
-            per = self._checked(
-                "reception", "packet_error_rate", per, n, 0.0, 1.0, "probabilities in [0, 1]"
-            )
-        else:
-            per = np.asarray(per, dtype=float)
-        if not np.any(per > 0.0):
-            return [False] * n
-        return (self._rng.random(n) < per).tolist()
-
-    def _schedule(self, rx: _Rx, delay: float) -> None:
+    def _schedule(self, rx: Reception, delay: float) -> None:
         """One delivery ``delay`` from now; one Timeout per distinct arrival time."""
         t_arr = self.env.now + delay  # the same float the Timeout is keyed on
         group = self._groups.get(t_arr)
@@ -525,7 +339,7 @@ class AcousticChannel:
         for _, _, rx in group:
             self._resolve(rx)
 
-    def _resolve(self, rx: _Rx) -> None:
+    def _resolve(self, rx: Reception) -> None:
         self._in_flight -= 1
         msg = rx.msg
         kind = msg.kind
@@ -549,41 +363,6 @@ class AcousticChannel:
                 for obs in self._msg_observers:
                     obs.on_message(rx.t_sent, t, kind, msg.sender, r)
 
-    def _register_tx(self, sender: int, start: float, end: float) -> None:
-        """Record a transmission; it deafens the sender's overlapping receptions."""
-        now = self.env.now
-        txs = self._tx.get(sender)
-        if txs is None:
-            txs = self._tx[sender] = []
-        else:
-            txs[:] = [iv for iv in txs if iv[1] > now]
-        txs.append((start, end))
-        deafened = self.duplex.deafened
-        for rx in self._rx.get(sender, ()):
-            if deafened(rx.start, rx.end, start, end):
-                rx.hd = True
 
-    def _register_rx(self, rx: _Rx) -> None:
-        """Record an occupancy at its receiver and mark what it overlaps."""
-        now = self.env.now
-        r = rx.receiver
-        if self._half_duplex:
-            deafened = self.duplex.deafened
-            for ts, te in self._tx.get(r, ()):
-                if deafened(rx.start, rx.end, ts, te):
-                    rx.hd = True
-        rxs = self._rx.get(r)
-        if rxs is None:
-            rxs = self._rx[r] = []
-        else:
-            rxs[:] = [o for o in rxs if o.end > now]
-        if self._collisions:
-            for other in rxs:
-                if other.start < rx.end and other.end > rx.start:
-                    other.col = True
-                    rx.col = True
-        rxs.append(rx)
-
-
-def _group_key(item: tuple[int, int, _Rx]) -> tuple[int, int]:
+def _group_key(item: tuple[int, int, Reception]) -> tuple[int, int]:
     return item[0], item[1]
