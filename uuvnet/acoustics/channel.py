@@ -261,8 +261,7 @@ class AcousticChannel:
             self._emit(sender, msg, self.env.now, 0.0, 0.0)
 
     def _emit(self, sender: int, msg: Header, t_sent: float, dur: float, lead: float) -> None:
-        """The packet leaves ``lead`` s from now for ``dur`` s: occupy the listeners,
-        schedule the deliveries."""
+        """On the air ``lead`` s from now for ``dur`` s: occupy the listeners, deliver."""
         now = self.env.now
         to = msg.to
         p0 = self.medium.power_db(sender)  # the beacon's physical power, never a message's
@@ -302,8 +301,7 @@ class AcousticChannel:
                 self._schedule(rx, lead + dl + dur + proc)
 
     def _audience(self, sender: int, p0: float) -> list[Link]:
-        """Every listener of ``sender`` now, in receiver-id order, with its delay (one call
-        of the propagation model for all of them)."""
+        """Every listener of ``sender`` now by receiver id, with its delay (one model call)."""
         ids, dists = self.medium.audience(sender, p0)
         if not len(ids):
             return []
@@ -311,8 +309,8 @@ class AcousticChannel:
         return sorted(zip(ids.tolist(), dists.tolist(), delays.tolist(), strict=True))
 
     def _link(self, sender: int, to: int, p0: float) -> list[Link]:
-        """The addressee's link alone, on floats (:meth:`Medium.reach`, the audience's rule
-        for one pair), or none; a dead addressee's delay is not asked (it is never used)."""
+        """The addressee's link alone, on floats (``Medium.reach``), or none; a dead one's
+        delay is not asked (it is never used)."""
         d = self._reach(sender, to, p0)  # type: ignore[misc]
         if d is None:
             return []
