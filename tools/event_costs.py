@@ -22,9 +22,9 @@ import numpy as np
 import simpy
 
 from uuvnet.acoustics.channel import AcousticChannel
-from uuvnet.acoustics.messages import HopCount
 from uuvnet.acoustics.modem import Modem, Outbox
 from uuvnet.core.config import ChannelConfig
+from uuvnet.robot.messages import HopCount
 from uuvnet.robot.requests import RECEIVE, Clock, Effects, Sleep
 from uuvnet.sim.shell import Shell
 

@@ -21,10 +21,11 @@ from uuvnet.acoustics.channel import (
     sound_speed,
 )
 from uuvnet.acoustics.mailbox import Mailbox
-from uuvnet.acoustics.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
 from uuvnet.acoustics.modem import Outbox
+from uuvnet.acoustics.registry import build_all
 from uuvnet.core.config import ChannelConfig
 from uuvnet.core.observe import Observer
+from uuvnet.robot.messages import MESSAGE_KINDS, HopCount, Message, Ping, Start
 
 
 class FakeMedium:
@@ -168,8 +169,14 @@ def test_sound_speed_selection() -> None:
     # the channel's delays come from its PropagationDelay, nothing computed inline
     env, ch, _, log, m = build(LINE, sound_speed_m_s=1480.0)
     assert isinstance(ch.propagation, PropagationDelay) and ch.propagation.speed_m_s == 1480.0
-    ch.propagation = PropagationDelay(740.0)
-    at(env, 0.0, lambda: m[0].send(hop(0)))
+    models = build_all(ChannelConfig(sound_speed_m_s=1480.0))
+    models.propagation = PropagationDelay(740.0)  # the model object it is given
+    env, log = simpy.Environment(), Log()
+    ch = AcousticChannel(
+        env, models.cfg, FakeMedium(LINE), np.random.default_rng(0), [log], models=models
+    )
+    assert ch.propagation is models.propagation
+    at(env, 0.0, lambda: ch.modem(0).send(hop(0)))
     env.run(until=1)
     assert {r: t for (_, t, _, _, r) in log.rows}[3] == PropagationDelay(740.0).delay(30.0)
 
@@ -377,9 +384,7 @@ def test_half_duplex(t1: float, half_duplex: bool, u1_gets: int) -> None:
 
 def test_stats_by_kind_and_stable_json() -> None:
     env, ch, _, _, m = build(LINE)
-    assert set(ch.stats()) == set(COUNTERS)
-    for by_kind in ch.stats().values():
-        assert list(by_kind) == list(MESSAGE_KINDS) and set(by_kind.values()) == {0}
+    assert ch.stats() == {name: {} for name in COUNTERS}  # no kind before a send
     at(env, 0.0, lambda: m[0].send(hop(0)))
     at(env, 0.5, lambda: m[1].send(ping(1, to=2)))
     at(env, 0.7, lambda: m[3].send(Start(sender=3, epoch=0, p0_db=100.0)))
@@ -390,6 +395,9 @@ def test_stats_by_kind_and_stable_json() -> None:
     assert s["delivered"]["ping"] == 1
     assert s["delivered"]["start"] == 3
     assert json.loads(json.dumps(s)) == s
+    # the first message lists its protocol's every kind (at 0) under every counter
+    for by_kind in s.values():
+        assert list(by_kind) == list(MESSAGE_KINDS)
     s["sent"]["ping"] = 99  # a copy
     assert ch.stats()["sent"]["ping"] == 1
 
@@ -634,7 +642,7 @@ def test_unicast_fast_path_comparison_catches_a_wrong_delay(monkeypatch) -> None
 
     def planted(self, *a, **k):
         real(self, *a, **k)
-        self._scalar_delay = lambda _s, _r, d: d / 1485.0
+        self._delays.scalar = lambda d: d / 1485.0
 
     monkeypatch.setattr(AcousticChannel, "__init__", planted)
     fast = _unicast_run(ReachMedium(pos, hears), {})

@@ -10,10 +10,10 @@ from test_world import make_world, random_world
 import uuvnet.sim.medium as medium_mod
 from uuvnet.acoustics import channel as channel_mod
 from uuvnet.acoustics.channel import AcousticChannel
-from uuvnet.acoustics.messages import HopCount
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.config import ChannelConfig, Scenario
 from uuvnet.physics.signal import SignalModel
+from uuvnet.robot.messages import HopCount
 from uuvnet.sim.medium import Medium
 from uuvnet.sim.simulation import Simulation
 from uuvnet.sim.world import World

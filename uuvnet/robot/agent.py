@@ -20,7 +20,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from uuvnet.acoustics.messages import (
+from uuvnet.acoustics.modem import Modem
+from uuvnet.core.config import Scenario
+from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.robot.membership import Membership, Status, Update
+from uuvnet.robot.messages import (
     Announce,
     EncounterReply,
     EncounterRequest,
@@ -34,10 +38,6 @@ from uuvnet.acoustics.messages import (
     Stop,
     SubtreeReport,
 )
-from uuvnet.acoustics.modem import Modem
-from uuvnet.core.config import Scenario
-from uuvnet.robot.autopilot import AutopilotLaw
-from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.pilot import Backtrack, Pilot
 from uuvnet.robot.ports import Body, Telemetry
 from uuvnet.robot.requests import RECEIVE, Clock, Effects, FirstOf, Interrupted, Signal, Sleep
