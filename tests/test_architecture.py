@@ -175,7 +175,7 @@ def test_negative_control_a_planted_autopilot_import_is_found(tmp_path, monkeypa
 #: SimPy and no other part's shell; the agent (uuvnet.robot.agent) wires them together.
 RUNTIME_FREE = (
     "uuvnet.robot.tree",
-    "uuvnet.robot.pilot",
+    "uuvnet.robot.steering",
     "uuvnet.robot.membership",
     "uuvnet.robot.autopilot",
 )

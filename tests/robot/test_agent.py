@@ -132,7 +132,7 @@ def _imports(module) -> set[str]:
     return imported
 
 
-@pytest.mark.parametrize("name", ["agent", "tree", "pilot", "membership"])
+@pytest.mark.parametrize("name", ["agent", "tree", "steering", "membership"])
 def test_agent_module_imports_no_truth(name):
     """The agent and its parts import only messages, modem, ports, physics math, core
     and each other: never the channel, the world or sim."""
@@ -147,8 +147,9 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.ports",
         "uuvnet.robot.membership",
         "uuvnet.robot.tree",
-        "uuvnet.robot.pilot",
+        "uuvnet.robot.steering",
         "uuvnet.robot.requests",
+        "uuvnet.robot.params",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
@@ -240,7 +241,7 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
     engaged: list[int] = []
 
     def waits(agent: UUVAgent) -> bool:  # the pilot waits for a sample, a signal or a timer
-        return agent.pilot.gi_frame is not None and agent.pilot.gi_yieldfrom is not None
+        return agent.journey.gi_frame is not None and agent.journey.gi_yieldfrom is not None
 
     def inspect_now(t: float) -> None:
         aps = sim.world._autopilots
@@ -260,7 +261,7 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
             # yield-from chain) and the requests and signals they wait on
             for gen in agent.activities:
                 assert id(gen) in ids
-            inner = agent.pilot
+            inner = agent.journey
             while inner is not None:
                 assert id(inner) in ids
                 inner = getattr(inner, "gi_yieldfrom", None)
@@ -288,7 +289,7 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
 
 def test_no_agent_reaches_truth_or_another_uuv(walk):
     sim, found = walk_mid_run(walk)
-    assert sim.agents[0].pilot.gi_frame is not None and (sim.world.speed > 0).any()
+    assert sim.agents[0].journey.gi_frame is not None and (sim.world.speed > 0).any()
     assert found == {a.id: [] for a in sim.agents}
     for agent in sim.agents:
         offsets = agent.params.sensor_offsets

@@ -16,7 +16,7 @@ discovery at the current position, possibly with another root and another power.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -35,92 +35,15 @@ from uuvnet.acoustics.messages import (
     SubtreeReport,
 )
 from uuvnet.acoustics.modem import Modem
-from uuvnet.core.config import Scenario
 from uuvnet.robot.autopilot import AutopilotLaw
 from uuvnet.robot.membership import Membership, Status, Update
-from uuvnet.robot.pilot import Backtrack, Pilot
+from uuvnet.robot.params import AgentParams
+from uuvnet.robot.steering import Backtrack, Steering
 from uuvnet.robot.ports import Body, Telemetry
 from uuvnet.robot.requests import RECEIVE, Clock, Effects, FirstOf, Interrupted, Signal, Sleep
 from uuvnet.robot.tree import Offer, TreeState, isolation_delay
 
 INF = math.inf
-
-
-@dataclass(frozen=True, slots=True)
-class AgentParams:
-    """What a UUV knows a priori: its id, the fleet's ids, thresholds and gains."""
-
-    uuv_id: int
-    fleet: range  # every UUV's id is known to all (section 4.1); a range, not N ints each
-    root: int
-    p0_db: float
-    p_thres_db: float
-    p_e_db: float
-    sensor_offsets: np.ndarray
-    s_max_m_s: float
-    beta: float
-    neighbour_samples: int
-    encounter_timeout_s: float
-    ack_timeout_s: float
-    max_retries: int
-    backtrack_memory: int
-    unreliable_channel: bool = False  # protocol.repeat_reports: repeat reports and floods
-    detect_faults: bool = True  # the membership protocol (4.3): probes, suspicion, rebuilds
-    approach: str = "discard"  # or "waypoint" (4.3.2)
-    ping_interval_s: float = 2.0
-    probes_per_period: int = 3
-    missed_acks: int = 2
-    indirect_probes: int = 3
-    suspicion_timeout_s: float = 4.0
-    lost_signal_s: float = 3.0
-    rebuild_hop_s: float = 0.5
-    power_step_db: float = 10.0
-    power_max_db: float = 120.0
-    dt_s: float = 0.3
-
-    @classmethod
-    def from_scenario(
-        cls,
-        scenario: Scenario,
-        uuv_id: int,
-        p_thres_db: float,
-        p_e_db: float,
-        sensor_offsets: np.ndarray,
-    ) -> AgentParams:
-        """The agent's a-priori knowledge and protocol settings: never the fault schedule
-        nor the channel's loss model (a UUV does not know what will break or be lost)."""
-        m, c, f = scenario.motion, scenario.channel, scenario.faults
-        offsets = np.array(sensor_offsets, dtype=float)  # this agent's own copy, read-only
-        offsets.flags.writeable = False
-        return cls(
-            uuv_id=uuv_id,
-            fleet=range(scenario.fleet.n_uuvs),
-            root=scenario.fleet.root_id,
-            p0_db=scenario.signal.p0_db,
-            p_thres_db=p_thres_db,
-            p_e_db=p_e_db,
-            sensor_offsets=offsets,
-            s_max_m_s=m.s_max_m_s,
-            beta=m.beta,
-            neighbour_samples=scenario.fleet.neighbour_samples,
-            encounter_timeout_s=m.encounter_timeout_s,
-            ack_timeout_s=c.ack_timeout_s,
-            max_retries=c.max_retries,
-            backtrack_memory=m.backtrack_memory,
-            unreliable_channel=scenario.protocol.repeat_reports,
-            detect_faults=f.detection,
-            approach=f.approach,
-            ping_interval_s=f.ping_interval_s,
-            probes_per_period=f.probes_per_period,
-            missed_acks=f.missed_acks,
-            indirect_probes=f.indirect_probes,
-            suspicion_timeout_s=f.suspicion_timeout_s,
-            lost_signal_s=f.lost_signal_s,
-            rebuild_hop_s=f.rebuild_hop_s,
-            power_step_db=f.power_step_db,
-            power_max_db=f.power_max_db,
-            dt_s=m.dt_s,
-        )
 
 
 def _tree_field(name: str) -> property:
@@ -162,7 +85,7 @@ class UUVAgent:
         # claim refutes one (see the waypoints property)
         self.wp: dict[int, int] = {}
         self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
-        self.steering = Pilot(params.sensor_offsets, params.beta, params.s_max_m_s)  # Alg. 2
+        self.steering = Steering(params.sensor_offsets, params.beta, params.s_max_m_s)  # Alg. 2
         self.autopilot_law = AutopilotLaw.from_offsets(  # the same law, run by the body
             params.sensor_offsets, params.beta, params.s_max_m_s, params.backtrack_memory
         )
@@ -193,9 +116,9 @@ class UUVAgent:
         self._idle: Signal | None = None  # the membership loop sleeps on it, idle
         self._reset_tree()
         self.receiver = self._receive()
-        self.pilot = self._pilot()
+        self.journey = self._journey()
         #: the activities the driver starts (each a generator of requests)
-        self.activities = [self.receiver, self.pilot]
+        self.activities = [self.receiver, self.journey]
         if params.detect_faults:
             self.activities.append(self._membership_loop())
 
@@ -332,7 +255,7 @@ class UUVAgent:
                 continue  # a message of an abandoned tree
             handlers[type(msg)](msg)
 
-    def _pilot(self):
+    def _journey(self):
         """Pilot process: discovery, tree, wait for descendants, visit the path."""
         while True:
             try:
@@ -642,7 +565,7 @@ class UUVAgent:
                 else:
                     if p.detect_faults:  # never heard on this visit: probe it as I search
                         self._raise_suspicion(target, "lost_signal", probe=True)
-                    readings = yield from self._probe_search(target)
+                    readings = yield from self._search(target)
                     if readings is None:
                         continue
             heard = True
@@ -674,10 +597,10 @@ class UUVAgent:
             return None, seen
         return wake.readings, seen
 
-    def _probe_search(self, target: int):
+    def _search(self, target: int):
         """Out-and-back probes of growing length along the six body axes until the target
         is heard; returns its readings, or None after one full round (then try again)."""
-        for direction, speed, ticks in self.steering.plan:  # out, then back
+        for direction, speed, ticks in self.steering.search_plan:  # out, then back
             self.body.command(direction, speed)
             for _ in range(ticks):
                 yield self.body.sense((target,))
@@ -1295,16 +1218,16 @@ class UUVAgent:
         self._carry = None
         self._reset_tree()
         self._nudge()
-        if self.pilot is not self.active:
-            self.effects.interrupt(self.pilot, "rebuild")
+        if self.journey is not self.active:
+            self.effects.interrupt(self.journey, "rebuild")
 
     def crash(self) -> None:
         """Hardware failure: the software stops (no motion, no messages, no replies)."""
         self.alive = False
         self.body.halt()
         self.body.target = None
-        if self.pilot is not self.active:
-            self.effects.interrupt(self.pilot, "crash")
+        if self.journey is not self.active:
+            self.effects.interrupt(self.journey, "crash")
 
 
 def _above(means: dict[int, float], p_db: float) -> set[int]:

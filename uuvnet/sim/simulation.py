@@ -31,7 +31,8 @@ from uuvnet.core.config import Scenario, config_hash
 from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
 from uuvnet.core.version import __version__
 from uuvnet.physics.signal import SignalModel, thresholds
-from uuvnet.robot.agent import AgentParams, UUVAgent
+from uuvnet.robot.agent import UUVAgent
+from uuvnet.robot.params import AgentParams
 from uuvnet.robot.ports import TelemetryFeed
 from uuvnet.robot.requests import Clock
 from uuvnet.sim.asyncio_driver import AsyncAgenda

@@ -1,8 +1,10 @@
 """Algorithm 2's steering for one UUV: the gradient law towards the current target, the
-lost-target memory and the local probe search (section 4.4; docs/model.md §4, §7).
+lost-target memory and the local search for a target never heard (section 4.4;
+docs/model.md §4, §7).
 
-Runtime-free: no SimPy and no body. The agent's shell senses, commands the body and
-decides about encounters; it asks a :class:`Pilot` where to go from a target's readings.
+Runtime-free: no body, no clock. The agent senses, commands the body and decides about
+encounters; it asks its :class:`Steering` where to go from a target's readings. (The same
+law run by the body, tick by tick, is the onboard autopilot: :mod:`uuvnet.robot.autopilot`.)
 """
 
 from __future__ import annotations
@@ -49,12 +51,12 @@ class Backtrack:
         return len(self.moves)
 
 
-def probe_plan(
+def search_plan(
     sensor_offsets: np.ndarray, s_max: float, lengths: tuple[int, ...] = (2, 4, 8)
 ) -> list[tuple[Direction, float, int]]:
-    """Out-and-back probes of growing length (ticks) along the six body axes at half the
-    top speed: (direction, speed, ticks) legs; each out leg is followed by its way back,
-    so a full round ends where it started."""
+    """The local search: out-and-back sweeps of growing length (ticks) along the six body
+    axes at half the top speed, as (direction, speed, ticks) legs; each out leg is followed
+    by its way back, so a full round ends where it started."""
     axes = sensor_offsets / np.linalg.norm(sensor_offsets, axis=1, keepdims=True)
     speed = 0.5 * s_max
     legs = []
@@ -66,12 +68,12 @@ def probe_plan(
     return legs
 
 
-class Pilot:
+class Steering:
     """Steering from readings: the gradient estimate and speed law (eqs 6, 10-17)."""
 
     def __init__(self, sensor_offsets: np.ndarray, beta: float, s_max: float) -> None:
         self.gradient = GradientEstimator(sensor_offsets, beta, s_max)
-        self.plan = probe_plan(sensor_offsets, s_max)
+        self.search_plan = search_plan(sensor_offsets, s_max)
 
     def steer(self, readings: np.ndarray, p_e_db: float) -> Steer:
         """One tick towards the emitter whose six readings these are."""
