@@ -38,9 +38,9 @@ from uuvnet.acoustics.modem import Modem
 from uuvnet.robot.autopilot import AutopilotLaw
 from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.params import AgentParams
-from uuvnet.robot.steering import Backtrack, Steering
 from uuvnet.robot.ports import Body, Telemetry
 from uuvnet.robot.requests import RECEIVE, Clock, Effects, FirstOf, Interrupted, Signal, Sleep
+from uuvnet.robot.steering import Backtrack, Steering
 from uuvnet.robot.tree import Offer, TreeState, isolation_delay
 
 INF = math.inf
