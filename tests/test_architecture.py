@@ -172,11 +172,16 @@ def test_negative_control_a_planted_autopilot_import_is_found(tmp_path, monkeypa
 
 
 #: The agent's parts, each runtime-free (docs/architecture.md, "robot"): they import no
-#: SimPy and no other part's shell; the agent (uuvnet.robot.agent) wires them together.
+#: SimPy, nothing of the shell side (ports, requests) and never the agent
+#: (uuvnet.robot.agent), which wires them together; a part may use another part's values
+#: (the waypoint book and the epochs read membership claims).
 RUNTIME_FREE = (
+    "uuvnet.robot.params",
     "uuvnet.robot.tree",
     "uuvnet.robot.steering",
     "uuvnet.robot.membership",
+    "uuvnet.robot.waypoints",
+    "uuvnet.robot.epochs",
     "uuvnet.robot.autopilot",
 )
 
@@ -196,7 +201,27 @@ def test_the_agents_parts_are_runtime_free(name):
     path = modules()[name]
     assert "simpy" not in _third_party(path)
     robot = {m for m in graph().successors(name) if m.startswith("uuvnet.robot")}
-    assert not robot, f"{name} imports {sorted(robot)}"
+    assert robot <= set(RUNTIME_FREE), f"{name} imports {sorted(robot - set(RUNTIME_FREE))}"
+
+
+def agent_importers() -> set[str]:
+    """Modules under uuvnet/robot that import the agent (none may: it is the top)."""
+    g = graph()
+    return {m for m in g.predecessors("uuvnet.robot.agent") if m.startswith("uuvnet.robot")}
+
+
+def test_no_robot_module_imports_the_agent():
+    assert not agent_importers()
+    assert "uuvnet.sim.simulation" in set(graph().predecessors("uuvnet.robot.agent"))
+
+
+def test_negative_control_a_part_importing_the_agent_is_found(tmp_path, monkeypatch):
+    fake = _copy_package(tmp_path)
+    book = fake / "robot" / "waypoints.py"
+    book.write_text(book.read_text() + "\nfrom uuvnet.robot.agent import UUVAgent  # planted\n")
+    monkeypatch.setattr(__import__(__name__), "PKG", fake)
+    assert agent_importers() == {"uuvnet.robot.waypoints"}
+    assert list(nx.simple_cycles(graph()))  # the agent imports the book: a cycle too
 
 
 #: What runs a UUV's program; none of it may appear under uuvnet/robot (the drivers in

@@ -43,8 +43,8 @@ def measured_graph(sim: Simulation) -> nx.Graph:
     g = nx.Graph()
     g.add_nodes_from(range(sim.n))
     for a in sim.agents:
-        for b in a.heard:
-            if a.id in sim.agents[b].heard:
+        for b in a.tree.heard:
+            if a.id in sim.agents[b].tree.heard:
                 g.add_edge(a.id, b)
     return g
 
@@ -56,7 +56,7 @@ def test_equal_delays_tree_hops_equal_networkx_shortest_paths(seed):
     root = sim.scenario.fleet.root_id
     ref = nx.single_source_shortest_path_length(g, root)
     assert len(ref) == sim.n  # G0 connected: the tree spans the fleet
-    assert {a.id: a.hops for a in sim.agents} == ref
+    assert {a.id: a.tree.hops for a in sim.agents} == ref
     # the paper's claim under synchronous rounds: exactly one broadcast per UUV
     assert all(a.bfs_broadcasts == 1 for a in sim.agents)
 
@@ -65,7 +65,7 @@ def test_equal_delays_tree_hops_equal_networkx_shortest_paths(seed):
 def test_equal_delays_paper_fleet(seed):
     sim = build_tree("paper", seed, EQUAL_DELAYS)
     ref = nx.single_source_shortest_path_length(measured_graph(sim), sim.root)
-    assert {a.id: a.hops for a in sim.agents} == ref
+    assert {a.id: a.tree.hops for a in sim.agents} == ref
 
 
 def check_tree(sim: Simulation) -> None:
@@ -74,17 +74,17 @@ def check_tree(sim: Simulation) -> None:
     ref = nx.single_source_shortest_path_length(g, root)
     for a in sim.agents:
         if a.id == root:
-            assert a.parent is None and a.hops == 0
+            assert a.tree.parent is None and a.tree.hops == 0
             continue
-        assert g.has_edge(a.id, a.parent), "parent must be a measured neighbour"
-        assert sim.agents[a.parent].hops == a.hops - 1
-        assert a.hops == ref[a.id]
-        assert a.path[0] == a.parent and a.path[-1] == root
-        assert a.id in sim.agents[a.parent].children
+        assert g.has_edge(a.id, a.tree.parent), "parent must be a measured neighbour"
+        assert sim.agents[a.tree.parent].tree.hops == a.tree.hops - 1
+        assert a.tree.hops == ref[a.id]
+        assert a.tree.path[0] == a.tree.parent and a.tree.path[-1] == root
+        assert a.id in sim.agents[a.tree.parent].tree.children
     # children and descendants agree with the parent pointers
-    tree = nx.DiGraph([(a.parent, a.id) for a in sim.agents if a.parent is not None])
+    tree = nx.DiGraph([(a.tree.parent, a.id) for a in sim.agents if a.tree.parent is not None])
     for a in sim.agents:
-        assert set(a.descendants) == nx.descendants(tree, a.id)
+        assert set(a.tree.descendants) == nx.descendants(tree, a.id)
 
 
 def test_late_message_reparents_and_rebroadcasts():
@@ -103,9 +103,9 @@ def test_distance_delays_give_valid_tree(seed):
 def test_start_is_flooded_and_leaves_are_leaves():
     sim = build_tree("quick", 2)
     assert all(a.started.triggered for a in sim.agents)
-    parents = {a.parent for a in sim.agents}
+    parents = {a.tree.parent for a in sim.agents}
     for a in sim.agents:
-        assert a.is_leaf == (a.id not in parents)
+        assert a.tree.is_leaf == (a.id not in parents)
 
 
 # ------------------------------------------------------------------ architecture
@@ -132,7 +132,9 @@ def _imports(module) -> set[str]:
     return imported
 
 
-@pytest.mark.parametrize("name", ["agent", "tree", "steering", "membership"])
+@pytest.mark.parametrize(
+    "name", ["agent", "params", "tree", "steering", "membership", "waypoints", "epochs"]
+)
 def test_agent_module_imports_no_truth(name):
     """The agent and its parts import only messages, modem, ports, physics math, core
     and each other: never the channel, the world or sim."""
@@ -150,6 +152,8 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.steering",
         "uuvnet.robot.requests",
         "uuvnet.robot.params",
+        "uuvnet.robot.waypoints",
+        "uuvnet.robot.epochs",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 

@@ -99,7 +99,7 @@ def test_a_member_with_recent_evidence_is_not_probed():
     """A message from a member within the probe interval is evidence: no probe. Control:
     the same member with no evidence is due."""
     m = Membership(me=0, probe_interval_s=2.0)
-    m.heard_from(5, now=9.0)
+    m.message_from(5, now=9.0)
     assert m.next_probes(10.0, needed={5}) == []  # 1 s old
     assert m.next_probes(11.0, needed={5}) == [5]  # 2 s old: stale
     fresh = Membership(me=0, probe_interval_s=2.0)
@@ -139,11 +139,11 @@ def test_silence_newer_than_the_evidence_makes_a_member_due():
     news, so it is probed despite the fresh evidence; once detected again it is not."""
     m = Membership(me=0, probe_interval_s=2.0)
     m.observe({5: 90.0}, now=0.0, loud_db=80.0)
-    m.heard_from(5, now=1.0)
+    m.message_from(5, now=1.0)
     m.observe({}, now=2.0, loud_db=80.0)
     assert m.next_probes(2.0, needed={5}) == [5]
     m.observe({5: 90.0}, now=2.5, loud_db=80.0)
-    m.heard_from(5, now=2.5)
+    m.message_from(5, now=2.5)
     assert m.next_probes(3.0, needed={5}) == []
 
 
@@ -156,7 +156,7 @@ def test_probes_per_period_round_robin(per_period):
         assert len(got) == per_period
         picks += got
         for p in got:
-            m.heard_from(p, 10.0 * k + 1)  # answered; stale again by the next period
+            m.message_from(p, 10.0 * k + 1)  # answered; stale again by the next period
     assert picks[:4] == [2, 7, 9, 2]
 
 
@@ -166,13 +166,13 @@ def test_one_probe_per_period_round_robin():
     for k in range(4):
         (pick,) = m.next_probes(10.0 * k, needed={2, 7, 9})
         picks.append(pick)
-        m.heard_from(pick, 10.0 * k + 1)  # answered; stale again by the next period
+        m.message_from(pick, 10.0 * k + 1)  # answered; stale again by the next period
     assert picks == [2, 7, 9, 2]
 
 
 def test_a_member_whose_link_is_in_question_is_probed_despite_evidence():
     m = Membership(me=0)
-    m.heard_from(5, now=9.9)
+    m.message_from(5, now=9.9)
     assert m.next_probes(10.0, needed={5}) == []
     assert m.next_probes(10.0, needed={5}, links={5}) == [5]
 
@@ -195,7 +195,7 @@ def test_local_health_stretches_the_interval_and_the_waits(rule):
     m = Membership(me=0, probe_interval_s=2.0, ack_timeout_s=1.0)
     if not rule:
         m.health_cap = 0
-    p = m.probe(5, now=0.0, heard=True)
+    p = m.probe(5, now=0.0, loud=True)
     m.timed_out(p.seq, [1], now=2.0)
     m.acked(p.seq, incarnation=0, now=3.0)
     if rule:
@@ -209,7 +209,7 @@ def test_local_health_stretches_the_interval_and_the_waits(rule):
 
 def test_a_far_member_answering_only_through_helpers_does_not_count_against_me():
     m = Membership(me=0)
-    p = m.probe(5, now=0.0, heard=False)  # not heard: its answer goes the long way
+    p = m.probe(5, now=0.0, loud=False)  # not loud: its answer goes the long way
     m.timed_out(p.seq, [1], now=2.0)
     m.acked(p.seq, incarnation=0, now=3.0)
     assert m.multiplier == 1

@@ -93,22 +93,22 @@ def test_budget_wakes_after_that_many_moves_and_a_command_takes_over():
 
 
 class PerTickAgent(UUVAgent):
-    """The reference: the pilot resumes every tick and follows the gradient itself
-    (``Pilot.steer``, the scalar ``GradientEstimator.step`` path), sensing the same
+    """The reference: the journey resumes every tick and follows the gradient itself
+    (``Steering.steer``, the scalar ``GradientEstimator.step`` path), sensing the same
     emitter the autopilot samples, as before the autopilot existed."""
 
     def _follow(self, target: int, moves):
-        seen = False
+        detected = False
         while True:
             yield self.body.sense((target,))
             readings = self.body.latest.get(target)
             if readings is None:
-                return None, seen
-            seen = True
+                return None, detected
+            detected = True
             st = self.steering.steer(readings, self.p_e_for(target))  # eqs 6, 10-17
             if st.above:
                 self.body.halt()  # as the autopilot does when it wakes
-                return readings, seen
+                return readings, detected
             self.body.command(st.direction, st.speed)
             moves.record(st.direction, st.speed)
 
@@ -156,7 +156,7 @@ def _run(name: str, seed: int, agent_cls, monkeypatch, overrides=None, wakes=Fal
     ],
 )
 def test_same_trajectory_as_the_per_tick_loop(name, seed, overrides, monkeypatch):
-    """Engaged autopilots reproduce the per-tick pilot exactly: same positions at every
+    """Engaged autopilots reproduce the per-tick journey exactly: same positions at every
     tick, same events at the same times, while the agents are stepped far less often."""
     ref, ref_steps = _run(name, seed, PerTickAgent, monkeypatch, overrides)
     new, new_steps, reasons = _run(name, seed, UUVAgent, monkeypatch, overrides, wakes=True)

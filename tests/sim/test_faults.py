@@ -13,6 +13,7 @@ import uuvnet
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.observe import UUVStatus
 from uuvnet.robot.membership import Membership
+from uuvnet.robot.tree import TreeState
 from uuvnet.sim.simulation import Simulation
 
 BROKEN = 7
@@ -68,7 +69,7 @@ def test_waypoint_approach_uses_the_static_beacon_and_never_rebuilds():
 
 
 @pytest.mark.parametrize("deepest_first", [True, False])
-def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_first):
+def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_first, monkeypatch):
     """u7 and its leaf child u8 both static: nobody will ever meet u8, so u6 completes
     its wait list from probes of its deepest pending descendant (direct, then down the
     tree, then the suspicion), no timer, no rebuild (u6, or the root u11 above it, which
@@ -82,8 +83,9 @@ def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_firs
     scenario, path = load_scenario_with_path("quick", overrides)
     sim = Simulation(scenario, 1, base_dir=path.parent)
     if not deepest_first:
-        for a in sim.agents:
-            a._watched = lambda heard, pending, silenced, a=a: pending & (a.children | heard)
+        monkeypatch.setattr(
+            TreeState, "watched", lambda self, pending, loud, *_: pending & (self.children | loud)
+        )
     s = sim.run().summary
     if deepest_first:
         assert s["success"] and s["rebuilds"] == 0
@@ -147,7 +149,7 @@ def test_two_uuvs_detecting_different_faults_at_once_converge_on_one_tree(merge)
         assert not converged
         return
     assert converged
-    assert not {3, 10} & set(sim.agents[11].descendants)
+    assert not {3, 10} & set(sim.agents[11].tree.descendants)
     assert s["success"] and s["healthy_left_out"] == 0
 
 
@@ -211,16 +213,11 @@ def test_fault_free_runs_probe_only_where_someone_waits(rule, monkeypatch):
     confirmed. Negative controls: with every member stale (no evidence from messages or
     motion), or with every pending child and heard UUV watched (no need rule), the probes
     come back (over 20 %). With detection off nobody pings."""
-    from uuvnet.robot import agent as agent_module
-
     if rule == "no evidence":
         monkeypatch.setattr(Membership, "stale", lambda self, member, now: True)
     elif rule == "no need":
-        monkeypatch.setattr(
-            agent_module.UUVAgent,
-            "_watched",
-            lambda self, heard, pending, silenced: set(pending & (self.children | heard)),
-        )
+        every = lambda self, pending, loud, *_: set(pending & (self.children | loud))  # noqa: E731
+        monkeypatch.setattr(TreeState, "watched", every)
     runs = [uuvnet.run("quick", seed=s, record_trajectory=False) for s in (1, 2)]
     shares = [_ping_share(r) for r in runs]
     if rule != "on":

@@ -1,16 +1,27 @@
-"""One UUV as an independent SimPy agent: Algorithm 1, Algorithm 2 and encounters.
+"""One UUV's program: the activities and handlers that carry out Algorithms 1 and 2,
+encounters, fault detection and rebuilds (docs/protocol.md).
 
 A :class:`UUVAgent` knows only what its six intensity sensors measure (through its
-:class:`~uuvnet.robot.ports.Body`) and what its modem receives. It runs two processes:
+:class:`~uuvnet.robot.ports.Body`) and what its modem receives. Its activities are
+generators of requests (:mod:`uuvnet.robot.requests`) that a driver carries out:
 
 * the **receiver** handles every message as it arrives (hop counts, parent
-  acknowledgements, subtree reports, start, stop, encounter requests, pings);
-* the **pilot** stands still to discover neighbours, waits for the tree, waits for its
+  acknowledgements, subtree reports, start, stop floods, encounters, pings);
+* the **journey** stands still to discover neighbours, waits for the tree, waits for its
   descendants (Algorithm 2, line 8), then visits every ancestor on its path to the root
-  by following the gradient of the current target's signal (section 4.4).
+  by following the gradient of the current target's signal (section 4.4);
+* the **membership loop** (fault detection on) probes the members someone waits for.
 
-A stop/rebuild (new ``epoch``) interrupts the pilot, which starts over from neighbour
+A stop flood (new ``epoch``) interrupts the journey, which starts over from neighbour
 discovery at the current position, possibly with another root and another power.
+
+This module is the glue. The state and the decisions are the agent's runtime-free
+parts': :class:`~uuvnet.robot.tree.TreeState` (Algorithm 1),
+:class:`~uuvnet.robot.steering.Steering` (Algorithm 2's law),
+:class:`~uuvnet.robot.membership.Membership` (SWIM, Lifeguard),
+:class:`~uuvnet.robot.waypoints.WaypointBook` (4.3.2) and :mod:`uuvnet.robot.epochs`
+(stop floods, merges, adoption). The agent feeds them, sends what they decide, and asks
+its driver for timers, activities and interrupts through its :class:`Effects`.
 """
 
 from __future__ import annotations
@@ -36,23 +47,16 @@ from uuvnet.acoustics.messages import (
 )
 from uuvnet.acoustics.modem import Modem
 from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.robot.epochs import Action, Knowledge, adopt, merge, new_stop, on_stop, raised_power
 from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.params import AgentParams
 from uuvnet.robot.ports import Body, Telemetry
 from uuvnet.robot.requests import RECEIVE, Clock, Effects, FirstOf, Interrupted, Signal, Sleep
 from uuvnet.robot.steering import Backtrack, Steering
 from uuvnet.robot.tree import Offer, TreeState, isolation_delay
+from uuvnet.robot.waypoints import WaypointBook
 
 INF = math.inf
-
-
-def _tree_field(name: str) -> property:
-    """An agent attribute that is a field of its :class:`TreeState`."""
-    return property(
-        lambda self: getattr(self.tree, name),
-        lambda self, value: setattr(self.tree, name, value),
-        doc=f"Algorithm 1 state: ``tree.{name}``.",
-    )
 
 
 class UUVAgent:
@@ -80,12 +84,10 @@ class UUVAgent:
         self.epoch = 0
         self.root = params.root
         self.p0_db = params.p0_db
-        self.faulty: frozenset[int] = frozenset()
-        # waypoint claims (4.3.2): member -> its incarnation when named; a higher alive
-        # claim refutes one (see the waypoints property)
-        self.wp: dict[int, int] = {}
+        self.faulty: frozenset[int] = frozenset()  # left out of this epoch's tree
+        self.book = WaypointBook()  # static faulty UUVs as waypoints (4.3.2)
         self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
-        self.steering = Steering(params.sensor_offsets, params.beta, params.s_max_m_s)  # Alg. 2
+        self.steering = Steering(params.sensor_offsets, params.beta, params.s_max_m_s)
         self.autopilot_law = AutopilotLaw.from_offsets(  # the same law, run by the body
             params.sensor_offsets, params.beta, params.s_max_m_s, params.backtrack_memory
         )
@@ -102,27 +104,19 @@ class UUVAgent:
             fleet_size=len(params.fleet),
             per_period=params.probes_per_period,
         )
-        self.last_stop: Stop | None = None
+        self.last_stop: Stop | None = None  # my epoch's stop flood, as I forwarded it
         self.stop_hops = 0  # forwards the stop of this epoch had made when I heard it
         self.prev_hops: float = INF  # my hop count in the previous tree
-        self._anti_entropy: set[tuple[int, int]] = set()
-        self._relays: dict[tuple[int, int], int] = {}  # (seq, target) -> whom to answer
-        self._cut: dict[int, int] = {}  # child -> probes in a row answered only indirectly
-        self._failed_heard: set[int] = set()  # heard above P_thres when its probe failed
-        self._probe_heard: set[int] = set()  # probes (seq) sent while I heard the member
-        self._suspect_how: dict[int, str] = {}
-        self._recheck: dict[int, tuple[float, float]] = {}  # faulty heard: next probe, gap
+        self._anti_entropy: set[tuple[int, int]] = set()  # (UUV, epoch) my stop was resent
         self._carry = None  # next target's readings from the tick that confirmed the last
         self._idle: Signal | None = None  # the membership loop sleeps on it, idle
         self._reset_tree()
-        self.receiver = self._receive()
         self.journey = self._journey()
         #: the activities the driver starts (each a generator of requests)
-        self.activities = [self.receiver, self.journey]
+        self.activities = [self._receive(), self.journey]
         if params.detect_faults:
             self.activities.append(self._membership_loop())
 
-    # ------------------------------------------------------------ tree state
     def _reset_tree(self) -> None:
         """Forget the tree of the previous epoch (Algorithm 1 starts over)."""
         self.tree = TreeState(self.id, self.is_root)  # Algorithm 1 (robot/tree.py)
@@ -137,79 +131,30 @@ class UUVAgent:
         self._released = Signal(self.effects)
         self._encounter_reply: Signal | None = None
         self._watching: set[int] = set()  # movers whose encounter I am confirming
-        self.arrived = False
         self._outside: frozenset[int] | None = None  # not in the tree: whom I heard then
-        self.met_waypoints: frozenset[int] = self.waypoints  # static faulty UUVs I know
+        self.book.new_epoch(self.members.claim)
         self.reported_faulty: frozenset[int] = frozenset()  # descendants probes confirmed
-
-    # Algorithm 1's state lives in self.tree; these read (and set) it by the paper's names
-    heard = _tree_field("heard")
-    hops = _tree_field("hops")
-    parent = _tree_field("parent")
-    path = _tree_field("path")
-    children = _tree_field("children")
-    pending = _tree_field("pending")
-    reports = _tree_field("reports")
-    descendants = _tree_field("descendants")
-    tree_parent = _tree_field("tree_parent")
-    neighbour_heard = _tree_field("neighbour_heard")
 
     @property
     def is_root(self) -> bool:
         return self.id == self.root
 
     @property
-    def is_leaf(self) -> bool:
-        return not self.children
-
-    @property
     def waypoints(self) -> frozenset[int]:
-        """Static faulty UUVs as I believe them (4.3.2): named by evidence (a beacon heard
-        at encounter range that never answers), minus those refuted since (an alive claim
-        at a higher incarnation than the one they were named at)."""
-        return frozenset(m for m, inc in self.wp.items() if not self._wp_refuted(m, inc))
+        """The static faulty UUVs I believe in (4.3.2: my book, against my membership)."""
+        return self.book.current(self.members.claim)
 
-    def _wp_refuted(self, member: int, inc: int) -> bool:
-        u = self.members.claim(member)
-        return u is not None and u.status == Status.ALIVE and u.incarnation > inc
+    def _is_waypoint(self, member: int) -> bool:
+        return self.book.holds(member, self.members.claim)
 
     def _wp_claims(self, members) -> frozenset[tuple[int, int]]:
-        """Waypoint claims for a message: (member, incarnation named at)."""
-        wp = self.wp
-        return frozenset((m, wp[m]) for m in members if m in wp and not self._wp_refuted(m, wp[m]))
-
-    def _name_waypoints(self, members) -> None:
-        """I name these waypoints myself, from evidence, at their current incarnation."""
-        for m in members:
-            self.wp[m] = max(self.wp.get(m, -1), self.members.incarnation_of(m))
-        self._add_waypoints(frozenset(members))
-
-    def _learn_waypoints(self, claims, notify: bool = True) -> None:
-        """Waypoint claims carried by a message. One naming me is refuted at once (a
-        higher incarnation, announced); the others are merged (the higher incarnation)."""
-        if not self.params.detect_faults:
-            return
-        new = set()
-        for m, inc in claims:
-            if m == self.id:
-                c = self.members.apply(Update(m, inc, Status.FAULTY), self.clock.now)
-                if c is not None:
-                    self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
-                    self._announce((c,))
-                continue
-            if inc > self.wp.get(m, -1):
-                was = m in self.waypoints
-                self.wp[m] = inc
-                if not was and m in self.waypoints:
-                    new.add(m)
-        if new and notify:
-            self._add_waypoints(frozenset(new))
+        return self.book.claims(members, self.members.claim)
 
     @property
     def wait_list(self) -> frozenset[int]:
         """Descendants that must encounter me before I move (waypoints excluded, 4.3.2;
         members confirmed faulty since the tree was built too)."""
-        return self.descendants - self.waypoints - self.faulty - self.members.faulty()
+        return self.tree.descendants - self.waypoints - self.faulty - self.members.faulty()
 
     def p_e_for(self, emitter: int) -> float:
         """Encounter threshold for an emitter at its current power (section 4.3)."""
@@ -224,9 +169,9 @@ class UUVAgent:
         if self.alive:
             self.modem.send(self._msg(cls, to, **fields))
 
-    # ------------------------------------------------------------ processes
+    # ------------------------------------------------------------ activities
     def _receive(self):
-        """Receiver process: handle every message in arrival order."""
+        """The receiver: handle every message in arrival order."""
         handlers = {
             HopCount: self._on_hop_count,
             ParentAck: self._on_parent_ack,
@@ -247,7 +192,7 @@ class UUVAgent:
                 continue
             self.p0_of[msg.sender] = msg.p0_db
             if self.params.detect_faults:
-                self.members.heard_from(msg.sender, self.clock.now)  # evidence: it is alive
+                self.members.message_from(msg.sender, self.clock.now)  # evidence: alive
                 if msg.gossip and self._merge_claims(msg.gossip, msg.sender):
                     self._check_complete()  # a confirmation I had not heard of
             if msg.epoch < self.epoch and not isinstance(msg, membership):
@@ -256,7 +201,8 @@ class UUVAgent:
             handlers[type(msg)](msg)
 
     def _journey(self):
-        """Pilot process: discovery, tree, wait for descendants, visit the path."""
+        """The journey: discovery, tree, wait for descendants, visit the path; each epoch
+        afresh (a stop flood interrupts it)."""
         while True:
             try:
                 epoch = self.epoch
@@ -270,12 +216,17 @@ class UUVAgent:
 
     def _one_epoch(self):
         yield from self._discover()
-        if self.params.detect_faults and not self.is_root:
-            if not self.heard and self.epoch == 0:
+        p, tree = self.params, self.tree
+        if p.detect_faults and not self.is_root:
+            if not tree.heard and self.epoch == 0:
                 self._outside = frozenset()  # hidden at the start? listen while I wait
                 self._nudge()
             epoch = self.epoch
-            self.effects.after(self._isolation_delay(), lambda: self._check_isolated(epoch))
+            delay = isolation_delay(
+                bool(tree.heard), self.prev_hops, self.stop_hops, len(p.fleet),
+                p.rebuild_hop_s, rebuilding=self.epoch > 0,
+            )  # fmt: skip
+            self.effects.after(delay, lambda: self._check_isolated(epoch))
         yield self.started
         if not self.wait_list <= self.encountered:
             yield self._released
@@ -283,13 +234,12 @@ class UUVAgent:
             self.telemetry.emit("rendezvous", self.id, epoch=self.epoch)
             return
         epoch = self.epoch
-        path = self.path
+        path = self.tree.path
         for k, target in enumerate(path):
             after = path[k + 1] if k + 1 < len(path) else None
             yield from self._visit(target, after)
             if self.epoch != epoch:
                 return  # I flooded a stop myself: start over
-        self.arrived = True
         self.body.target = None
         self.telemetry.emit("arrived", self.id, root=self.root, epoch=self.epoch)
 
@@ -297,24 +247,18 @@ class UUVAgent:
     def _discover(self):
         """Stand still and average ``neighbour_samples`` samples of every emitter heard."""
         self.body.halt()
+        samples = self.params.neighbour_samples
         sums: dict[int, float] = {}
         counts: dict[int, int] = {}
-        for _ in range(self.params.neighbour_samples):
+        for _ in range(samples):
             yield self.body.sense(None)
             for emitter, values in self.body.latest.items():
                 sums[emitter] = sums.get(emitter, 0.0) + float(values.mean())
                 counts[emitter] = counts.get(emitter, 0) + 1
-        need = (self.params.neighbour_samples + 1) // 2
-        self.heard = {
-            e: sums[e] / counts[e]
-            for e in sorted(sums)
-            if counts[e] >= need
-            and sums[e] / counts[e] > self.params.p_thres_db
-            and e not in self.faulty
-            and self.members.status(e) != Status.FAULTY
-        }
+        gone = self.faulty | self.members.faulty()
+        self.tree.discover(sums, counts, samples, self.params.p_thres_db, gone)
         self.discovered = True
-        self.members.expect(self.heard)  # (a rebuild forgot the readings of the old tree)
+        self.members.expect(self.tree.heard)  # (a rebuild forgot the readings of the old tree)
         if self.is_root:
             self._broadcast_hops()
         for msg in self.buffer:
@@ -324,31 +268,27 @@ class UUVAgent:
 
     def _broadcast_hops(self, retry: bool = False) -> None:
         """Algorithm 1 lines 4 and 9: tell the neighbours my hop count and path."""
+        tree = self.tree
         if not retry:
             self.bfs_broadcasts += 1
             self._broadcast_version += 1
-            self.pending = set(self.heard) - {self.parent}
+            tree.pending = set(tree.heard) - {tree.parent}
             self._retries_left = self.params.max_retries
-        self._send(
-            HopCount,
-            hops=int(self.hops),
-            path=self.path,
-            heard=frozenset(self.heard),
-            root=self.root,
-        )
-        if self.pending:
+        self._send(HopCount, hops=int(tree.hops), path=tree.path, heard=frozenset(tree.heard),
+                   root=self.root)  # fmt: skip
+        if tree.pending:
             version, epoch = self._broadcast_version, self.epoch
             self.effects.after(self.params.ack_timeout_s, lambda: self._retry_hops(version, epoch))
 
     def _retry_hops(self, version: int, epoch: int) -> None:
         """Neighbours that did not answer: ask again, then give up on them."""
-        if version != self._broadcast_version or epoch != self.epoch or not self.pending:
+        if version != self._broadcast_version or epoch != self.epoch or not self.tree.pending:
             return
         if self._retries_left > 0:
             self._retries_left -= 1
             self._broadcast_hops(retry=True)
         else:
-            self.pending.clear()  # they cannot hear me: not neighbours after all
+            self.tree.pending.clear()  # they cannot hear me: not neighbours after all
             self._check_complete()
 
     def _on_hop_count(self, msg: HopCount) -> None:
@@ -386,77 +326,80 @@ class UUVAgent:
         return True
 
     def _on_parent_ack(self, msg: ParentAck) -> None:
-        if msg.to != self.id:
-            return
-        self.tree.acked(msg.sender, msg.accept)
-        self._check_complete()
+        if msg.to == self.id:
+            self.tree.acked(msg.sender, msg.accept)
+            self._check_complete()
 
     def _on_subtree_report(self, msg: SubtreeReport) -> None:
-        if msg.to != self.id:
-            return
-        self.tree.reported(msg.sender, msg.descendants, msg.edges)
-        self._learn_waypoints(msg.waypoints)  # a static faulty descendant (4.3.2)
-        self._check_complete()
-
-    def _add_waypoints(self, waypoints: frozenset[int]) -> None:
-        """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
-        that no one above waits for a UUV that cannot move (4.3.2)."""
-        waypoints = frozenset(waypoints) & self.waypoints
-        if waypoints <= self.met_waypoints:
-            return
-        self.met_waypoints = self.met_waypoints | waypoints
-        if self.parent is not None and self.started.triggered and not self._released.triggered:
-            self._send(
-                SubtreeReport, to=self.parent, descendants=self.descendants,
-                waypoints=self._wp_claims(self.wp), edges=self._edges(),
-            )  # fmt: skip
-        self._maybe_release()
-
-    def _edges(self) -> tuple[tuple[int, int], ...]:
-        return self.tree.edges()
+        if msg.to == self.id:
+            self.tree.reported(msg.sender, msg.descendants, msg.edges)
+            self._learn_waypoints(msg.waypoints)  # a static faulty descendant (4.3.2)
+            self._check_complete()
 
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
-        gone = self.faulty | self.members.faulty() | self.waypoints
-        for c in [c for c in self.children if c in gone and c not in self.reports]:
-            self.tree.acked(c, False)  # broke before it reported: not my child after all
+        self.tree.drop_gone(self.faulty | self.members.faulty() | self.waypoints)
         if not self.alive or self.tree.convergecast(self.discovered) is None:
             return  # (a crashed UUV's pending timers change nothing)
+        descendants = self.tree.descendants
         if self.is_root:
             if not self.tree_complete:
                 self.tree_complete = True
-                members = self.descendants | {self.id}
+                members = descendants | {self.id}
                 self.telemetry.emit(
-                    "tree_built",
-                    self.id,
-                    epoch=self.epoch,
-                    root=self.id,
-                    size=len(members),
+                    "tree_built", self.id, epoch=self.epoch, root=self.id, size=len(members),
                     spanning=members >= set(self.params.fleet) - self.faulty,
-                )
+                )  # fmt: skip
                 self._start()
-        elif self.descendants != self._reported:
-            self._reported = self.descendants
+        elif descendants != self._reported:
+            self._reported = descendants
             self._send_report()
         self._maybe_release()
+
+    def _report(self) -> None:
+        tree = self.tree
+        self._send(SubtreeReport, to=tree.parent, descendants=tree.descendants,
+                   waypoints=self._wp_claims(self.book.named), edges=tree.edges())  # fmt: skip
 
     def _send_report(self, retries_left: int | None = None) -> None:
         """Subtree report to the parent; on an unreliable channel, repeated every
         ack_timeout until the start flood shows the root has the tree."""
-        self._send(
-            SubtreeReport, to=self.parent, descendants=self.descendants,
-            waypoints=self._wp_claims(self.wp), edges=self._edges(),
-        )  # fmt: skip
+        self._report()
         left = self.params.max_retries if retries_left is None else retries_left
         if self.params.unreliable_channel and left > 0:
-            epoch, parent = self.epoch, self.parent
+            epoch, parent = self.epoch, self.tree.parent
 
             def again(epoch=epoch, parent=parent, left=left):
-                if epoch == self.epoch and parent == self.parent and not self.started.triggered:
+                same = epoch == self.epoch and parent == self.tree.parent
+                if same and not self.started.triggered:
                     self._send_report(left - 1)
 
             self.effects.after(self.params.ack_timeout_s, again)
+
+    # ------------------------------------------------------------ waypoints (4.3.2)
+    def _learn_waypoints(self, claims, notify: bool = True) -> None:
+        """Waypoint claims a message carried, into my book; one naming me is refuted at
+        once (a higher incarnation, announced)."""
+        if not self.params.detect_faults:
+            return
+        about_me, new = self.book.learn(claims, self.id, self.members.claim)
+        for inc in about_me:
+            c = self.members.apply(Update(self.id, inc, Status.FAULTY), self.clock.now)
+            if c is not None:
+                self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
+                self._announce((c,))
+        if new and notify:
+            self._add_waypoints(new)
+
+    def _add_waypoints(self, waypoints: frozenset[int]) -> None:
+        """Static faulty UUVs in my subtree: not waited for, and my ancestors told, so
+        that no one above waits for a UUV that cannot move (4.3.2)."""
+        if not self.book.meet(waypoints, self.members.claim):
+            return
+        if self.tree.parent is not None and self.started.triggered and not self._released.triggered:
+            self._report()
+        self._maybe_release()
 
     # ------------------------------------------------------------ Algorithm 2
     def _start(self) -> None:
@@ -474,9 +417,8 @@ class UUVAgent:
                 self.telemetry.emit("start", self.id, epoch=self.epoch)
 
     def _on_start(self, msg: Start) -> None:
-        if msg.epoch == self.epoch and self.discovered and self.hops < INF:
-            if self.is_root or self.started.triggered:
-                return
+        mine = msg.epoch == self.epoch and self.discovered and self.tree.hops < INF
+        if mine and not self.is_root and not self.started.triggered:
             self._start()
 
     def _maybe_release(self) -> None:
@@ -493,10 +435,10 @@ class UUVAgent:
         exceeds ``P_e`` (the mutual test). While waiting the mover also senses the next
         ancestor ``after``, so it steers towards it as soon as the reply arrives.
 
-        Lost target (model §4): when a target heard on this visit goes silent (behind an
-        obstacle), retrace this visit's commanded moves in reverse until it is heard again.
-        When it was never heard (a hand-over point in the shadow of an obstacle) or the
-        moves are used up, search locally: short out-and-back probes along body axes.
+        Lost target (model §4): when a target detected on this visit goes silent (behind
+        an obstacle), retrace this visit's commanded moves in reverse until it is heard
+        again. When it was never detected (a hand-over point in the shadow of an
+        obstacle) or the moves are used up, search locally (``Steering.search_plan``).
         Silence is never proof of a fault: a target still silent is probed (docs/model.md
         §8) while the search goes on.
         """
@@ -504,7 +446,7 @@ class UUVAgent:
         self.body.target = target
         moves = Backtrack(p.backtrack_memory)
         wanted = (target,) if after is None else (target, after)
-        heard = False  # heard on this visit
+        contact = False  # the target's signal was detected on this visit
         unanswered = 0  # encounter requests in a row with no reply
         reply: Signal | None = None
         asked_at = 0.0
@@ -513,8 +455,8 @@ class UUVAgent:
             if carried is not None and target in carried:
                 readings, carried = carried[target], None
             elif reply is None:
-                readings, seen = yield from self._follow(target, moves)
-                heard = heard or seen
+                readings, detected = yield from self._follow(target, moves)
+                contact = contact or detected
             else:
                 tick = self.body.sense(wanted)
                 sensed = True
@@ -545,7 +487,7 @@ class UUVAgent:
                         else:
                             self._raise_suspicion(target, "encounter")
                 readings = self.body.latest.get(target)
-            if readings is None and target in self.waypoints:
+            if readings is None and self._is_waypoint(target):
                 self.body.halt()  # a known static faulty UUV I cannot hear: go on (4.3.2)
                 return
             if readings is None:
@@ -554,28 +496,28 @@ class UUVAgent:
                     self.body.command(*back)
                     continue
                 self.body.halt()
-                if heard:
+                if contact:
                     # back where it was last heard: silent for lost_signal_s, probe it
                     readings = yield from self._listen(target, p.lost_signal_s)
                     if readings is None:
                         if p.detect_faults:
                             self._raise_suspicion(target, "lost_signal", probe=True)
-                        heard = False
+                        contact = False
                         continue
                 else:
-                    if p.detect_faults:  # never heard on this visit: probe it as I search
+                    if p.detect_faults:  # never detected on this visit: probe it as I search
                         self._raise_suspicion(target, "lost_signal", probe=True)
                     readings = yield from self._search(target)
                     if readings is None:
                         continue
-            heard = True
+            contact = True
             st = self.steering.steer(readings, self.p_e_for(target))  # eqs 6, 10-17
-            if st.above and target in self.waypoints:
+            if st.above and self._is_waypoint(target):
                 self.body.halt()  # a static faulty UUV: reached as a waypoint (4.3.2)
                 # one request, no wait: a UUV wrongly named a waypoint still counts me
                 self._request_encounter(target)
                 self._encounter_reply = None
-                self.met_waypoints = self.met_waypoints | {target}
+                self.book.meet((target,), self.members.claim)
                 self.telemetry.emit("encounter", self.id, target=target, waypoint=True)
                 return
             if st.above and reply is None:
@@ -587,19 +529,20 @@ class UUVAgent:
     def _follow(self, target: int, moves: Backtrack):
         """One step of Algorithm 2: follow ``target``'s gradient until its reading exceeds
         P_e or its signal is lost. Returns (the last readings or None, whether it was
-        heard at all). The onboard autopilot (:mod:`uuvnet.robot.autopilot`, eqs 10-17)
-        runs the per-tick loop while this process sleeps; its moves feed the backtrack."""
+        detected at all). The onboard autopilot (:mod:`uuvnet.robot.autopilot`, eqs
+        10-17) runs the per-tick loop while this activity sleeps; its moves feed the
+        backtrack."""
         wake = yield self.body.autopilot(target, self.p_e_for(target), self.autopilot_law)
         for direction, speed in wake.moves:
             moves.record(direction, speed)
-        seen = wake.readings is not None
+        detected = wake.readings is not None
         if wake.reason == "lost":
-            return None, seen
-        return wake.readings, seen
+            return None, detected
+        return wake.readings, detected
 
     def _search(self, target: int):
-        """Out-and-back probes of growing length along the six body axes until the target
-        is heard; returns its readings, or None after one full round (then try again)."""
+        """The local search: out-and-back legs of growing length along the six body axes
+        until the target is detected; its readings, or None after one full round."""
         for direction, speed, ticks in self.steering.search_plan:  # out, then back
             self.body.command(direction, speed)
             for _ in range(ticks):
@@ -608,7 +551,7 @@ class UUVAgent:
                 if readings is not None:
                     self.body.halt()
                     return readings
-                if target in self.waypoints:
+                if self._is_waypoint(target):
                     self.body.halt()
                     return None
         self.body.halt()
@@ -618,10 +561,9 @@ class UUVAgent:
         """One request "I measure you above P_e"; the signal fires with the reply."""
         self._encounter_reply = reply = Signal(self.effects)
         self.encounter_requests += 1
-        self._send(
-            EncounterRequest, to=target, waypoints=self._wp_claims(self.met_waypoints),
-            claims=self._claims_about(target) + self._own_claims(),
-        )  # fmt: skip
+        claims = self.members.rows_about(target) + self.members.own_rows(self.reported_faulty)
+        self._send(EncounterRequest, to=target, waypoints=self._wp_claims(self.book.met),
+                   claims=claims)  # fmt: skip
         return reply
 
     def _listen(self, target: int, seconds: float):
@@ -639,7 +581,7 @@ class UUVAgent:
         mover = msg.sender
         self._merge_claims(msg.claims)
         self._learn_waypoints(msg.waypoints)
-        self._heard_from(mover)
+        self._tell_if_accused(mover)
         if mover not in self._watching:
             self._watching.add(mover)
             self.effects.spawn(self._watch_encounter(mover, self.epoch))
@@ -660,10 +602,9 @@ class UUVAgent:
         self._watching.discard(mover)
         if not self.alive or epoch != self.epoch:
             return
-        self._send(
-            EncounterReply, to=mover, confirmed=ok, waypoints=self._wp_claims(self.wp),
-            incarnation=self.members.incarnation,
-        )  # fmt: skip
+        claims = self._wp_claims(self.book.named)
+        self._send(EncounterReply, to=mover, confirmed=ok, waypoints=claims,
+                   incarnation=self.members.incarnation)  # fmt: skip
         if ok:
             self.encountered.add(mover)
             self._maybe_release()
@@ -679,99 +620,65 @@ class UUVAgent:
             reply.succeed(msg.confirmed)
 
     # ------------------------------------------------------------ membership (SWIM)
-    def _claims_about(self, member: int) -> tuple[tuple[int, int, int], ...]:
-        u = self.members.claim(member)
-        return () if u is None else ((u.member, u.incarnation, int(u.status)),)
-
-    def _own_claims(self) -> tuple[tuple[int, int, int], ...]:
-        """Piggybacked on my encounter requests: my alive claim once I refuted something,
-        and the descendants of mine that probes confirmed faulty (so the UUVs above me
-        stop waiting for them: "named in an arriving UUV's report")."""
-        rows = [
-            (m, self.members.incarnation_of(m), int(Status.FAULTY))
-            for m in sorted(self.reported_faulty)
-            if self.members.status(m) == Status.FAULTY
-        ]
-        if self.members.incarnation > 0:
-            rows.append((self.id, self.members.incarnation, int(Status.ALIVE)))
-        return tuple(rows)  # fmt: skip
-
-    def _heard_from(self, member: int) -> None:
+    def _tell_if_accused(self, member: int) -> None:
         """A message from ``member`` itself: it is alive, whatever I was told. If I hold it
         faulty or a waypoint, tell it (a ping carrying the claim), so that it refutes."""
         if not self.params.detect_faults:
             return
         claim = None
         if self.members.status(member) == Status.FAULTY:
-            claim = self._claims_about(member)
-        elif member in self.waypoints:
-            claim = ((member, self.wp[member], int(Status.FAULTY)),)
+            claim = self.members.rows_about(member)
+        elif self._is_waypoint(member):
+            claim = ((member, self.book.named[member], int(Status.FAULTY)),)
         if claim:
             self._send(Ping, to=member, seq=0, claims=claim)
 
     def _merge_claims(self, claims, sender: int = -1) -> bool:
-        """Merge claims carried by a message; a claim against me is refuted at once. A
-        suspicion of another UUV is not taken over (only its raiser confirms it); one I
-        hold too counts as ``sender``'s independent confirmation (Lifeguard). True when
-        another member is now held faulty (my wait list may have shrunk)."""
+        """Merge claims a message carried (``Membership.receive``: ``sender``'s suspicion
+        only counts as a confirmation); one against me is refuted at once, announced.
+        True when another member is now held faulty (my wait list may have shrunk)."""
         faulty = False
         for c in self.members.receive(claims, sender, self.clock.now):
             if c.member == self.id:
                 self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
                 self._announce((c,))
-            elif c.status == Status.ALIVE:
-                self._suspect_how.pop(c.member, None)
             elif c.status == Status.FAULTY:
                 faulty = True
         return faulty
 
     def _local_evidence(self, member: int) -> None:
         """A direct answer from ``member`` clears a suspicion I raised myself."""
-        if member in self._suspect_how and self.members.clear_suspicion(member, self.clock.now):
-            self._suspect_how.pop(member, None)
+        if self.members.answered(member, self.clock.now):
             self.telemetry.emit("suspicion_refuted", self.id, member=member)
 
     def _raise_suspicion(self, member: int, how: str, probe: bool = False) -> None:
-        """Suspect ``member`` (a missing encounter reply), or first probe it (a lost
-        signal: silence alone is never proof)."""
-        if member in self.waypoints or member in self.faulty:
+        """Suspect ``member`` (a missing encounter reply, its beacon heard above P_e), or
+        first probe it (a lost signal: silence alone is never proof)."""
+        if self._is_waypoint(member) or member in self.faulty:
             return
         if probe:
             if self.members.can_probe(member):
-                self._suspect_how.setdefault(member, how)
-                self._probe(member, self._helpers(member))
+                self._probe(member, self._helpers(member), reason=how)
             return
-        if self.members.suspect(member, self.clock.now) is not None:
+        if self.members.suspect(member, self.clock.now, reason=how, mute=True) is not None:
             self._nudge()
-            self._failed_heard.add(member)  # heard above P_e, my requests unanswered
-            self._suspect_how[member] = how
             self.telemetry.emit("suspected", self.id, member=member, how=how)
-
-    def _route_child(self, member: int) -> int | None:
-        return self.tree.route_child(member)
 
     def _helpers(self, member: int) -> list[int]:
         """Indirect probe paths to ``member``: for a descendant, down the tree (my child
         on its branch relays hop by hop: they stand and wait for it); then neighbours
-        that heard it at their discovery (their hop counts said so), then the UUVs I
-        heard loudest in my last sample (no ranking of the whole fleet)."""
-        near = [n for n, h in sorted(self.neighbour_heard.items()) if member in h]
-        route = self._route_child(member)
+        that heard it at their discovery, then the UUVs loudest in my last sample."""
+        route = self.tree.route_child(member)
         down = [] if route is None or route == member else [route]
         skip = self.waypoints | self.faulty | {member}
-        return self.members.helpers(down + near, exclude=skip)
+        return self.members.helpers(down + self.tree.heard_by(member), exclude=skip)
 
-    def _probe(
-        self, member: int, helpers: list[int], timeout_s: float | None = None, heard: bool = False
-    ) -> None:
+    def _probe(self, member: int, helpers: list[int], timeout_s: float | None = None,
+               loud: bool = False, reason: str | None = None) -> None:  # fmt: skip
         """SWIM: a direct ping; after a round trip (twice ack_timeout), ping-req through
-        helpers (two round trips). ``heard``: I hear it above P_thres as I probe (if it
-        fails, that is evidence of a beacon that does not answer)."""
-        pr = self.members.probe(member, self.clock.now, timeout_s, heard=heard)
-        self._failed_heard.discard(member)
-        if heard:
-            self._probe_heard.add(pr.seq)
-        self._send(Ping, to=member, seq=pr.seq, claims=self._claims_about(member))
+        ``helpers`` (two round trips); then a suspicion (``Membership.timed_out``)."""
+        pr = self.members.probe(member, self.clock.now, timeout_s, loud=loud, reason=reason)
+        self._send(Ping, to=member, seq=pr.seq, claims=self.members.rows_about(member))
         self.effects.after(
             self.members.direct_wait_s, lambda: self._probe_timeout(pr.seq, member, helpers)
         )
@@ -784,39 +691,33 @@ class UUVAgent:
             return  # acknowledged
         kind, value = res
         if kind == "indirect":
-            claims = self._claims_about(member)
+            claims = self.members.rows_about(member)
             for h in value:
                 self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
             self.effects.after(
                 self.members.indirect_wait_s, lambda: self._probe_timeout(seq, member, helpers)
             )
-        else:
-            if seq in self._probe_heard:
-                self._failed_heard.add(member)
-            if value is not None:
-                self._nudge()
-                how = self._suspect_how.setdefault(member, "probe")
-                self.telemetry.emit("suspected", self.id, member=member, how=how)
-        if kind != "indirect":
-            self._probe_heard.discard(seq)
+        elif value is not None:
+            self._nudge()
+            how = self.members.reasons[member]
+            self.telemetry.emit("suspected", self.id, member=member, how=how)
 
     def _on_ping(self, msg: Ping) -> None:
         if msg.to != self.id:
             return
         self._merge_claims(msg.claims)
-        self._send(
-            PingAck, to=msg.sender, seq=msg.seq, origin=msg.origin, subject=self.id,
-            incarnation=self.members.incarnation, standing=not self._released.triggered,
-        )  # fmt: skip
+        self._send(PingAck, to=msg.sender, seq=msg.seq, origin=msg.origin, subject=self.id,
+                   incarnation=self.members.incarnation,
+                   standing=not self._released.triggered)  # fmt: skip
 
     def _on_ping_req(self, msg: PingReq) -> None:
         """Probe ``target`` for the sender: directly, or (a descendant I did not hear at
         discovery) one hop further down the tree, remembering whom to answer."""
         if msg.to != self.id or msg.target == self.id:
             return
-        down = self._route_child(msg.target)
-        if down is not None and down != msg.target and msg.target not in self.heard:
-            self._relays[(msg.seq, msg.target)] = msg.sender
+        down = self.tree.route_child(msg.target)
+        if down is not None and down != msg.target and msg.target not in self.tree.heard:
+            self.members.relay(msg.seq, msg.target, msg.sender)
             self._send(PingReq, to=down, seq=msg.seq, target=msg.target, claims=msg.claims)
             return
         self._send(Ping, to=msg.target, seq=msg.seq, origin=msg.sender, claims=msg.claims)
@@ -824,18 +725,12 @@ class UUVAgent:
     def _on_ping_ack(self, msg: PingAck) -> None:
         if msg.to != self.id:
             return
-        if msg.origin >= 0 and msg.origin != self.id:  # relay an indirect probe's answer
-            self._send(
-                PingAck, to=msg.origin, seq=msg.seq, subject=msg.subject,
-                incarnation=msg.incarnation, standing=msg.standing,
-            )  # fmt: skip
-            return
-        up = self._relays.pop((msg.seq, msg.subject), None)
-        if up is not None:  # a tree-routed indirect probe: one hop back up
-            self._send(
-                PingAck, to=up, seq=msg.seq, subject=msg.subject,
-                incarnation=msg.incarnation, standing=msg.standing,
-            )  # fmt: skip
+        up = msg.origin if msg.origin >= 0 and msg.origin != self.id else None  # a helper's
+        if up is None:
+            up = self.members.relayed(msg.seq, msg.subject)  # a tree-routed probe's
+        if up is not None:  # relay the answer of an indirect probe, one hop back
+            self._send(PingAck, to=up, seq=msg.seq, subject=msg.subject,
+                       incarnation=msg.incarnation, standing=msg.standing)  # fmt: skip
             return
         probe = self.members.outstanding(msg.seq)
         if probe is None or probe.member != msg.subject:
@@ -847,7 +742,7 @@ class UUVAgent:
         self._local_evidence(msg.subject)
         if was_faulty and self.members.status(msg.subject) == Status.ALIVE:
             self._revived(msg.subject)
-        elif msg.subject in self._cut and self.members.can_probe(msg.subject):
+        elif msg.subject in self.members.cut and self.members.can_probe(msg.subject):
             # a link in question is checked again at once, while both still stand
             self._probe(msg.subject, self._helpers(msg.subject))
 
@@ -855,34 +750,30 @@ class UUVAgent:
         """A UUV confirmed faulty answered at a higher incarnation: it is healthy. If the
         tree I am in left it out (it is not below me, above me or my root: discarded, or
         in the other part of a split fleet), a stop and rebuild takes it back (model §8)."""
-        self._recheck.pop(member, None)
+        self.members.revived(member)
         self.telemetry.emit("suspicion_refuted", self.id, member=member)
-        mine = member == self.root or member in self.descendants or member in self.path
+        mine = member == self.root or member in self.tree.descendants or member in self.tree.path
         if not mine and self.alive:
             self.initiate_stop(f"u{member} alive")
 
     def _link_evidence(self, member: int, indirect: bool, standing: bool) -> None:
         """A tree link cut while both ends are alive (Algorithm 2, lines 13-18; model §8):
         my standing child answers only through a helper, ``missed_acks`` probes in a
-        row, while I stand too. Both are healthy, so nobody is faulty: stop and rebuild
-        the tree from where the fleet is (the rebuild finds another path)."""
-        if not indirect or not standing or member not in self.children:
-            self._cut.pop(member, None)
+        row (three times that on a lossy channel, protocol.repeat_reports), while I stand
+        too. Nobody is faulty: rebuild the tree from where the fleet is."""
+        if not indirect or not standing or member not in self.tree.children:
+            self.members.link_fine(member)
             return
         if not self.started.triggered or self._released.triggered:
             return
-        self._cut[member] = self._cut.get(member, 0) + 1
-        # on a channel that loses packets (the fleet's own protocol.repeat_reports), a
-        # lost direct ping is no rare event: ask for three times the evidence
         need = self.params.missed_acks * (3 if self.params.unreliable_channel else 1)
-        if self._cut[member] >= need:
-            self._cut.clear()
+        if self.members.link_doubted(member, need):
             self.telemetry.emit("link_lost", self.id, peer=member)
             self.initiate_stop(f"lost_link u{member}")
 
     def _announce(self, claims, waypoints: frozenset[int] = frozenset()) -> None:
         """Tell the UUVs around of a membership change (refutation, fault, waypoint)."""
-        rows = tuple((u.member, u.incarnation, int(u.status)) for u in claims)
+        rows = tuple(u.row() for u in claims)
         self._send(Announce, claims=rows, waypoints=self._wp_claims(waypoints))
 
     def _on_announce(self, msg: Announce) -> None:
@@ -892,10 +783,10 @@ class UUVAgent:
     def _membership_loop(self):
         """Every probe interval (stretched by Lifeguard's health multiplier): confirm the
         suspicions that timed out (woken at the earliest expiry too), and, while I stand
-        and someone depends on a member, probe one member whose evidence is old. During
+        and someone depends on a member, probe the members whose evidence is old. During
         the build: my children that accepted me and have not reported. While I wait for
         my descendants (Algorithm 2, line 8): a sample of every signal gives motion
-        evidence and silences; see :meth:`_watched`."""
+        evidence and silences; whom I watch: ``TreeState.watched``."""
         p = self.params
         n = len(p.fleet)
         # staggered phases: probes of neighbours at the same instant would collide
@@ -926,11 +817,11 @@ class UUVAgent:
                 continue
             if self._released.triggered or not self.discovered:
                 continue
-            now = self.clock.now
             if not self.started.triggered:
                 # building the tree: a child that accepted me but broke before its
                 # report would hold the convergecast (and the whole fleet) for good
-                for m in self.members.next_probes(now, self.children - set(self.reports)):
+                unreported = self.tree.children - set(self.tree.reports)
+                for m in self.members.next_probes(self.clock.now, unreported):
                     self._probe(m, self._helpers(m))
                 continue
             pending = self.wait_list - self.encountered
@@ -939,18 +830,19 @@ class UUVAgent:
             yield self.body.sense(None)
             if self.epoch != epoch or not self.alive or self._released.triggered:
                 continue
-            means = self._means()
-            p_thres = self.params.p_thres_db
-            self.members.observe(means, self.clock.now, p_thres)
+            means = _means(self.body.latest)
+            self.members.observe(means, self.clock.now, p.p_thres_db)
             silenced = set(self.members.silent)  # fell silent, not heard nor answered since
-            # heard above P_thres: a detection near the floor may be noise (model §2),
-            # not a UUV the modem can reach
-            heard = _above(means, p_thres)
-            need = self._watched(heard, pending, silenced)
-            for m in self.members.next_probes(self.clock.now, need, silenced, links=self._cut):
-                timeout = self._suspicion_timeout(m, heard)
-                self._probe(m, self._helpers(m), timeout, heard=m in heard)
-            self._recheck_faulty(heard)
+            # loud: above P_thres (a detection near the floor may be noise, model §2, not
+            # a UUV the modem can reach)
+            loud = _above(means, p.p_thres_db)
+            cut = self.members.cut
+            need = self.tree.watched(pending, loud, silenced, cut, p.approach == "waypoint")
+            for m in self.members.next_probes(self.clock.now, need, silenced, links=cut):
+                k = self.tree.hops_below_unheard(m, loud)  # Lifeguard: k timeouts
+                timeout = None if k is None else k * p.suspicion_timeout_s
+                self._probe(m, self._helpers(m), timeout, loud=m in loud)
+            self._recheck_faulty(loud)
 
     def _nothing_to_watch(self) -> bool:
         """Moving (released), or standing with nobody to wait for and nobody to recheck,
@@ -972,7 +864,7 @@ class UUVAgent:
             ev.succeed()
 
     def _expire(self):
-        """Suspicions that timed out: confirm them, or probe afresh one heard again."""
+        """Suspicions that timed out: confirm them, or probe afresh one detected again."""
         for m in self.members.expired(self.clock.now):
             yield self.body.sense((m,))  # is its beacon still on?
             if not self.alive:
@@ -980,16 +872,14 @@ class UUVAgent:
             # still within the modem's range (detected at all: a reading at the edge of
             # P_thres is a coin toss of the noise, its detection is not)
             detected = self.body.latest.get(m) is not None
-            # a beacon heard above P_thres when probed that answered no probe
-            beacon = detected and m in self._failed_heard
-            how = self._suspect_how.pop(m, "probe")
-            self.members.drop_suspicion(m)
+            beacon = detected and m in self.members.mute  # loud, and answered nothing
+            how = self.members.drop_suspicion(m)
             if detected and not beacon:
                 # it failed out of my range and is detected now: probe it afresh
                 self.members.reprobe(m, self.clock.now)
-                self._probe(m, self._helpers(m), None, heard=True)
+                self._probe(m, self._helpers(m), None, loud=True)
                 continue
-            if not beacon and self._is_far_descendant(m):
+            if not beacon and self.params.approach == "waypoint" and self.tree.far_below(m):
                 # no answer on any probe path, and out of my range below a faulty UUV:
                 # confirmed faulty here (off my wait list, told to the UUVs above me
                 # when I reach them); no rebuild (it cannot bring a static UUV nearer),
@@ -1001,107 +891,43 @@ class UUVAgent:
                 continue
             self._fault_detected(m, how, beacon=beacon)
 
-    def _means(self) -> dict[int, float]:
-        """Every emitter's mean reading (eq 6) in my last sample, in one numpy pass."""
-        latest = self.body.latest
-        if not latest:
-            return {}
-        ids = list(latest)
-        means = np.stack([latest[e] for e in ids]).mean(axis=1)
-        return dict(zip(ids, means.tolist(), strict=True))
-
-    def _recheck_faulty(self, heard: set[int]) -> None:
-        """A UUV I hold faulty whose beacon I hear may be healthy after all (a confirmation
-        made while an obstacle cut us apart, or by the other side of a split fleet): ping
-        it directly, with my claim about it, so that it refutes; each unanswered recheck
-        doubles the wait before the next (a static faulty beacon never answers)."""
-        now = self.clock.now
-        for m in sorted(heard & self.members.faulty() - self.waypoints):
-            due, gap = self._recheck.get(m, (now, self.params.ping_interval_s))
-            if due > now + 1e-9 or self.members.probing(m):
-                continue
-            self._recheck[m] = (now + gap, 2 * gap)
-            self._probe(m, [], None, heard=True)  # direct only: its answer is the proof
-
-    def _heard_above(self, p_db: float) -> set[int]:
-        """Emitters of the last sample whose mean reading (eq 6) exceeds ``p_db``; one
-        numpy pass over all of them (a mean per 6-vector costs more than the test)."""
-        return _above(self._means(), p_db)
+    def _recheck_faulty(self, loud: set[int]) -> None:
+        """A UUV I hold faulty whose beacon is loud may be healthy after all (a
+        confirmation made while an obstacle cut us apart, or by the other side of a split
+        fleet): ping it directly, with my claim about it, so that it refutes."""
+        loud_faulty = sorted(loud & self.members.faulty() - self.waypoints)
+        gap = self.params.ping_interval_s  # before the second recheck
+        for m in self.members.due_rechecks(loud_faulty, self.clock.now, gap):
+            self._probe(m, [], None, loud=True)  # direct only: its answer is the proof
 
     def _listen_outside(self):
         """Outside the tree at full power, or hidden at the first build (Algorithm 2, lines
-        13-18; model §8): every
-        probe period, listen; a UUV heard above P_thres that I did not hear at discovery
-        (an obstacle moved, or it came nearer) means the tree can take me in now: flood
-        a stop, so that the rebuild does."""
+        13-18; model §8): every probe period, listen; a UUV loud (above P_thres) that I did
+        not hear at discovery (an obstacle moved, or it came nearer) means the tree can
+        take me in now: flood a stop, so that the rebuild does."""
         epoch = self.epoch
-        if self.hops < INF:
+        if self.tree.hops < INF:
             self._outside = None  # a hop count reached me after all: I am in the tree
             return
         yield self.body.sense(None)
         if not self.alive or epoch != self.epoch or self._outside is None:
             return
-        p_thres = self.params.p_thres_db
-        heard = self._heard_above(p_thres)
-        gone = self.faulty | self.members.faulty() | self.waypoints
-        news = heard - self._outside - gone
+        loud = _above(_means(self.body.latest), self.params.p_thres_db)
+        news = loud - self._outside - (self.faulty | self.members.faulty() | self.waypoints)
         if news:
             self._outside = None
             self.telemetry.emit("newly_visible", self.id, heard=sorted(news))
             self.initiate_stop("newly_visible")
 
-    def _watched(self, heard: set[int], pending: frozenset[int], silenced) -> set[int]:
-        """Members of my wait list I depend on, so that I watch them: the deepest pending
-        ones (none of their own descendants still pending: a member with a pending
-        descendant is vouched for by that descendant's trip, which will meet it, or name
-        it a waypoint). Discard approach: among my children only (a rebuild after any
-        detection leaves every dead UUV out, a dead one falls silent, and a mover is
-        watched by the ancestor it waits at); waypoint approach: all of them (nobody else
-        finds a static UUV below a static one). Also any pending member that just went
-        silent, and a child whose link is in question."""
-        covered = self.tree.covered(pending)
-        deepest = pending - covered
-        if self.params.approach != "waypoint":
-            deepest = deepest & self.children
-        else:  # and the members I hear or wait for directly: a static one fails its probe
-            deepest = deepest | (pending & (self.children | heard))  # while I hear it
-        return deepest | (pending & silenced) | (pending & set(self._cut))
-
-    def _suspicion_timeout(self, m: int, heard: set[int]) -> float | None:
-        """Lifeguard: a member I cannot hear, k tree hops below me, has longer probe paths
-        and may still be on its way: k suspicion timeouts before confirmation."""
-        if m in heard or m in self.children:
-            return None
-        return self.tree.depth_below(m) * self.params.suspicion_timeout_s
-
-    def _is_far_descendant(self, m: int) -> bool:
-        """Waypoint approach: a descendant below my children that I cannot hear."""
-        return (
-            self.params.approach == "waypoint"
-            and m in self.descendants
-            and m not in self.children
-            and m not in self.heard
-        )
-
-    def _isolation_delay(self) -> float:
-        """How long to wait for a hop count after discovery (model §8): none if I heard
-        nobody; else a per-hop bound times the rebuild's hops (stop to me, me to the
-        old root, and back)."""
-        return isolation_delay(
-            bool(self.heard), self.prev_hops, self.stop_hops, len(self.params.fleet),
-            self.params.rebuild_hop_s, rebuilding=self.epoch > 0,
-        )  # fmt: skip
-
     def _check_isolated(self, epoch: int) -> None:
         """No hop count within the isolation delay of discovery: I am not in the tree.
         Raise my power one step and flood a stop at that power, so the whole fleet
         rebuilds with a longer range (section 4.3; the merge keeps the highest power)."""
-        if epoch != self.epoch or self.hops < INF or not self.alive:
+        if epoch != self.epoch or self.tree.hops < INF or not self.alive:
             return
-        p = self.params
-        power = min(self.p0_db + p.power_step_db, p.power_max_db)
-        if power <= self.p0_db:
-            self._outside = frozenset(self.heard)  # at the maximum: stay, and listen
+        power = raised_power(self.p0_db, self.params.power_step_db, self.params.power_max_db)
+        if power is None:
+            self._outside = frozenset(self.tree.heard)  # at the maximum: stay, and listen
             self._nudge()
             return
         self.telemetry.emit("power_raised", self.id, p0_db=power, epoch=self.epoch + 1)
@@ -1110,26 +936,31 @@ class UUVAgent:
     def _fault_detected(self, faulty: int, how: str, beacon: bool) -> None:
         """Local detection (4.3): use a static faulty UUV as a waypoint (4.3.2), or
         discard it and rebuild the tree without it (4.3.1)."""
-        if faulty in self.faulty or faulty in self.waypoints or faulty == self.id:
+        if faulty in self.faulty or self._is_waypoint(faulty) or faulty == self.id:
             return
         if self.params.approach == "waypoint" and beacon and faulty != self.root:
             self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how, waypoint=True)
-            self.wp[faulty] = max(self.wp.get(faulty, -1), self.members.incarnation_of(faulty))
+            self.book.name((faulty,), self.members.incarnation_of)
             self._announce((), waypoints=frozenset({faulty}))
-            self._name_waypoints((faulty,))
+            self._add_waypoints(frozenset({faulty}))
             self._check_complete()  # a child that broke before its report is dropped
             return
         self.members.confirm(faulty, self.clock.now)
         self.telemetry.emit("fault_detected", self.id, faulty=faulty, how=how)
-        in_tree = faulty == self.root or faulty in self.heard or faulty in self.descendants
-        if not in_tree and faulty not in self.path:
+        tree = self.tree
+        in_tree = faulty == self.root or faulty in tree.heard or faulty in tree.descendants
+        if not in_tree and faulty not in tree.path:
             self._check_complete()  # (it may have been a child that never reported)
             return  # not in the tree I am in (a suspicion of an older tree): no rebuild;
             # the confirmation travels in the next stop's membership table
-        new_root = self.id if faulty == self.root else None
-        self.initiate_stop(f"{how} of u{faulty}", root=new_root)
+        self.initiate_stop(f"{how} of u{faulty}", root=self.id if faulty == self.root else None)
 
-    # ------------------------------------------------------------ rebuild and faults
+    # ------------------------------------------------------------ stop floods (4.3)
+    def _held(self) -> Knowledge:
+        """What I hold for the next tree, as a stop carries it."""
+        claims = self._wp_claims(self.book.named)
+        return Knowledge(self.members.table_rows(), claims, self.p0_db, self.root)
+
     def initiate_stop(
         self,
         reason: str,
@@ -1137,55 +968,29 @@ class UUVAgent:
         root: int | None = None,
         power_db: float | None = None,
     ) -> None:
-        """Flood stop and rebuild the tree (section 4.3): a new epoch begins here."""
+        """Flood a stop and rebuild the tree (section 4.3): a new epoch begins here."""
         for f in sorted(faulty):
             self.members.confirm(f, self.clock.now)
-        stop = Stop(
-            sender=self.id,
-            epoch=self.epoch + 1,
-            p0_db=self.p0_db,
-            root=self.root if root is None else root,
-            members=self._table(),
-            waypoints=self._wp_claims(self.wp),
-            power_db=self.p0_db if power_db is None else power_db,
-            reason=reason,
-        )
-        if stop.root in stop.faulty:
-            stop = replace(stop, root=self.id)
+        stop = new_stop(self.id, self.epoch, self.p0_db, self._held(), reason, root, power_db)
         self.telemetry.emit("stop", self.id, epoch=stop.epoch, reason=reason)
         self._adopt(stop)
 
-    def _table(self) -> tuple[tuple[int, int, int], ...]:
-        return tuple((u.member, u.incarnation, int(u.status)) for u in self.members.table())
-
     def _on_stop(self, msg: Stop) -> None:
-        """Adopt a newer stop; merge one that knows something I do not (two UUVs may flood
-        stops at once): the larger membership claim per UUV, union of waypoints, the
-        higher power, the lowest proposed healthy root, under a new epoch. A stop that
-        names me faulty is refuted (a higher incarnation) and so takes me back. Merging
-        only grows, so it converges."""
-        before = (self._table(), self._wp_claims(self.wp), self.p0_db, self.root)
+        """A stop flood: merge its claims into my membership and my waypoint book (one
+        naming me faulty is refuted, which takes me back), then adopt it, merge it under
+        a new epoch, answer a sender that is behind, or drop it (``epochs.on_stop``)."""
+        before = self._held()
         self._merge_claims(msg.members)
         self._learn_waypoints(msg.waypoints)
-        table = self._table()
-        faulty = frozenset(m for m, _i, st in table if st == int(Status.FAULTY))
-        waypoints = self._wp_claims(self.wp)
-        power = max(self.p0_db, msg.power_db)
-        roots = [r for r in (self.root, msg.root) if r not in faulty]
-        root = min(roots) if roots else self.id
-        merged = (table, waypoints, power, root)
-        if merged == (tuple(sorted(msg.members)), msg.waypoints, msg.power_db, msg.root):
-            if msg.epoch > self.epoch:
-                self._adopt(msg)  # newer, and nothing of mine is missing from it
-            return
-        if merged == before and msg.epoch <= self.epoch:
-            if msg.epoch < self.epoch:
-                self._resend_stop(msg.sender)  # its sender is behind: it gets mine
-            return  # old news
-        epoch = max(self.epoch, msg.epoch) + 1
-        self.telemetry.emit("stop", self.id, epoch=epoch, reason="merge")
-        self._adopt(replace(msg, epoch=epoch, root=root, members=table, waypoints=waypoints,
-                            power_db=power, hops=0))  # fmt: skip
+        claims = self._wp_claims(self.book.named)
+        after = merge(self.members.table_rows(), claims, before, Knowledge.of(msg), self.id)
+        decision = on_stop(self.epoch, before, after, msg)
+        if decision.action is Action.RESEND:
+            self._resend_stop(msg.sender)  # its sender is behind: it gets mine
+        elif decision.action is not Action.IGNORE:
+            if decision.action is Action.MERGE:
+                self.telemetry.emit("stop", self.id, epoch=decision.stop.epoch, reason="merge")
+            self._adopt(decision.stop)
 
     def _resend_stop(self, to: int) -> None:
         """Anti-entropy: a UUV still in an older epoch (it missed a stop flood while
@@ -1196,25 +1001,22 @@ class UUVAgent:
         self.modem.send(replace(self.last_stop, sender=self.id, p0_db=self.p0_db, to=to))
 
     def _adopt(self, stop: Stop) -> None:
-        """Join the new epoch: forward the stop, halt, and restart Algorithm 1."""
-        self.prev_hops = self.hops if self.hops < INF else self.prev_hops
-        self.epoch = stop.epoch
-        self.root = stop.root
-        self.faulty = stop.faulty - {self.id}
-        self.stop_hops = stop.hops
+        """Join the new epoch (``epochs.adopt``): forward the stop, halt, and restart
+        Algorithm 1."""
+        a = adopt(stop, self.id, self.tree.hops, self.prev_hops)
+        self.prev_hops, self.epoch, self.root = a.prev_hops, a.epoch, a.root
+        self.faulty, self.stop_hops = a.faulty, a.stop_hops
         self._merge_claims(stop.members)
         self._learn_waypoints(stop.waypoints, notify=False)  # naming me (wrongly): refuted
-        if stop.power_db != self.p0_db:
-            self.p0_db = stop.power_db
-            self.body.set_power(stop.power_db)
-        self.last_stop = replace(stop, to=None, hops=stop.hops + 1)
+        if a.power_db != self.p0_db:
+            self.p0_db = a.power_db
+            self.body.set_power(a.power_db)
+        self.last_stop = a.forward
         if self.alive:  # forward the flood as my own message
-            self.modem.send(replace(self.last_stop, sender=self.id, p0_db=self.p0_db))
+            self.modem.send(a.forward)
         self.body.halt()
         self.body.target = None
         self.members.forget_probes()
-        self._relays.clear()
-        self._probe_heard.clear()
         self._carry = None
         self._reset_tree()
         self._nudge()
@@ -1222,12 +1024,21 @@ class UUVAgent:
             self.effects.interrupt(self.journey, "rebuild")
 
     def crash(self) -> None:
-        """Hardware failure: the software stops (no motion, no messages, no replies)."""
+        """Hardware failure: the software halts (no motion, no messages, no replies)."""
         self.alive = False
         self.body.halt()
         self.body.target = None
         if self.journey is not self.active:
             self.effects.interrupt(self.journey, "crash")
+
+
+def _means(latest) -> dict[int, float]:
+    """Every emitter's mean reading (eq 6) in a sample, in one numpy pass."""
+    if not latest:
+        return {}
+    ids = list(latest)
+    means = np.stack([latest[e] for e in ids]).mean(axis=1)
+    return dict(zip(ids, means.tolist(), strict=True))
 
 
 def _above(means: dict[int, float], p_db: float) -> set[int]:

@@ -94,7 +94,7 @@ class Probe:
     indirect: bool = False
     helpers: tuple[int, ...] = ()
     timeout_s: float | None = None  # suspicion timeout if it fails (None: the default)
-    heard: bool = False  # I heard the member as I probed it: it should answer me directly
+    loud: bool = False  # the member was loud (above P_thres) as I probed it: it should answer
 
 
 @dataclass(slots=True)
@@ -118,14 +118,24 @@ class Membership:
     health_cap: int = MAX_HEALTH
     confirmations: dict[int, set[int]] = field(default_factory=dict)  # suspect -> suspecters
     _reading: dict[int, float] = field(default_factory=dict)  # reference mean reading
-    _heard: frozenset[int] = frozenset()  # members heard loud in my last sample
+    _loud: frozenset[int] = frozenset()  # members loud (above P_thres) in my last sample
     silent: dict[int, float] = field(default_factory=dict)  # fell silent at, not heard since
     _gossip: dict[int, tuple[Update, int]] = field(default_factory=dict)  # member -> (claim, left)
     _last_probed: int = -1  # round-robin cursor
     _seq: int = 0
-    refuted: int = 0  # suspicions of me I answered with a higher incarnation
     raised: int = 0  # suspicions I raised
     cleared: int = 0  # suspicions I raised that an alive claim refuted
+    #: why I suspect (or probe on suspicion) a member: the telemetry's "how"
+    reasons: dict[int, str] = field(default_factory=dict)
+    #: members whose beacon was loud while they left my probe or my encounter requests
+    #: unanswered: a beacon that does not answer (a static faulty UUV, 4.3.2)
+    mute: set[int] = field(default_factory=set)
+    #: indirect probes I relay down the tree: (seq, target) -> whom to answer
+    relays: dict[tuple[int, int], int] = field(default_factory=dict)
+    #: links in question: member -> probes in a row it answered only through a helper
+    cut: dict[int, int] = field(default_factory=dict)
+    #: members I hold faulty and hear: (next direct recheck due, the gap after it)
+    rechecks: dict[int, tuple[float, float]] = field(default_factory=dict)
 
     # ------------------------------------------------------------ queries
     def status(self, member: int) -> Status:
@@ -162,6 +172,25 @@ class Membership:
             rows[self.me] = mine
         return tuple(sorted(rows.values()))
 
+    def table_rows(self) -> tuple[tuple[int, int, int], ...]:
+        """:meth:`table` as a stop carries it."""
+        return tuple(u.row() for u in self.table())
+
+    def rows_about(self, member: int) -> tuple[tuple[int, int, int], ...]:
+        """My claim of ``member`` as a message carries it (none: the default belief)."""
+        u = self.view.get(member)
+        return () if u is None else (u.row(),)
+
+    def own_rows(self, reported: Iterable[int]) -> tuple[tuple[int, int, int], ...]:
+        """For the UUVs I meet: those of ``reported`` (descendants of mine that probes
+        confirmed) I still hold faulty, so they no longer wait for them ("named in an
+        arriving UUV's report"), and my alive claim once I refuted something."""
+        rows = [(m, self.incarnation_of(m), int(Status.FAULTY))
+                for m in sorted(reported) if self.status(m) == Status.FAULTY]  # fmt: skip
+        if self.incarnation > 0:
+            rows.append((self.me, self.incarnation, int(Status.ALIVE)))
+        return tuple(rows)
+
     @property
     def multiplier(self) -> int:
         """Lifeguard's local health multiplier: 1 when healthy, up to 1 + MAX_HEALTH."""
@@ -189,7 +218,6 @@ class Membership:
         if update.member == self.me:
             if update.status != Status.ALIVE and update.incarnation >= self.incarnation:
                 self.incarnation = update.incarnation + 1
-                self.refuted += 1
                 self._worse()  # Lifeguard: having to refute says I am slow to answer
                 mine = Update(self.me, self.incarnation, Status.ALIVE)
                 self._spread(mine)
@@ -220,7 +248,8 @@ class Membership:
     ) -> list[Update]:
         """Claims a message carried (``sender``'s). A suspicion of another member is not
         taken over (only its raiser confirms it) but counts as an independent
-        confirmation of mine; a claim against me is refuted. Returns what changed."""
+        confirmation of mine; a claim against me is refuted (an alive claim of another
+        clears why I suspected it). Returns what changed."""
         out = []
         for m, inc, st in rows:
             u = Update(m, inc, Status(st))
@@ -232,6 +261,8 @@ class Membership:
             c = self.apply(u, now)
             if c is not None:
                 out.append(c)
+                if c.status == Status.ALIVE and c.member != self.me:
+                    self.reasons.pop(c.member, None)
         return out
 
     def alive(self, member: int, incarnation: int, now: float) -> Update | None:
@@ -239,11 +270,15 @@ class Membership:
         self.evidence[member] = now
         return self.apply(Update(member, incarnation, Status.ALIVE), now)
 
-    def suspect(self, member: int, now: float, timeout_s: float | None = None) -> Update | None:
+    def suspect(
+        self, member: int, now: float, timeout_s: float | None = None,
+        reason: str | None = None, mute: bool = False,
+    ) -> Update | None:  # fmt: skip
         """No answer on any probe path: suspect it at its current incarnation. A member
         whose probe paths are longer (far below me in the tree) may get a longer
         ``timeout_s`` before confirmation. The suspicion is piggybacked, so the suspect
-        can refute and other suspecters count it."""
+        can refute and other suspecters count it. ``reason``: why (kept for telemetry);
+        ``mute``: its beacon is loud (it is a beacon that does not answer)."""
         if self.status(member) != Status.ALIVE:
             return None
         u = self.apply(Update(member, self.incarnation_of(member), Status.SUSPECT), now)
@@ -251,6 +286,10 @@ class Membership:
             self.raised += 1
             if timeout_s is not None:
                 self.timeouts[member] = timeout_s
+            if mute:
+                self.mute.add(member)
+            if reason is not None:
+                self.reasons[member] = reason
             self._spread(u)
         return u
 
@@ -264,6 +303,13 @@ class Membership:
         self.cleared += 1
         self.evidence[member] = now
         return True
+
+    def answered(self, member: int, now: float) -> bool:
+        """A direct answer from ``member``: True if it clears a suspicion I raised myself."""
+        if member in self.reasons and self.clear_suspicion(member, now):
+            self.reasons.pop(member, None)
+            return True
+        return False
 
     def confirm(self, member: int, now: float) -> Update | None:
         """Proof of a fault (a silent suspicion timed out, or a beacon heard at encounter
@@ -304,11 +350,13 @@ class Membership:
             return None
         return min(since + self.suspicion_timeout(m) for m, since in self.suspected_at.items())
 
-    def drop_suspicion(self, member: int) -> None:
-        """The shell handled an expired suspicion (confirmed it, or probes it afresh)."""
+    def drop_suspicion(self, member: int) -> str:
+        """The shell handled an expired suspicion (confirmed it, or probes it afresh);
+        returns why it was raised."""
         self.suspected_at.pop(member, None)
         self.timeouts.pop(member, None)
         self.confirmations.pop(member, None)
+        return self.reasons.pop(member, "probe")
 
     def reprobe(self, member: int, now: float) -> None:
         """An expired suspicion of a member I hear again: back to alive at its
@@ -317,7 +365,7 @@ class Membership:
         self.view[member] = Update(member, self.incarnation_of(member), Status.ALIVE)
 
     # ------------------------------------------------------------ evidence
-    def heard_from(self, member: int, now: float) -> None:
+    def message_from(self, member: int, now: float) -> None:
         """A message from ``member`` itself: evidence that it is alive now."""
         self.evidence[member] = now
 
@@ -342,10 +390,10 @@ class Membership:
             elif abs(v - old) >= MOTION_DB:
                 ref[m] = v
                 self.evidence[m] = now
-        silenced = frozenset(m for m in self._heard if m not in means)
+        silenced = frozenset(m for m in self._loud if m not in means)
         for m in silenced:
             ref.pop(m, None)
-        self._heard = frozenset(m for m, v in means.items() if v > loud_db)
+        self._loud = frozenset(m for m, v in means.items() if v > loud_db)
         self.silent = {m: t for m, t in self.silent.items() if m not in means}
         for m in silenced:
             self.silent[m] = now
@@ -354,12 +402,12 @@ class Membership:
     def expect(self, members: Iterable[int]) -> None:
         """The members I heard above P_thres at my discovery: one of them not detected at
         all in my first sample while I wait has fallen silent since."""
-        self._heard = frozenset(members)
+        self._loud = frozenset(members)
 
     def forget_readings(self) -> None:
         """I moved: my reference readings say nothing about the members' motion."""
         self._reading.clear()
-        self._heard = frozenset()
+        self._loud = frozenset()
         self.silent.clear()
 
     # ------------------------------------------------------------ probes
@@ -399,13 +447,18 @@ class Membership:
         return picks
 
     def probe(
-        self, member: int, now: float, timeout_s: float | None = None, heard: bool = False
-    ) -> Probe:
+        self, member: int, now: float, timeout_s: float | None = None, loud: bool = False,
+        reason: str | None = None,
+    ) -> Probe:  # fmt: skip
         """Start a direct probe of ``member`` (the shell sends a ping with this seq and
-        waits ``direct_wait_s``); ``heard``: I hear it, so it should answer me directly."""
+        waits ``direct_wait_s``); ``loud``: I hear it above P_thres, so it should answer
+        me directly; ``reason``: a probe on suspicion (why, unless one is known)."""
+        if reason is not None:
+            self.reasons.setdefault(member, reason)
         self._seq += 1
-        p = Probe(member, self._seq, now, timeout_s=timeout_s, heard=heard)
+        p = Probe(member, self._seq, now, timeout_s=timeout_s, loud=loud)
         self.probes[p.seq] = p
+        self.mute.discard(member)
         return p
 
     def probing(self, member: int) -> bool:
@@ -424,14 +477,15 @@ class Membership:
         self.silent.pop(p.member, None)  # it answered: alive (its link is the shell's matter)
         if not p.indirect:
             self._better()
-        elif p.heard:
+        elif p.loud:
             self._worse()  # Lifeguard: others reached a member I hear, my probe did not
         return self.alive(p.member, incarnation, now)
 
     def timed_out(self, seq: int, candidates: Iterable[int], now: float):
         """The probe's wait ended without an acknowledgement. After the direct probe:
         returns ``("indirect", helpers)`` (up to ``indirect_probes`` of ``candidates``);
-        after the indirect probes (or with no helper): ``("suspect", update)``."""
+        after the indirect probes (or with no helper): ``("suspect", update)`` (a loud
+        member is then :attr:`mute`)."""
         p = self.probes.get(seq)
         if p is None:
             return None
@@ -442,7 +496,12 @@ class Membership:
             p.helpers = helpers
             return ("indirect", helpers)
         del self.probes[seq]
-        return ("suspect", self.suspect(p.member, now, p.timeout_s))
+        u = self.suspect(p.member, now, p.timeout_s)
+        if p.loud:
+            self.mute.add(p.member)
+        if u is not None:
+            self.reasons.setdefault(p.member, "probe")
+        return ("suspect", u)
 
     def helpers(self, first: Iterable[int], exclude: Iterable[int] = ()) -> list[int]:
         """Up to ``indirect_probes`` helpers for an indirect probe: ``first`` (the tree
@@ -466,9 +525,50 @@ class Membership:
         return out
 
     def forget_probes(self) -> None:
-        """A rebuild: outstanding probes belong to the old tree; I may have moved."""
+        """A rebuild: outstanding probes (and relays) belong to the old tree; I may have
+        moved."""
         self.probes.clear()
+        self.relays.clear()
         self.forget_readings()
+
+    def relay(self, seq: int, target: int, to: int) -> None:
+        """I pass an indirect probe of ``target`` one hop down; its answer goes to ``to``."""
+        self.relays[(seq, target)] = to
+
+    def relayed(self, seq: int, subject: int) -> int | None:
+        """Whom to pass the answer of a relayed probe to (None: not relayed by me)."""
+        return self.relays.pop((seq, subject), None)
+
+    # ------------------------------------------------------------ links and rechecks
+    def link_fine(self, member: int) -> None:
+        """An answer that says nothing against the link to ``member``."""
+        self.cut.pop(member, None)
+
+    def link_doubted(self, member: int, need: int) -> bool:
+        """``member`` answered only through a helper, while its link should hold: True at
+        ``need`` such probes in a row (the link is cut; every count starts over)."""
+        self.cut[member] = self.cut.get(member, 0) + 1
+        if self.cut[member] < need:
+            return False
+        self.cut.clear()
+        return True
+
+    def due_rechecks(self, loud: Iterable[int], now: float, first_gap_s: float) -> list[int]:
+        """Members I hold faulty and hear loud (``loud``, in order) to ping directly now, so
+        that a healthy one refutes: each unanswered recheck doubles the gap to the next (a
+        static faulty beacon never answers)."""
+        out = []
+        for m in loud:
+            due, gap = self.rechecks.get(m, (now, first_gap_s))
+            if due > now + 1e-9 or self.probing(m):
+                continue
+            self.rechecks[m] = (now + gap, 2 * gap)
+            out.append(m)
+        return out
+
+    def revived(self, member: int) -> None:
+        """A member I held faulty answered at a higher incarnation: no more rechecks."""
+        self.rechecks.pop(member, None)
 
     # ------------------------------------------------------------ Lifeguard
     def _worse(self) -> None:

@@ -9,6 +9,7 @@ what its decisions ask for. A fresh :class:`TreeState` is made for every epoch.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -31,7 +32,8 @@ class TreeState:
 
     me: int
     is_root: bool
-    heard: dict[int, float] = field(default_factory=dict)  # neighbours: mean P > P_thres
+    #: heard at my discovery (above P_thres): my candidate neighbours, their mean reading
+    heard: dict[int, float] = field(default_factory=dict)
     hops: float = INF
     parent: int | None = None
     path: tuple[int, ...] = ()  # ancestors from the parent up to the root
@@ -40,6 +42,7 @@ class TreeState:
     reports: dict[int, frozenset[int]] = field(default_factory=dict)
     descendants: frozenset[int] = frozenset()
     tree_parent: dict[int, int] = field(default_factory=dict)  # each descendant's parent
+    #: what each neighbour heard at its discovery (its hop count said so)
     neighbour_heard: dict[int, frozenset[int]] = field(default_factory=dict)
     _shape: int = 0  # bumped whenever tree_parent changes (the covered memo's key)
     _covered: tuple[object, set[int]] | None = None
@@ -47,6 +50,25 @@ class TreeState:
     def __post_init__(self) -> None:
         if self.is_root:
             self.hops = 0
+
+    @property
+    def is_leaf(self) -> bool:
+        return not self.children
+
+    # ------------------------------------------------------------ discovery
+    def discover(
+        self, sums: Mapping[int, float], counts: Mapping[int, int], samples: int,
+        p_thres_db: float, gone: frozenset[int],
+    ) -> None:  # fmt: skip
+        """Algorithm 1, line 1: I heard the emitters detected in at least half of my
+        ``samples`` discovery samples whose mean reading (``sums / counts``) exceeds
+        P_thres, none of them ``gone`` (held faulty)."""
+        need = (samples + 1) // 2
+        self.heard = {
+            e: sums[e] / counts[e]
+            for e in sorted(sums)
+            if counts[e] >= need and sums[e] / counts[e] > p_thres_db and e not in gone
+        }
 
     # ------------------------------------------------------------ hop counts (eq 9)
     def offer(self, sender: int, hops: int, path: tuple[int, ...], heard: frozenset[int]):
@@ -67,6 +89,12 @@ class TreeState:
         if sender == self.parent:
             return Offer.CONFIRM, None
         return Offer.DECLINE, None
+
+    def drop_gone(self, gone: frozenset[int]) -> None:
+        """Children that broke (or turned out waypoints) before they reported: not my
+        children after all."""
+        for c in [c for c in self.children if c in gone and c not in self.reports]:
+            self.acked(c, False)
 
     def acked(self, sender: int, accept: bool) -> None:
         """A neighbour answered my hop count: my child, or not."""
@@ -116,6 +144,16 @@ class TreeState:
             a, steps = up, steps + 1
         return None
 
+    def far_below(self, member: int) -> bool:
+        """A descendant below my children that I did not hear at discovery."""
+        return (
+            member in self.descendants and member not in self.children and member not in self.heard
+        )
+
+    def heard_by(self, member: int) -> list[int]:
+        """My neighbours whose discovery heard ``member`` (by id): probe paths to it."""
+        return [n for n, h in sorted(self.neighbour_heard.items()) if member in h]
+
     def depth_below(self, member: int) -> int:
         """Tree hops from me down to ``member`` (1 for a child)."""
         k, a = 1, self.tree_parent.get(member)
@@ -139,6 +177,34 @@ class TreeState:
                 a = self.tree_parent.get(a)
         self._covered = (key, out)
         return out
+
+    def watched(
+        self, pending: frozenset[int], loud: set[int], silenced: set[int],
+        cut: Iterable[int], everyone: bool,
+    ) -> set[int]:  # fmt: skip
+        """Members of my wait list (``pending``) I depend on, so that I watch them: the
+        deepest pending ones (none of their own descendants still pending: a member with
+        a pending descendant is vouched for by that descendant's trip, which will meet
+        it, or name it a waypoint). Among my children only (the discard approach: a
+        rebuild after any detection leaves every dead UUV out, a dead one falls silent,
+        and a mover is watched by the ancestor it waits at), or, with ``everyone`` (the
+        waypoint approach: nobody else finds a static UUV below a static one), also the
+        children and the ``loud`` members I wait for: a static one fails its probe while
+        I hear it. Also any pending member that just went ``silenced``, and a child whose
+        link is in question (``cut``)."""
+        deepest = pending - self.covered(pending)
+        if not everyone:
+            deepest = deepest & self.children
+        else:
+            deepest = deepest | (pending & (self.children | loud))
+        return deepest | (pending & silenced) | (pending & set(cut))
+
+    def hops_below_unheard(self, member: int, loud: set[int]) -> int | None:
+        """Tree hops down to ``member`` when I cannot hear it and it is not my child (its
+        probe paths are longer: Lifeguard gives it that many suspicion timeouts)."""
+        if member in loud or member in self.children:
+            return None
+        return self.depth_below(member)
 
 
 def isolation_delay(

@@ -300,12 +300,15 @@ class Simulation:
     def _snapshot_tree(self, epoch: int, root: int) -> dict:
         """Read the tree the agents built (instrumentation, not protocol)."""
         agents = [a for a in self.agents if a.alive and a.epoch == epoch]
-        members = {root} | set(self.agents[root].descendants)
-        edges = [(a.id, a.parent) for a in agents if a.id in members and a.parent is not None]
-        hops = {a.id: a.hops for a in agents if a.id in members}
-        heard = {a.id: set(a.heard) for a in agents}
+        members = {root} | set(self.agents[root].tree.descendants)
+        edges = [
+            (a.id, a.tree.parent) for a in agents if a.id in members and a.tree.parent is not None
+        ]
+        hops = {a.id: a.tree.hops for a in agents if a.id in members}
+        heard = {a.id: set(a.tree.heard) for a in agents}
         graph = discovered_graph(heard, {a.id for a in agents})
-        check = bfs_check(graph, root, hops, {a.id: a.parent for a in agents if a.id in members})
+        parents = {a.id: a.tree.parent for a in agents if a.id in members}
+        check = bfs_check(graph, root, hops, parents)
         depth = int(max(hops.values())) if hops else 0
         w = self.world
         # with power raising on, "connected" means connected at the maximum power

@@ -1,0 +1,141 @@
+"""Rebuilds as pure functions: the stop flood that starts a new epoch (section 4.3;
+docs/model.md §8).
+
+A :class:`~uuvnet.acoustics.messages.Stop` carries what the next tree is built from, a
+:class:`Knowledge`: the membership table (confirmed faults, alive claims above
+incarnation 0), the waypoint claims, the emission power and the root. Two UUVs may flood
+stops at once; one that receives a stop merges it into what it holds: the larger
+membership claim per member (merged by its ``Membership``), the union of waypoint claims
+(its ``WaypointBook``), the higher power and the lowest proposed root that is not
+faulty. Each part only grows, so the floods converge on one epoch and one tree.
+
+Functions of plain values returning plain values: the agent merges the claims into its
+own state, asks here what follows, and carries it out (sends, telemetry, interrupts).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import Enum
+
+from uuvnet.acoustics.messages import Claims, Stop, Waypoints
+from uuvnet.robot.membership import Status
+
+FAULTY = int(Status.FAULTY)
+
+
+@dataclass(frozen=True, slots=True)
+class Knowledge:
+    """What the next tree is built from, as a stop carries it (``members`` sorted)."""
+
+    members: Claims
+    waypoints: Waypoints
+    power_db: float
+    root: int
+
+    @classmethod
+    def of(cls, stop: Stop) -> Knowledge:
+        return cls(tuple(sorted(stop.members)), stop.waypoints, stop.power_db, stop.root)
+
+    @property
+    def faulty(self) -> frozenset[int]:
+        return faulty_in(self.members)
+
+
+def faulty_in(members: Claims) -> frozenset[int]:
+    """The members a table holds confirmed faulty."""
+    return frozenset(m for m, _inc, status in members if status == FAULTY)
+
+
+def healthy_root(proposed: tuple[int, ...], faulty: frozenset[int], me: int) -> int:
+    """The lowest proposed root that is not faulty; none left: me."""
+    roots = [r for r in proposed if r not in faulty]
+    return min(roots) if roots else me
+
+
+def merge(
+    members: Claims, waypoints: Waypoints, held: Knowledge, stop: Knowledge, me: int
+) -> Knowledge:
+    """What I hold once ``stop`` is merged in: ``members`` and ``waypoints`` as my
+    membership and my waypoint book merged the stop's claims, the higher of the two
+    powers, the lowest healthy one of the two roots."""
+    power = max(held.power_db, stop.power_db)
+    root = healthy_root((held.root, stop.root), faulty_in(members), me)
+    return Knowledge(members, waypoints, power, root)
+
+
+class Action(Enum):
+    """What a received stop asks of me."""
+
+    ADOPT = "adopt"  # newer, and nothing I hold is missing from it: forward it as it is
+    MERGE = "merge"  # it knows something I do not, or I know something it does not
+    RESEND = "resend"  # old news from a sender that is behind: it gets my stop
+    IGNORE = "ignore"  # old news
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    action: Action
+    stop: Stop | None = None  # the stop to adopt (ADOPT, MERGE)
+
+
+def on_stop(epoch: int, before: Knowledge, after: Knowledge, stop: Stop) -> Decision:
+    """A stop received in ``epoch``; ``before``/``after``: what I held before and after
+    merging it (:func:`merge`). The same as the stop's: adopt it if newer. Unchanged by
+    it and no newer: old news (its sender is behind if older). Else a merge, under an
+    epoch above both, flooded afresh (hops 0)."""
+    if after == Knowledge.of(stop):
+        return Decision(Action.ADOPT, stop) if stop.epoch > epoch else Decision(Action.IGNORE)
+    if after == before and stop.epoch <= epoch:
+        return Decision(Action.RESEND if stop.epoch < epoch else Action.IGNORE)
+    merged = replace(
+        stop, epoch=max(epoch, stop.epoch) + 1, root=after.root, members=after.members,
+        waypoints=after.waypoints, power_db=after.power_db, hops=0,
+    )  # fmt: skip
+    return Decision(Action.MERGE, merged)
+
+
+def new_stop(
+    me: int, epoch: int, p0_db: float, held: Knowledge, reason: str, root: int | None = None,
+    power_db: float | None = None,
+) -> Stop:  # fmt: skip
+    """The stop I flood to start epoch ``epoch + 1`` from what I hold: my root unless
+    another is proposed (a faulty one: me), my power unless a raised one is."""
+    stop = Stop(
+        sender=me, epoch=epoch + 1, p0_db=p0_db, root=held.root if root is None else root,
+        members=held.members, waypoints=held.waypoints,
+        power_db=held.power_db if power_db is None else power_db, reason=reason,
+    )  # fmt: skip
+    if stop.root in stop.faulty:
+        stop = replace(stop, root=me)
+    return stop
+
+
+@dataclass(frozen=True, slots=True)
+class Adoption:
+    """What joining a stop's epoch makes of me."""
+
+    epoch: int
+    root: int
+    faulty: frozenset[int]  # the UUVs the new tree leaves out (never me)
+    power_db: float
+    stop_hops: int  # forwards the flood had made when it reached me
+    prev_hops: float  # my hop count in the tree I leave (the last one I had)
+    forward: Stop  # the flood as I forward it (and resend to a UUV that is behind)
+
+
+def adopt(stop: Stop, me: int, hops: float, prev_hops: float) -> Adoption:
+    """Join ``stop``'s epoch, holding hop count ``hops`` (inf: none) in the current tree."""
+    forward = replace(stop, sender=me, p0_db=stop.power_db, to=None, hops=stop.hops + 1)
+    return Adoption(
+        epoch=stop.epoch, root=stop.root, faulty=stop.faulty - {me}, power_db=stop.power_db,
+        stop_hops=stop.hops, prev_hops=hops if hops < math.inf else prev_hops,
+        forward=forward,
+    )  # fmt: skip
+
+
+def raised_power(p0_db: float, step_db: float, max_db: float) -> float | None:
+    """One power step up for a UUV left outside the tree; None at the maximum."""
+    power = min(p0_db + step_db, max_db)
+    return power if power > p0_db else None
