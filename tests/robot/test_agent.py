@@ -244,7 +244,7 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
     queued: list[int] = []
     engaged: list[int] = []
 
-    def waits(agent: UUVAgent) -> bool:  # the pilot waits for a sample, a signal or a timer
+    def waits(agent: UUVAgent) -> bool:  # the journey waits for a sample, a signal or a timer
         return agent.journey.gi_frame is not None and agent.journey.gi_yieldfrom is not None
 
     def inspect_now(t: float) -> None:
@@ -271,7 +271,7 @@ def walk_mid_run(walk, at_s: float = 8.0, plant=None) -> tuple[Simulation, dict[
                 inner = getattr(inner, "gi_yieldfrom", None)
             if waits(agent):
                 queued.append(agent.id)
-            if aps.on[agent.id]:  # asleep: the pilot waits for its autopilot's wake
+            if aps.on[agent.id]:  # asleep: the journey waits for its autopilot's wake
                 engaged.append(agent.id)
                 assert agent.body.engaged and id(agent.body) in ids
             found[agent.id] = leaks(agent, sim, objs)

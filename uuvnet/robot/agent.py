@@ -86,7 +86,7 @@ class UUVAgent:
         self.p0_db = params.p0_db
         self.faulty: frozenset[int] = frozenset()  # left out of this epoch's tree
         self.book = WaypointBook()  # static faulty UUVs as waypoints (4.3.2)
-        self.p0_of: dict[int, float] = {}  # last emission power heard from each UUV
+        self.p0_of: dict[int, float] = {}  # last emission power each UUV's messages carried
         self.steering = Steering(params.sensor_offsets, params.beta, params.s_max_m_s)
         self.autopilot_law = AutopilotLaw.from_offsets(  # the same law, run by the body
             params.sensor_offsets, params.beta, params.s_max_m_s, params.backtrack_memory
@@ -105,7 +105,7 @@ class UUVAgent:
             per_period=params.probes_per_period,
         )
         self.last_stop: Stop | None = None  # my epoch's stop flood, as I forwarded it
-        self.stop_hops = 0  # forwards the stop of this epoch had made when I heard it
+        self.stop_hops = 0  # forwards the stop of this epoch had made when it reached me
         self.prev_hops: float = INF  # my hop count in the previous tree
         self._anti_entropy: set[tuple[int, int]] = set()  # (UUV, epoch) my stop was resent
         self._carry = None  # next target's readings from the tick that confirmed the last
@@ -194,7 +194,7 @@ class UUVAgent:
             if self.params.detect_faults:
                 self.members.message_from(msg.sender, self.clock.now)  # evidence: alive
                 if msg.gossip and self._merge_claims(msg.gossip, msg.sender):
-                    self._check_complete()  # a confirmation I had not heard of
+                    self._check_complete()  # a confirmation that is news to me
             if msg.epoch < self.epoch and not isinstance(msg, membership):
                 self._resend_stop(msg.sender)
                 continue  # a message of an abandoned tree
@@ -293,7 +293,7 @@ class UUVAgent:
 
     def _on_hop_count(self, msg: HopCount) -> None:
         if msg.epoch > self.epoch:
-            return  # a rebuild I have not heard of yet: its stop flood will reach me
+            return  # a rebuild not yet known to me: its stop flood will reach me
         if msg.epoch == self.epoch and msg.root != self.root and self._two_roots(msg.root):
             return
         if not self.discovered:
@@ -839,7 +839,7 @@ class UUVAgent:
             cut = self.members.cut
             need = self.tree.watched(pending, loud, silenced, cut, p.approach == "waypoint")
             for m in self.members.next_probes(self.clock.now, need, silenced, links=cut):
-                k = self.tree.hops_below_unheard(m, loud)  # Lifeguard: k timeouts
+                k = self.tree.depth_if_quiet(m, loud)  # Lifeguard: k timeouts
                 timeout = None if k is None else k * p.suspicion_timeout_s
                 self._probe(m, self._helpers(m), timeout, loud=m in loud)
             self._recheck_faulty(loud)

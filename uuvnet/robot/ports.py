@@ -63,7 +63,7 @@ class Body:
 
     @property
     def target(self) -> int | None:
-        """Telemetry only: what the pilot is tracking."""
+        """Telemetry only: the target of the current visit (what the UUV heads for)."""
         return self._target
 
     @target.setter

@@ -1,6 +1,6 @@
 """What a UUV's program asks of whatever runs it: plain request objects, no runtime.
 
-An agent's activities (its pilot, its receiver, its membership loop, ...) are generators
+An agent's activities (its journey, its receiver, its membership loop, ...) are generators
 that ``yield`` one of these and resume with its answer; a driver (``uuvnet.sim.drivers``:
 SimPy in simulated time, asyncio in virtual or real time) carries the requests out. The
 agent never holds the driver, its clock or its queue: what it cannot yield (a timer, a new

@@ -199,9 +199,10 @@ class TreeState:
             deepest = deepest | (pending & (self.children | loud))
         return deepest | (pending & silenced) | (pending & set(cut))
 
-    def hops_below_unheard(self, member: int, loud: set[int]) -> int | None:
-        """Tree hops down to ``member`` when I cannot hear it and it is not my child (its
-        probe paths are longer: Lifeguard gives it that many suspicion timeouts)."""
+    def depth_if_quiet(self, member: int, loud: set[int]) -> int | None:
+        """Tree hops down to ``member`` when it is quiet (not loud in my last sample) and
+        not my child: its probe paths are longer, Lifeguard gives it that many suspicion
+        timeouts."""
         if member in loud or member in self.children:
             return None
         return self.depth_below(member)

@@ -377,7 +377,7 @@ class Simulation:
         """Theorem 1: every moving UUV stays connected to the root in the true graph."""
         w = self.world
         # "while a UUV moves": from its first step towards p_1 until it meets the root,
-        # pauses for encounter handshakes included (the pilot publishes its target)
+        # pauses for encounter handshakes included (the journey publishes its target)
         targets = w.target
         cut = self.t1_monitor.disconnected(
             w.positions, w.p0, w.emitting, (targets >= 0) & w.healthy, self.root, tree, targets

@@ -98,7 +98,7 @@ class World:
         # the bodies' commands as the world last read them (sync_body)
         self.speed = np.zeros(self.n)
         self.direction = np.zeros((self.n, 3))
-        self.target = np.full(self.n, -1, dtype=np.int64)  # telemetry: the pilot's target
+        self.target = np.full(self.n, -1, dtype=np.int64)  # telemetry: the visit's target
         #: True when every body change is reported through sync_body (the simulation's
         #: after-step hook); False: the world reads every body at each tick
         self.tracked = False
