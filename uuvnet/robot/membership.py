@@ -90,9 +90,7 @@ class Probe:
 
     member: int
     seq: int
-    started_s: float
     indirect: bool = False
-    helpers: tuple[int, ...] = ()
     timeout_s: float | None = None  # suspicion timeout if it fails (None: the default)
     loud: bool = False  # the member was loud (above P_thres) as I probed it: it should answer
 
@@ -456,7 +454,7 @@ class Membership:
         if reason is not None:
             self.reasons.setdefault(member, reason)
         self._seq += 1
-        p = Probe(member, self._seq, now, timeout_s=timeout_s, loud=loud)
+        p = Probe(member, self._seq, timeout_s=timeout_s, loud=loud)
         self.probes[p.seq] = p
         self.mute.discard(member)
         return p
@@ -493,7 +491,6 @@ class Membership:
         helpers = helpers[: self.indirect_probes]
         if not p.indirect and helpers:
             p.indirect = True
-            p.helpers = helpers
             return ("indirect", helpers)
         del self.probes[seq]
         u = self.suspect(p.member, now, p.timeout_s)
