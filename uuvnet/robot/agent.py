@@ -120,12 +120,7 @@ class UUVAgent:
     def _reset_tree(self) -> None:
         """Forget the tree of the previous epoch (Algorithm 1 starts over)."""
         self.tree = TreeState(self.id, self.is_root)  # Algorithm 1 (robot/tree.py)
-        self.discovered = False
         self.buffer: list[Message] = []  # messages that arrived during discovery
-        self._reported: frozenset[int] | None = None
-        self._broadcast_version = 0
-        self._retries_left = 0
-        self.tree_complete = False
         self.started = Signal(self.effects)
         self.encountered: set[int] = set()  # descendants that have encountered me
         self._released = Signal(self.effects)
@@ -257,7 +252,7 @@ class UUVAgent:
                 counts[emitter] = counts.get(emitter, 0) + 1
         gone = self.faulty | self.members.faulty()
         self.tree.discover(sums, counts, samples, self.params.p_thres_db, gone)
-        self.discovered = True
+        self.tree.discovered = True
         self.members.expect(self.tree.heard)  # (a rebuild forgot the readings of the old tree)
         if self.is_root:
             self._broadcast_hops()
@@ -271,24 +266,20 @@ class UUVAgent:
         tree = self.tree
         if not retry:
             self.bfs_broadcasts += 1
-            self._broadcast_version += 1
-            tree.pending = set(tree.heard) - {tree.parent}
-            self._retries_left = self.params.max_retries
+            tree.broadcast(self.params.max_retries)
         self._send(HopCount, hops=int(tree.hops), path=tree.path, heard=frozenset(tree.heard),
                    root=self.root)  # fmt: skip
         if tree.pending:
-            version, epoch = self._broadcast_version, self.epoch
+            version, epoch = tree.broadcasts, self.epoch
             self.effects.after(self.params.ack_timeout_s, lambda: self._retry_hops(version, epoch))
 
     def _retry_hops(self, version: int, epoch: int) -> None:
         """Neighbours that did not answer: ask again, then give up on them."""
-        if version != self._broadcast_version or epoch != self.epoch or not self.tree.pending:
+        if version != self.tree.broadcasts or epoch != self.epoch or not self.tree.pending:
             return
-        if self._retries_left > 0:
-            self._retries_left -= 1
+        if self.tree.retry():
             self._broadcast_hops(retry=True)
         else:
-            self.tree.pending.clear()  # they cannot hear me: not neighbours after all
             self._check_complete()
 
     def _on_hop_count(self, msg: HopCount) -> None:
@@ -296,7 +287,7 @@ class UUVAgent:
             return  # a rebuild not yet known to me: its stop flood will reach me
         if msg.epoch == self.epoch and msg.root != self.root and self._two_roots(msg.root):
             return
-        if not self.discovered:
+        if not self.tree.discovered:
             self.buffer.append(msg)
             return
         n = msg.sender
@@ -310,7 +301,6 @@ class UUVAgent:
             if old is not None:
                 self._send(ParentAck, to=old, accept=False)  # leave the old parent
             self._send(ParentAck, to=n, accept=True)
-            self._reported = None
             self._broadcast_hops()
         else:  # my parent's repeated flood (confirm again), or a path no better than mine
             self._send(ParentAck, to=n, accept=offer is Offer.CONFIRM)
@@ -340,20 +330,19 @@ class UUVAgent:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
         self.tree.drop_gone(self.faulty | self.members.faulty() | self.waypoints)
-        if not self.alive or self.tree.convergecast(self.discovered) is None:
+        if not self.alive or self.tree.convergecast(self.tree.discovered) is None:
             return  # (a crashed UUV's pending timers change nothing)
         descendants = self.tree.descendants
         if self.is_root:
-            if not self.tree_complete:
-                self.tree_complete = True
+            if not self.tree.complete:
+                self.tree.complete = True
                 members = descendants | {self.id}
                 self.telemetry.emit(
                     "tree_built", self.id, epoch=self.epoch, root=self.id, size=len(members),
                     spanning=members >= set(self.params.fleet) - self.faulty,
                 )  # fmt: skip
                 self._start()
-        elif descendants != self._reported:
-            self._reported = descendants
+        elif self.tree.report_due():
             self._send_report()
         self._maybe_release()
 
@@ -417,7 +406,7 @@ class UUVAgent:
                 self.telemetry.emit("start", self.id, epoch=self.epoch)
 
     def _on_start(self, msg: Start) -> None:
-        mine = msg.epoch == self.epoch and self.discovered and self.tree.hops < INF
+        mine = msg.epoch == self.epoch and self.tree.discovered and self.tree.hops < INF
         if mine and not self.is_root and not self.started.triggered:
             self._start()
 
@@ -815,7 +804,7 @@ class UUVAgent:
             if self._outside is not None:
                 yield from self._listen_outside()
                 continue
-            if self._released.triggered or not self.discovered:
+            if self._released.triggered or not self.tree.discovered:
                 continue
             if not self.started.triggered:
                 # building the tree: a child that accepted me but broke before its

@@ -44,6 +44,11 @@ class TreeState:
     tree_parent: dict[int, int] = field(default_factory=dict)  # each descendant's parent
     #: what each neighbour heard at its discovery (its hop count said so)
     neighbour_heard: dict[int, frozenset[int]] = field(default_factory=dict)
+    discovered: bool = False  # my discovery is done (hop counts are no longer held back)
+    broadcasts: int = 0  # my hop-count broadcasts this epoch (a retry names its own)
+    retries_left: int = 0  # tries left for the neighbours yet to answer the last one
+    reported_as: frozenset[int] | None = None  # descendants my last report named
+    complete: bool = False  # (the root) the convergecast is complete: the start flooded
     _shape: int = 0  # bumped whenever tree_parent changes (the covered memo's key)
     _covered: tuple[object, set[int]] | None = None
 
@@ -85,10 +90,27 @@ class TreeState:
             self.hops = hops + 1
             self.parent = sender
             self.path = (sender, *path)
+            self.reported_as = None  # a new parent: it gets my report
             return Offer.ADOPT, (old if old is not None and old != sender else None)
         if sender == self.parent:
             return Offer.CONFIRM, None
         return Offer.DECLINE, None
+
+    def broadcast(self, retries: int) -> None:
+        """A new broadcast of my hop count: every neighbour but my parent must answer,
+        with ``retries`` more tries for those that do not."""
+        self.broadcasts += 1
+        self.pending = set(self.heard) - {self.parent}
+        self.retries_left = retries
+
+    def retry(self) -> bool:
+        """Neighbours still silent after a try: True to ask again; none left: give up on
+        them (they cannot hear me: not neighbours after all)."""
+        if self.retries_left > 0:
+            self.retries_left -= 1
+            return True
+        self.pending.clear()
+        return False
 
     def drop_gone(self, gone: frozenset[int]) -> None:
         """Children that broke (or turned out waypoints) before they reported: not my
@@ -128,6 +150,13 @@ class TreeState:
             desc |= sub
         self.descendants = frozenset(desc)
         return self.descendants
+
+    def report_due(self) -> bool:
+        """My descendants changed since my last report (or my parent did): report now."""
+        if self.descendants == self.reported_as:
+            return False
+        self.reported_as = self.descendants
+        return True
 
     def edges(self) -> tuple[tuple[int, int], ...]:
         """The shape of my subtree, (descendant, its parent), for my parent's records."""
