@@ -31,7 +31,8 @@ from uuvnet.core.config import Scenario, config_hash
 from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
 from uuvnet.core.version import __version__
 from uuvnet.physics.signal import SignalModel, thresholds
-from uuvnet.robot.agent import AgentParams, UUVAgent
+from uuvnet.robot.agent import UUVAgent
+from uuvnet.robot.params import AgentParams
 from uuvnet.robot.ports import TelemetryFeed
 from uuvnet.robot.requests import Clock
 from uuvnet.sim.asyncio_driver import AsyncAgenda
@@ -299,12 +300,15 @@ class Simulation:
     def _snapshot_tree(self, epoch: int, root: int) -> dict:
         """Read the tree the agents built (instrumentation, not protocol)."""
         agents = [a for a in self.agents if a.alive and a.epoch == epoch]
-        members = {root} | set(self.agents[root].descendants)
-        edges = [(a.id, a.parent) for a in agents if a.id in members and a.parent is not None]
-        hops = {a.id: a.hops for a in agents if a.id in members}
-        heard = {a.id: set(a.heard) for a in agents}
+        members = {root} | set(self.agents[root].tree.descendants)
+        edges = [
+            (a.id, a.tree.parent) for a in agents if a.id in members and a.tree.parent is not None
+        ]
+        hops = {a.id: a.tree.hops for a in agents if a.id in members}
+        heard = {a.id: set(a.tree.heard) for a in agents}
         graph = discovered_graph(heard, {a.id for a in agents})
-        check = bfs_check(graph, root, hops, {a.id: a.parent for a in agents if a.id in members})
+        parents = {a.id: a.tree.parent for a in agents if a.id in members}
+        check = bfs_check(graph, root, hops, parents)
         depth = int(max(hops.values())) if hops else 0
         w = self.world
         # with power raising on, "connected" means connected at the maximum power
@@ -373,7 +377,7 @@ class Simulation:
         """Theorem 1: every moving UUV stays connected to the root in the true graph."""
         w = self.world
         # "while a UUV moves": from its first step towards p_1 until it meets the root,
-        # pauses for encounter handshakes included (the pilot publishes its target)
+        # pauses for encounter handshakes included (the journey publishes its target)
         targets = w.target
         cut = self.t1_monitor.disconnected(
             w.positions, w.p0, w.emitting, (targets >= 0) & w.healthy, self.root, tree, targets
