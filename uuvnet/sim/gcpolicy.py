@@ -26,10 +26,10 @@ def tuned_gc(enabled: bool = True) -> Iterator[None]:
         yield
         return
     old = gc.get_threshold()
-    # the young generations only: a full collection scans every object of the process
-    # (some 40 ms after the imports, a tenth of a paper run); older garbage frozen here
-    # returns to the oldest generation when the run ends
-    gc.collect(1)
+    # a full collection, although it scans every object of the process (tens of ms): with
+    # the young generations only, the previous runs' cycles in a batch worker were frozen
+    # with the new run's set-up and never freed (a worker's peak RSS 102 -> 228 MB)
+    gc.collect()
     gc.freeze()
     gc.set_threshold(*RUN_THRESHOLDS)
     try:
