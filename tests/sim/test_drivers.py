@@ -21,9 +21,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import uuvnet
+from uuvnet.acoustics.modem import Outbox
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.observe import Observer
-from uuvnet.robot.requests import Clock, Effects, FirstOf, Receive, Signal, Sleep
+from uuvnet.robot.requests import FirstOf, Receive, Signal, Sleep
 from uuvnet.sim.asyncio_driver import AsyncAgenda
 from uuvnet.sim.shell import Shell
 from uuvnet.sim.simulation import Simulation
@@ -174,22 +175,11 @@ def test_realtime_options_that_contradict_each_other_exit_2():
 # ------------------------------------------------------------ the order of one instant
 
 
-class _Body:
-    changed = False
-
-
-class _Telemetry:
-    _queue: list = []
-
-
-class _Program:
+class _Program(event_costs._Program):
     """Three activities and a timer that meet at the same instants: a log of who ran."""
 
     def __init__(self, log: list) -> None:
-        self.clock = Clock()
-        self.effects = Effects()
-        self.active = None
-        self.body = _Body()
+        super().__init__([])
         self.log = log
         self.flag = Signal(self.effects)
         self.activities = [self._a(), self._b(), self._c()]
@@ -216,9 +206,7 @@ class _Program:
 def _log_on(agenda, timeout) -> list:
     log: list = []
     program = _Program(log)
-    Shell(
-        0, program, agenda, timeout, lambda: None, type("O", (), {"items": []})(), _Telemetry()
-    ).start()
+    Shell(0, program, agenda, timeout, lambda: None, Outbox(), event_costs._Telemetry()).start()
     return log
 
 
