@@ -120,6 +120,14 @@ def test_arun_lives_inside_a_running_loop_beside_other_tasks():
     assert _summary(b) == _summary(uuvnet.run("quick", seed=2))
 
 
+def test_run_inside_a_running_loop_says_to_await_arun():
+    async def main():
+        with pytest.raises(RuntimeError, match="await uuvnet.arun"):
+            uuvnet.run("quick", seed=1, driver="asyncio")
+
+    asyncio.run(main())
+
+
 def test_cancelling_arun_returns_what_ran():
     """A task running a real-time run, cancelled once the run passed 2 s: the result holds
     what ran (interrupted, the trajectory so far), nothing raises."""

@@ -434,7 +434,14 @@ class Simulation:
         """Run to rendezvous or ``t_max``; return the results. With the asyncio driver,
         in virtual time on a new event loop (from inside one, ``await`` :meth:`arun`)."""
         if self.driver == "asyncio":
-            return asyncio.run(self.arun())
+            try:
+                asyncio.get_running_loop()
+            except RuntimeError:
+                return asyncio.run(self.arun())
+            raise RuntimeError(
+                "an event loop is running here (a notebook, an asyncio program): "
+                "use `await uuvnet.arun(...)` or `await Simulation(...).arun()`"
+            )
         setup = self._begin()
         with tuned_gc(self.tune_gc):
             self.env.run(until=self.done)
