@@ -135,7 +135,18 @@ def _imports(module) -> set[str]:
 
 
 @pytest.mark.parametrize(
-    "name", ["agent", "params", "tree", "steering", "membership", "waypoints", "epochs"]
+    "name",
+    [
+        "agent",
+        "journey",
+        "detector",
+        "params",
+        "tree",
+        "steering",
+        "membership",
+        "waypoints",
+        "epochs",
+    ],
 )
 def test_agent_module_imports_no_truth(name):
     """The agent and its parts import only messages, modem, ports, physics math, core
@@ -156,6 +167,8 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.params",
         "uuvnet.robot.waypoints",
         "uuvnet.robot.epochs",
+        "uuvnet.robot.journey",
+        "uuvnet.robot.detector",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 

@@ -15,6 +15,7 @@ from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.physics.frames import sensor_offsets
 from uuvnet.robot.agent import UUVAgent
 from uuvnet.robot.autopilot import AutopilotLaw
+from uuvnet.robot.journey import Journey
 from uuvnet.robot.requests import AUTOPILOT
 from uuvnet.sim.autopilots import Autopilots
 from uuvnet.sim.shell import Shell
@@ -94,7 +95,7 @@ def test_budget_wakes_after_that_many_moves_and_a_command_takes_over():
     np.testing.assert_allclose(world.positions[0] - start, [0.0, 5 * world.dt, 0.0], atol=1e-9)
 
 
-class PerTickAgent(UUVAgent):
+class PerTickJourney(Journey):
     """The reference: the journey resumes every tick and follows the gradient itself
     (``Steering.steer``, the scalar ``GradientEstimator.step`` path), sensing the same
     emitter the autopilot samples, as before the autopilot existed."""
@@ -113,6 +114,14 @@ class PerTickAgent(UUVAgent):
                 return readings, detected
             self.body.command(st.direction, st.speed)
             moves.record(st.direction, st.speed)
+
+
+class PerTickAgent(UUVAgent):
+    """A UUV whose journey is the per-tick reference (:class:`PerTickJourney`)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.travel = PerTickJourney(self, self.detector)  # before any activity starts
 
 
 def _run(name: str, seed: int, agent_cls, monkeypatch, overrides=None, wakes=False):
@@ -141,6 +150,8 @@ def _run(name: str, seed: int, agent_cls, monkeypatch, overrides=None, wakes=Fal
         sim = Simulation(scenario, seed, base_dir=path.parent)
         result = sim.run()
     assert all(type(a) is agent_cls for a in sim.agents)
+    want = PerTickJourney if issubclass(agent_cls, PerTickAgent) else Journey
+    assert all(type(a.travel) is want for a in sim.agents)
     return (result, steps[0], reasons) if wakes else (result, steps[0])
 
 

@@ -50,7 +50,7 @@ def test_a_hidden_uuv_that_becomes_audible_is_taken_in(listen):
         def deaf():
             yield Sleep(0.0)
 
-        sim.agents[HIDDEN]._listen_outside = deaf
+        sim.agents[HIDDEN].detector._listen_outside = deaf
     r = sim.run()
     s = r.summary
     raised = [e for e in r.events if e.kind == "power_raised" and e.uuv == HIDDEN]
@@ -76,7 +76,7 @@ def test_a_uuv_outside_the_tree_at_full_power_listens():
     r = sim.run()
     raised = [e.data["p0_db"] for e in r.events if e.kind == "power_raised" and e.uuv == HIDDEN]
     assert raised == [110.0, 120.0] == [110.0, scenario.faults.power_max_db]
-    assert sim.agents[HIDDEN]._outside is not None  # listening, at full power
+    assert sim.agents[HIDDEN].detector.outside is not None  # listening, at full power
     assert r.summary["healthy_left_out"] == 1 and r.summary["arrival_time_s"][HIDDEN] is None
 
 
@@ -129,7 +129,8 @@ def test_a_child_that_breaks_before_its_report_does_not_hold_the_tree(probe):
             def probing(self, member):
                 return True  # as if a probe were always out: none is started
 
-        sim.agents[6].members = NeverProbes(me=6)
+        u6 = sim.agents[6]  # its parts hold its membership too (robot/detector, journey)
+        u6.members = u6.detector.members = u6.travel.members = NeverProbes(me=6)
     r = sim.run()
     s = r.summary
     if probe:
@@ -144,13 +145,13 @@ def test_a_child_that_breaks_before_its_report_does_not_hold_the_tree(probe):
 
 
 def _run_scenario(name: str, seed: int, t_max_s: float, disable: str | None):
-    """One run of a shipped scenario; ``disable`` names an agent rule switched off in
+    """One run of a shipped scenario; ``disable`` names a detector rule switched off in
     every agent (the negative control: it then does nothing and answers False)."""
     sc, path = load_scenario_with_path(name, {"run.t_max_s": t_max_s})
     sim = Simulation(sc, seed=seed, base_dir=path.parent, record_trajectory=False)
     if disable is not None:
         for a in sim.agents:
-            setattr(a, disable, lambda *args: False)
+            setattr(a.detector, disable, lambda *args: False)
     return sim.run()
 
 

@@ -189,7 +189,8 @@ def test_without_refutation_the_accused_uuv_stays_out():
                 return update
             return None
 
-    sim.agents[10].members = NoRefutation(me=10)
+    u10 = sim.agents[10]  # its parts hold its membership too (robot/detector, journey)
+    u10.members = u10.detector.members = u10.travel.members = NoRefutation(me=10)
 
     def trigger():
         yield sim.env.timeout(6.0)
@@ -335,11 +336,13 @@ def test_a_healthy_uuv_named_a_waypoint_refutes_and_is_taken_back(refute):
             def apply(self, update, now):
                 return None if update.member == self.me else Membership.apply(self, update, now)
 
-        sim.agents[BROKEN].members = NoRefutation(me=BROKEN)
+        u7 = sim.agents[BROKEN]  # its parts hold its membership too (robot/detector, journey)
+        u7.members = u7.detector.members = u7.travel.members = NoRefutation(me=BROKEN)
 
     def trigger():
         yield sim.env.timeout(2.5)
-        sim.on_board(9, lambda: sim.agents[9]._fault_detected(BROKEN, "encounter", beacon=True))
+        detected = sim.agents[9].detector.fault_detected
+        sim.on_board(9, lambda: detected(BROKEN, "encounter", beacon=True))
 
     sim.env.process(trigger())
     r = sim.run()
