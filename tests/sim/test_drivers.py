@@ -43,7 +43,9 @@ def _both(name: str, seed: int, overrides: dict | None = None) -> tuple[dict, di
     scenario, path = load_scenario_with_path(name, overrides or {})
     out = []
     for driver in ("simpy", "asyncio"):
-        sim = Simulation(scenario, seed, base_dir=path.parent, driver=driver)
+        sim = Simulation(
+            scenario, seed, base_dir=path.parent, driver=driver, record_trajectory=False
+        )
         result = sim.run()
         out.append((_summary(result), [(e.t, e.kind, e.uuv) for e in result.events]))
     (a, ea), (b, eb) = out
@@ -51,7 +53,16 @@ def _both(name: str, seed: int, overrides: dict | None = None) -> tuple[dict, di
     return a, b
 
 
-@pytest.mark.parametrize("seeds", [range(0, 5), range(5, 10), range(10, 15), range(15, 20)])
+@pytest.mark.parametrize(
+    "seeds",
+    [
+        range(0, 5),
+        range(5, 10),
+        # seeds 10-19 with the long studies (-m slow): the suite stays under 10 minutes
+        pytest.param(range(10, 15), marks=pytest.mark.slow),
+        pytest.param(range(15, 20), marks=pytest.mark.slow),
+    ],
+)
 def test_asyncio_in_virtual_time_gives_the_simpy_summary_on_the_paper(seeds):
     for seed in seeds:
         a, b = _both("paper", seed)
