@@ -131,7 +131,9 @@ def test_replay_web_serves_the_viewer_and_stops_on_ctrl_c(big_green_rrd):
             assert resp.status == 200
             assert b"rerun" in resp.read().lower()
         os.kill(proc.pid, signal.SIGINT)  # Ctrl-C: the command stops its server
-        assert proc.wait(timeout=30) == 0, "".join(lines)
+        # a bound, not a pause: the server gets 10 s for SIGTERM and 10 s after SIGKILL,
+        # and a loaded 2-core machine adds the interpreter's own exit
+        assert proc.wait(timeout=90) == 0, "".join(lines)
         reader.join(timeout=30)  # the server held our stdout too: it is gone
         assert not reader.is_alive()
         assert not _listening(web) and not _listening(grpc)
