@@ -72,10 +72,6 @@ class _View:
     def now(self) -> float:
         return self._agenda._now
 
-    @property
-    def _now(self) -> float:
-        return self._agenda._now
-
     def timeout(self, delay: float, value: Any = None) -> _Entry:
         entry = _Entry(value, self.owner)
         self._agenda._push(delay, entry)

@@ -105,18 +105,18 @@ class Shell:
             waiting, self._sense = self._sense, []
             for act, token, index in waiting:
                 if act.token == token:
-                    self._resume_at_once(act, token, None if index < 0 else (index, None))
+                    self._resume_at_once(act, token, index, None)
         else:
             waiting = self._follow
             self._follow = None
             if waiting is not None and waiting[0].token == waiting[1]:
-                act, token, index = waiting
-                self._resume_at_once(act, token, wake if index < 0 else (index, wake))
+                self._resume_at_once(*waiting, wake)
 
     def deliver(self, msg: Any) -> None:
         """A message arrived: to the first activity waiting for its kind, else queued."""
         receivers = self._receivers
         for k, (act, token, index, req) in enumerate(receivers):
+            # Receive.wants, inlined: a delivery's calls are counted (tools/event_costs.py)
             if act.token == token and (req.kinds is None or isinstance(msg, req.kinds)):
                 del receivers[k]
                 value = msg if index < 0 else (index, msg)
@@ -132,8 +132,10 @@ class Shell:
         self._settle()
 
     # ------------------------------------------------------------ stepping
-    def _resume_at_once(self, act: _Act, token: int, value: Any) -> None:
-        self.timeout(0.0, (act, token, value)).callbacks.append(self._wake)
+    def _resume_at_once(self, act: _Act, token: int, index: int, value: Any) -> None:
+        """Resume ``act`` now with ``value`` (as ``(index, value)`` inside a FirstOf)."""
+        answer = value if index < 0 else (index, value)
+        self.timeout(0.0, (act, token, answer)).callbacks.append(self._wake)
 
     def _wake(self, entry: Any) -> None:
         """Resume an activity (an entry's value: activity, token, answer) until it waits
@@ -187,7 +189,7 @@ class Shell:
         elif req.__class__ is Receive:
             inbox = self._inbox
             for k, msg in enumerate(inbox):
-                if req.kinds is None or isinstance(msg, req.kinds):
+                if req.wants(msg):
                     del inbox[k]
                     return True, msg
             receivers = self._receivers
@@ -233,8 +235,7 @@ class Shell:
             elif kind == FIRE:
                 for act, token, index in self._signals.pop(a, ()):
                     if act.token == token:
-                        value = a.value if index < 0 else (index, a.value)
-                        timeout(0.0, (act, token, value)).callbacks.append(self._wake)
+                        self._resume_at_once(act, token, index, a.value)
             elif kind == SPAWN:
                 self._spawn(a)
             elif kind == INTERRUPT:
