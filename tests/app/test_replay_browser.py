@@ -116,6 +116,9 @@ def test_replay_web_serves_the_viewer_and_stops_on_ctrl_c(big_green_rrd):
         [sys.executable, "-c", code, str(big_green_rrd), "--web",
          "--web-port", str(web), "--port", str(grpc)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+        # as a terminal's Ctrl-C finds it: a suite started in the background (`cmd &`)
+        # ignores SIGINT, and a child inherits that, so its Ctrl-C would never arrive
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     lines: list[str] = []
     reader = threading.Thread(
