@@ -202,6 +202,7 @@ RUNTIME_FREE = (
     "uuvnet.robot.membership",
     "uuvnet.robot.waypoints",
     "uuvnet.robot.epochs",
+    "uuvnet.robot.loss",
     "uuvnet.robot.autopilot",
 )
 

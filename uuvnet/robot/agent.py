@@ -38,6 +38,7 @@ from uuvnet.robot.autopilot import AutopilotLaw
 from uuvnet.robot.detector import Detector
 from uuvnet.robot.epochs import Action, Knowledge, adopt, merge, new_stop, on_stop
 from uuvnet.robot.journey import Journey
+from uuvnet.robot.loss import LossMeter
 from uuvnet.robot.membership import Membership, Status, Update
 from uuvnet.robot.messages import (
     Announce,
@@ -99,6 +100,7 @@ class UUVAgent:
         self.encounter_requests = 0  # requests sent (one per try of a handshake)
         self.encounters = 0  # confirmed encounters of mine (as the mover)
         self.alive = True
+        self.loss = LossMeter()  # what my own exchanges showed of the channel's losses
         self.members = Membership(
             params.uuv_id,
             suspicion_timeout_s=params.suspicion_timeout_s,
