@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import importlib
 import inspect
+from dataclasses import replace
 from pathlib import Path
 
 import networkx as nx
@@ -169,6 +170,7 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.epochs",
         "uuvnet.robot.journey",
         "uuvnet.robot.detector",
+        "uuvnet.robot.loss",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
@@ -378,15 +380,21 @@ def _params(overrides: dict) -> list:
 def test_agent_behaviour_comes_from_its_protocol_settings_only():
     """Neither a fault schedule nor a lossy channel changes what an agent is told: the
     fleet cannot know that faults will come or how the channel behaves. Its own
-    protocol settings (faults.detection, protocol.repeat_reports) do (the control)."""
+    protocol settings (faults.detection, protocol.repeat_reports) do (the control), and
+    its own modem's bit rate sets its packet times and nothing else."""
     plain = _params({})
     told = _params({
         "faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}],
-        "channel.loss_probability": 0.2, "channel.bitrate_bps": 5000.0,
+        "channel.loss_probability": 0.2,
         "channel.collisions": True, "channel.half_duplex": True,
     })  # fmt: skip
     key = repr  # dataclass repr holds every field (arrays by value)
     assert [key(p) for p in told] == [key(p) for p in plain]
+    timing = ("slot_s", "packet_s", "ack_timeout_s", "encounter_timeout_s")
+    slow = _params({"channel.bitrate_bps": 5000.0, "channel.loss_probability": 0.2})
+    assert all(s.slot_s > 0 and s.packet_s > 0 for s in slow)
+    unset = {f: None for f in timing}
+    assert [repr(replace(s, **unset)) for s in slow] == [repr(replace(p, **unset)) for p in plain]
     settings = _params({"faults.detection": False, "protocol.repeat_reports": True})
     assert all(not p.detect_faults and p.unreliable_channel for p in settings)
     assert all(p.detect_faults and not p.unreliable_channel for p in plain)

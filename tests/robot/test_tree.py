@@ -57,22 +57,24 @@ def run_bfs(
             offer, old = st.offer(u, *data)
             if offer is Offer.ADOPT:
                 if old is not None:
-                    send("ack", v, old, False)
-                send("ack", v, u, True)
+                    send("ack", v, old, (False, True))
+                send("ack", v, u, (True, True))
                 reported.pop(v, None)
                 broadcast(v)
             elif offer in (Offer.CONFIRM, Offer.DECLINE, Offer.DECLINE_STRANGER):
-                send("ack", v, u, offer is Offer.CONFIRM)
+                send("ack", v, u, (offer is Offer.CONFIRM, offer is not Offer.DECLINE_STRANGER))
         elif kind == "ack":
-            st.acked(u, data)
+            st.acked(u, *data)
         else:
             st.reported(u, *data)
         desc = st.convergecast()
+        if desc is not None and st.is_root and st.missing():
+            desc = None  # the root knows its tree is partial: it does not start
         if desc is not None and first is not None:
             first.setdefault(v, desc)
-        if desc is not None and not st.is_root and reported.get(v) != desc:
-            reported[v] = desc
-            send("report", v, st.parent, (desc, st.edges()))
+        if desc is not None and not st.is_root and reported.get(v) != (desc, st.reach()):
+            reported[v] = (desc, st.reach())
+            send("report", v, st.parent, (desc, st.edges(), st.reach()))
     return states
 
 
@@ -168,14 +170,23 @@ def test_the_root_starts_only_on_the_whole_tree(hasty):
     assert partial == (list(range(6)) if hasty else [])
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 17): under reordered delivery the "
-                   "root can complete first on part of the fleet")  # fmt: skip
+class NoReach(TreeState):
+    """A planted fault: a root that does not check its subtree's reach (the paper's
+    convergecast: complete once every child reported)."""
+
+    def missing(self, gone=frozenset()):
+        return frozenset()
+
+
 def test_the_root_starts_only_on_the_whole_tree_in_any_delivery_order():
-    """Delivered in random order per link (any delays), the root's first complete subtree
-    is part of the fleet in 2 of 12 seeds here: a later, shorter path re-parents a UUV
-    after reports went up (the likely cause; not yet traced message by message). The
-    final subtrees still match networkx; the premature start is what is open."""
+    """Delivered in random order per link (any delays): a later, shorter path re-parents
+    a UUV after its old parent reported it, and its new parent's report is not up yet.
+    Each report carries its subtree's reach (the mutual neighbours of its members), so
+    the root sees a UUV of the tree that is in no report and waits: its first complete
+    subtree is the whole fleet. Negative control: without the reach check the root
+    completes on part of the fleet in some of these seeds."""
     assert _partial_starts(TreeState, "random", range(12)) == []
+    assert _partial_starts(NoReach, "random", range(12)) != []
 
 
 def test_subtree_queries_on_a_hand_built_tree():

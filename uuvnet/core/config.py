@@ -376,6 +376,23 @@ class ProtocolConfig(Section):
         description="repeat subtree reports and floods (start, stop): for channels that "
         "lose packets (loss, collisions, half-duplex, link budget)",
     )
+    acknowledge: bool = Field(
+        True,
+        description="subtree reports are acknowledged and repeated until they are, start "
+        "and stop floods repeated until every neighbour is heard forwarding them "
+        "(false: the paper's fire-and-forget floods)",
+    )
+    reply_slots: bool = Field(
+        True,
+        description="answers to a hop count in random reply slots, jittered broadcasts, "
+        "forwards and isolation timers (false: everyone answers at once)",
+    )
+    ask_again: bool = Field(
+        True,
+        description="a neighbour heard above P_thres that stays silent is asked again, "
+        "never taken for a non-neighbour; the root starts only on a tree it knows whole "
+        "(false: the paper's rule, given up after channel.max_retries)",
+    )
 
 
 class RunConfig(Section):

@@ -31,6 +31,7 @@ what they decide, and asks its driver for timers, activities and interrupts thro
 from __future__ import annotations
 
 import math
+import random
 from dataclasses import replace
 
 from uuvnet.acoustics.modem import Modem
@@ -50,6 +51,7 @@ from uuvnet.robot.messages import (
     Ping,
     PingAck,
     PingReq,
+    ReportAck,
     Start,
     Stop,
     SubtreeReport,
@@ -101,11 +103,14 @@ class UUVAgent:
         self.encounters = 0  # confirmed encounters of mine (as the mover)
         self.alive = True
         self.loss = LossMeter()  # what my own exchanges showed of the channel's losses
+        #: my own draws (reply slots, jitter): the run's seed and my id, nothing shared
+        self.rng = random.Random(params.seed * 1_000_003 + params.uuv_id)
         self.members = Membership(
             params.uuv_id,
             suspicion_timeout_s=params.suspicion_timeout_s,
             indirect_probes=params.indirect_probes,
-            probe_interval_s=params.ping_interval_s,
+            # a probe period holds a probe's round trips: on a slow modem it is longer
+            probe_interval_s=max(params.ping_interval_s, 2 * params.ack_timeout_s),
             ack_timeout_s=params.ack_timeout_s,
             fleet_size=len(params.fleet),
             per_period=params.probes_per_period,
@@ -113,6 +118,7 @@ class UUVAgent:
         self.last_stop: Stop | None = None  # my epoch's stop flood, as I forwarded it
         self.stop_hops = 0  # forwards the stop of this epoch had made when it reached me
         self.prev_hops: float = INF  # my hop count in the previous tree
+        self.stop_wait: set[int] = set()  # neighbours not yet heard forwarding my stop
         self._anti_entropy: set[tuple[int, int]] = set()  # (UUV, epoch) my stop was resent
         #: fault detection (robot/detector.py) and Algorithm 2's moves (robot/journey.py)
         self.detector = Detector(self)
@@ -129,12 +135,15 @@ class UUVAgent:
         self.tree = TreeState(self.id, self.is_root)  # Algorithm 1 (robot/tree.py)
         self.buffer: list[Message] = []  # messages that arrived during discovery
         self.started = Signal(self.effects)
+        self.start_heard: set[int] = set()  # UUVs heard forwarding this epoch's start
         self.encountered: set[int] = set()  # descendants that have encountered me
         self._released = Signal(self.effects)
         self.travel.new_tree()  # no encounter request pending, nobody watched
         self.detector.outside = None  # not in the tree: whom I heard then
         self.book.new_epoch(self.members.claim)
         self.reported_faulty: frozenset[int] = frozenset()  # descendants probes confirmed
+        self.report_version = 0  # my subtree reports this epoch (acknowledgements name one)
+        self.report_acked = False  # my parent acknowledged my last report
 
     @property
     def is_root(self) -> bool:
@@ -178,6 +187,7 @@ class UUVAgent:
             HopCount: self._on_hop_count,
             ParentAck: self._on_parent_ack,
             SubtreeReport: self._on_subtree_report,
+            ReportAck: self._on_report_ack,
             Start: self._on_start,
             Stop: self._on_stop,
             EncounterRequest: travel.on_encounter_request,
@@ -194,6 +204,8 @@ class UUVAgent:
             if not self.alive:
                 continue
             self.p0_of[msg.sender] = msg.p0_db
+            if self.stop_wait and msg.epoch >= self.epoch:
+                self.stop_wait.discard(msg.sender)  # it has my stop (or a later one)
             if self.params.detect_faults:
                 self.members.message_from(msg.sender, self.clock.now)  # evidence: alive
                 if msg.gossip and merge_claims(msg.gossip, msg.sender):
@@ -229,6 +241,7 @@ class UUVAgent:
                 bool(tree.heard), self.prev_hops, self.stop_hops, len(p.fleet),
                 p.rebuild_hop_s, rebuilding=self.epoch > 0,
             )  # fmt: skip
+            delay += self._jitter(len(tree.heard) + 1)  # the UUVs left out time out together
             self.effects.after(delay, lambda: self.detector.check_isolated(epoch))
         yield self.started
         if not self.wait_list <= self.encountered:
@@ -261,23 +274,72 @@ class UUVAgent:
         self.buffer.clear()
         self._check_complete()
 
-    def _broadcast_hops(self, retry: bool = False) -> None:
-        """Algorithm 1 lines 4 and 9: tell the neighbours my hop count and path."""
-        tree = self.tree
+    def _slot(self, msg: HopCount, asked: frozenset[int]) -> float:
+        """My reply slot's start, in seconds, among the UUVs ``asked`` to answer ``msg``
+        (protocol.reply_slots; 0 with an infinite bit rate): my place in a random order
+        of them that every one of them draws alike from the message (its sender, epoch,
+        hop count and the asked set), so no two answers to one hop count overlap."""
+        p = self.params
+        if not p.reply_slots or p.slot_s <= 0.0 or len(asked) <= 1 or self.id not in asked:
+            return 0.0
+        salt = (msg.sender, msg.epoch, msg.hops, len(asked))
+        order = sorted(asked, key=lambda u: hash((*salt, u)))
+        return order.index(self.id) * p.slot_s
+
+    def _jitter(self, k: int) -> float:
+        """A random wait before a broadcast that ``k`` neighbours may make at the same
+        instant (a re-broadcast after a new parent, a forwarded flood, an isolation
+        timer): uniform over ``k`` long packets (0 with an infinite bit rate)."""
+        p = self.params
+        if not p.reply_slots or p.packet_s <= 0.0:
+            return 0.0
+        return self.rng.uniform(0.0, max(1, k) * p.packet_s)
+
+    def _later(self, delay: float, fn) -> None:
+        """``fn()`` now, or after ``delay`` if this epoch is still mine then."""
+        if delay <= 0.0:
+            fn()
+            return
+        epoch = self.epoch
+        self.effects.after(delay, lambda: fn() if epoch == self.epoch and self.alive else None)
+
+    def _broadcast_hops(self, retry: bool = False, delay: float = 0.0) -> None:
+        """Algorithm 1 lines 4 and 9: tell the neighbours my hop count and path (a retry
+        names the neighbours it asks again). Every neighbour answers in a random reply
+        slot, so my wait for the answers spans the slots."""
+        tree, p = self.tree, self.params
         if not retry:
             self.bfs_broadcasts += 1
-            tree.broadcast(self.params.max_retries)
-        self._send(HopCount, hops=int(tree.hops), path=tree.path, heard=frozenset(tree.heard),
-                   root=self.root)  # fmt: skip
-        if tree.pending:
-            version, epoch = tree.broadcasts, self.epoch
-            self.effects.after(self.params.ack_timeout_s, lambda: self._retry_hops(version, epoch))
+            tree.broadcast(p.max_retries)
+        version, epoch = tree.broadcasts, self.epoch
+        ask = frozenset(tree.pending) if retry and p.ask_again else frozenset()
+        k = len(ask) if ask else len(tree.heard)
+
+        def send() -> None:
+            if version != self.tree.broadcasts:
+                return  # a newer broadcast (a better parent) went out instead
+            self._send(HopCount, hops=int(tree.hops), path=tree.path,
+                       heard=frozenset(tree.heard), root=self.root, ask=ask)  # fmt: skip
+            if tree.pending:
+                wait = p.ack_timeout_s + k * p.slot_s
+                if p.ask_again:  # asked again and again: back off, up to 8 waits
+                    wait *= min(8, 2 ** max(0, tree.tries - 1 - p.max_retries))
+                self.effects.after(wait, lambda: self._retry_hops(version, epoch))
+
+        self._later(delay, send)
 
     def _retry_hops(self, version: int, epoch: int) -> None:
-        """Neighbours that did not answer: ask again, then give up on them."""
-        if version != self.tree.broadcasts or epoch != self.epoch or not self.tree.pending:
+        """Neighbours that did not answer: ask again (protocol.ask_again: until they do,
+        or fault detection holds them faulty), else give up on them after the retries."""
+        tree = self.tree
+        if version != tree.broadcasts or epoch != self.epoch or not tree.pending:
             return
-        if self.tree.retry():
+        self.loss.exchange(False, len(tree.pending))  # an answer lost (or a broken UUV)
+        if tree.retry():
+            if tree.silent():
+                for n in sorted(tree.pending):
+                    self._resend_stop(n)  # it may have missed the stop of this rebuild
+                self.detector.nudge()  # silent after every retry: worth a probe
             self._broadcast_hops(retry=True)
         else:
             self._check_complete()
@@ -294,17 +356,28 @@ class UUVAgent:
         offer, old = self.tree.offer(n, msg.hops, msg.path, msg.heard)
         if offer is Offer.IGNORE:
             return  # a stranger, or my child's own flood (its acknowledgement answered)
+        # every UUV the sender heard answers: each in its own random slot (a repeat asks
+        # only the UUVs whose answer it missed)
+        asked = msg.ask or msg.heard
+        slot = self._slot(msg, asked)
+        if msg.ask and self.id not in msg.ask:
+            slot = -1.0  # a repeat for others: my answer arrived
         if offer is Offer.DECLINE_STRANGER:
-            self._send(ParentAck, to=n, accept=False)  # n heard me: it waits for my answer
+            if slot >= 0:  # n heard me: it waits for my answer
+                self._answer(n, False, False, slot)
             return
         if offer is Offer.ADOPT:  # eq 9 improves: n becomes my parent
             if old is not None:
-                self._send(ParentAck, to=old, accept=False)  # leave the old parent
-            self._send(ParentAck, to=n, accept=True)
-            self._broadcast_hops()
-        else:  # my parent's repeated flood (confirm again), or a path no better than mine
-            self._send(ParentAck, to=n, accept=offer is Offer.CONFIRM)
+                self._answer(old, False, True, 0.0)  # leave the old parent
+            self._answer(n, True, True, max(0.0, slot))
+            self._broadcast_hops(delay=self._jitter(len(self.tree.heard)))
+        elif slot >= 0:  # my parent's repeated flood (confirm again), or no better path
+            self._answer(n, offer is Offer.CONFIRM, True, slot)
         self._check_complete()
+
+    def _answer(self, to: int, accept: bool, mutual: bool, delay: float) -> None:
+        """My answer to ``to``'s hop count, in my reply slot."""
+        self._later(delay, lambda: self._send(ParentAck, to=to, accept=accept, mutual=mutual))
 
     def _two_roots(self, other: int) -> bool:
         """A hop count of my epoch from another root's tree: concurrent stops (two UUVs
@@ -317,23 +390,36 @@ class UUVAgent:
 
     def _on_parent_ack(self, msg: ParentAck) -> None:
         if msg.to == self.id:
-            self.tree.acked(msg.sender, msg.accept)
+            if msg.sender in self.tree.pending:
+                self.loss.exchange(True)
+            self.tree.acked(msg.sender, msg.accept, msg.mutual)
             self._check_complete()
 
     def _on_subtree_report(self, msg: SubtreeReport) -> None:
         if msg.to == self.id:
-            self.tree.reported(msg.sender, msg.descendants, msg.edges)
+            if self.params.acknowledge:  # (a repeat too: my acknowledgement was lost)
+                self._send(ReportAck, to=msg.sender, version=msg.version)
+            self.tree.reported(msg.sender, msg.descendants, msg.edges, msg.reach)
             self._learn_waypoints(msg.waypoints)  # a static faulty descendant (4.3.2)
             self._check_complete()
+
+    def _on_report_ack(self, msg: ReportAck) -> None:
+        if msg.to == self.id and msg.version == self.report_version:
+            if not self.report_acked:
+                self.loss.exchange(True)
+            self.report_acked = True
 
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
-        self.tree.drop_gone(self.faulty | self.members.faulty() | self.waypoints)
+        gone = self.faulty | self.members.faulty() | self.waypoints
+        self.tree.drop_gone(gone)
         if not self.alive or self.tree.convergecast(self.tree.discovered) is None:
             return  # (a crashed UUV's pending timers change nothing)
         descendants = self.tree.descendants
         if self.is_root:
+            if self.params.ask_again and self.tree.missing(gone):
+                return  # a UUV of the tree is in no report yet: the tree I know is partial
             if not self.tree.complete:
                 self.tree.complete = True
                 members = descendants | {self.id}
@@ -347,13 +433,24 @@ class UUVAgent:
         self._maybe_release()
 
     def _report(self) -> None:
-        tree = self.tree
+        tree, p = self.tree, self.params
+        reach = tree.reach() if p.ask_again else frozenset()
         self._send(SubtreeReport, to=tree.parent, descendants=tree.descendants,
-                   waypoints=self._wp_claims(self.book.named), edges=tree.edges())  # fmt: skip
+                   waypoints=self._wp_claims(self.book.named), edges=tree.edges(),
+                   reach=reach, version=self.report_version)  # fmt: skip
 
     def _send_report(self, retries_left: int | None = None) -> None:
-        """Subtree report to the parent; on an unreliable channel, repeated every
-        ack_timeout until the start flood shows the root has the tree."""
+        """Subtree report to the parent. Acknowledged (protocol.acknowledge): repeated,
+        backing off, until the parent's acknowledgement of this version arrives or the
+        start flood shows the root has the tree. Else, on an unreliable channel
+        (protocol.repeat_reports), repeated every ack_timeout until the start."""
+        p = self.params
+        if p.acknowledge:
+            self.report_version += 1
+            self.report_acked = False
+            self._report()
+            self._await_report_ack(self.report_version, 1)
+            return
         self._report()
         left = self.params.max_retries if retries_left is None else retries_left
         if self.params.unreliable_channel and left > 0:
@@ -365,6 +462,22 @@ class UUVAgent:
                     self._send_report(left - 1)
 
             self.effects.after(self.params.ack_timeout_s, again)
+
+    def _await_report_ack(self, version: int, tries: int) -> None:
+        epoch, parent = self.epoch, self.tree.parent
+        wait = self.params.ack_timeout_s * min(8, 2 ** max(0, tries - 1))
+
+        def again() -> None:
+            same = epoch == self.epoch and parent == self.tree.parent and self.alive
+            if not same or version != self.report_version or self.report_acked:
+                return
+            if self.started.triggered:
+                return  # the root had the whole tree: my report arrived
+            self.loss.exchange(False)
+            self._report()
+            self._await_report_ack(version, tries + 1)
+
+        self.effects.after(wait, again)
 
     # ------------------------------------------------------------ waypoints (4.3.2)
     def _learn_waypoints(self, claims, notify: bool = True) -> None:
@@ -394,7 +507,11 @@ class UUVAgent:
     def _start(self) -> None:
         if not self.started.triggered:
             self.started.succeed()
-            self._send(Start)
+            # my neighbours in the tree forward it when I do: after a random wait
+            wait = 0.0 if self.is_root else self._jitter(len(self.tree.heard))
+            self._later(wait, lambda: self._send(Start))
+            if self.params.acknowledge and self.tree.children:
+                self._await_start_forwards(self.epoch, 1)
             if self.params.unreliable_channel:  # no acks for a flood: repeat it
                 epoch = self.epoch
                 for k in range(1, self.params.max_retries + 1):
@@ -407,8 +524,32 @@ class UUVAgent:
 
     def _on_start(self, msg: Start) -> None:
         mine = msg.epoch == self.epoch and self.tree.discovered and self.tree.hops < INF
-        if mine and not self.is_root and not self.started.triggered:
+        if not mine:
+            return
+        again = msg.sender in self.start_heard  # a repeat: its sender missed my forward
+        self.start_heard.add(msg.sender)  # (a child forwarding it: my start arrived)
+        if not self.is_root and not self.started.triggered:
             self._start()
+        elif again and self.params.acknowledge and msg.sender == self.tree.parent:
+            self._send(Start)  # my parent repeats it: my forward was lost, again
+
+    def _await_start_forwards(self, epoch: int, tries: int) -> None:
+        """The start flood, acknowledged by its forwards (protocol.acknowledge): every child
+        forwards it, which I hear; a child I did not hear gets it again, backing off."""
+        wait = self.params.ack_timeout_s * min(8, 2 ** (tries - 1))
+
+        def again() -> None:
+            if epoch != self.epoch or not self.alive:
+                return
+            gone = self.faulty | self.members.faulty() | self.waypoints | self.encountered
+            missing = self.tree.children - self.start_heard - gone
+            if not missing:
+                return
+            self.loss.exchange(False, len(missing))
+            self._send(Start)
+            self._await_start_forwards(epoch, tries + 1)
+
+        self.effects.after(wait, again)
 
     def _maybe_release(self) -> None:
         ready = self.started.triggered and self.wait_list <= self.encountered
@@ -464,6 +605,7 @@ class UUVAgent:
         """Join the new epoch (``epochs.adopt``): forward the stop, halt, and restart
         Algorithm 1."""
         a = adopt(stop, self.id, self.tree.hops, self.prev_hops)
+        neighbours = set(self.tree.heard) - a.faulty - {self.id}  # they should forward it
         self.prev_hops, self.epoch, self.root = a.prev_hops, a.epoch, a.root
         self.faulty, self.stop_hops = a.faulty, a.stop_hops
         self.detector.merge_claims(stop.members)
@@ -472,8 +614,13 @@ class UUVAgent:
             self.p0_db = a.power_db
             self.body.set_power(a.power_db)
         self.last_stop = a.forward
-        if self.alive:  # forward the flood as my own message
-            self.modem.send(a.forward)
+        if self.alive:  # forward the flood as my own message (after a random wait: my
+            # neighbours got it when I did, and forward it too)
+            fwd = a.forward
+            self._later(self._jitter(len(neighbours)), lambda: self.modem.send(fwd))
+            if self.params.acknowledge and neighbours:
+                self.stop_wait = neighbours
+                self._await_stop_forwards(self.epoch, 1)
         self.body.halt()
         self.body.target = None
         self.members.forget_probes()
@@ -482,6 +629,28 @@ class UUVAgent:
         self.detector.nudge()
         if self.journey is not self.active:
             self.effects.interrupt(self.journey, "rebuild")
+
+    def _await_stop_forwards(self, epoch: int, tries: int) -> None:
+        """The stop flood, acknowledged by its forwards (protocol.acknowledge): each UUV I
+        heard at my last discovery forwards it (or sends anything of this epoch or a
+        later one), which I hear; while one is silent I send it again, backing off, up
+        to ``max_retries`` times (a broken one never answers; one that missed every
+        repeat gets the stop when it next speaks, from anyone: anti-entropy)."""
+        p = self.params
+        wait = (p.ack_timeout_s + len(self.stop_wait) * p.packet_s) * 2 ** (tries - 1)
+
+        def again() -> None:
+            if epoch != self.epoch or not self.alive or self.last_stop is None:
+                return
+            self.stop_wait -= self.members.faulty()
+            if not self.stop_wait:
+                return
+            self.loss.exchange(False, len(self.stop_wait))
+            self.modem.send(replace(self.last_stop, p0_db=self.p0_db))
+            if tries < p.max_retries:
+                self._await_stop_forwards(epoch, tries + 1)
+
+        self.effects.after(wait, again)
 
     def crash(self) -> None:
         """Hardware failure: the software halts (no motion, no messages, no replies)."""

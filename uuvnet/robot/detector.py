@@ -295,8 +295,11 @@ class Detector:
                 # building the tree: a child that accepted me but broke before its
                 # report would hold the convergecast (and the whole fleet) for good
                 unreported = tree.children - set(tree.reports)
-                for m in members.next_probes(clock.now, unreported):
-                    self._probe(m, self._helpers(m))
+                # and a neighbour heard above P_thres still silent after every retry
+                # of my hop count (protocol.ask_again): alive, or not?
+                silent = tree.silent()
+                for m in members.next_probes(clock.now, unreported | silent):
+                    self._probe(m, self._helpers(m), loud=m in silent)
                 continue
             pending = host.wait_list - host.encountered
             if not pending and not members.faulty():

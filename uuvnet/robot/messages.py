@@ -63,20 +63,24 @@ class HopCount(Message):
     path: tuple[int, ...] = ()
     heard: frozenset[int] = field(default_factory=frozenset)
     root: int = 0
+    #: a repeat names the neighbours it asks again (only they answer); empty: everyone
+    ask: frozenset[int] = field(default_factory=frozenset)
 
     def payload_bits(self) -> int:
-        return 8 + ID_BITS * (1 + len(self.path) + len(self.heard))
+        return 8 + ID_BITS * (1 + len(self.path) + len(self.heard) + len(self.ask))
 
 
 @dataclass(frozen=True, slots=True)
 class ParentAck(Message):
-    """Reply to a hop count: the child registers with its parent, or declines/leaves."""
+    """Reply to a hop count: the child registers with its parent, or declines/leaves;
+    ``mutual``: the answering UUV heard the sender too (false: a stranger's decline)."""
 
     kind: ClassVar[str] = "parent_ack"
     accept: bool = True
+    mutual: bool = True
 
     def payload_bits(self) -> int:
-        return 1
+        return 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,10 +91,24 @@ class SubtreeReport(Message):
     descendants: frozenset[int] = field(default_factory=frozenset)
     waypoints: Waypoints = field(default_factory=frozenset)  # static faulty, 4.3.2
     edges: tuple[tuple[int, int], ...] = ()  # (descendant, its parent): the subtree's shape
+    #: the subtree's mutual neighbours (the root starts only when each is in the tree)
+    reach: frozenset[int] = field(default_factory=frozenset)
+    version: int = 0  # the sender's report count this epoch (its acknowledgement names it)
 
     def payload_bits(self) -> int:
         n = 1 + len(self.descendants) + 2 * len(self.waypoints) + 2 * len(self.edges)
-        return ID_BITS * n
+        return ID_BITS * (n + len(self.reach)) + 8
+
+
+@dataclass(frozen=True, slots=True)
+class ReportAck(Message):
+    """Parent to child: your subtree report ``version`` arrived (protocol.acknowledge)."""
+
+    kind: ClassVar[str] = "report_ack"
+    version: int = 0
+
+    def payload_bits(self) -> int:
+        return 8
 
 
 @dataclass(frozen=True, slots=True)
@@ -221,6 +239,7 @@ MESSAGE_KINDS: tuple[str, ...] = tuple(
         HopCount,
         ParentAck,
         SubtreeReport,
+        ReportAck,
         Start,
         Stop,
         EncounterRequest,

@@ -3,6 +3,7 @@ and the protocol switches (never the fault schedule nor the channel's loss model
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,13 @@ class AgentParams:
     power_step_db: float = 10.0
     power_max_db: float = 120.0
     dt_s: float = 0.3
+    seed: int = 0  # the run's seed: this UUV's own random draws (reply slots, jitter)
+    #: one short answer's time on the medium plus a guard: a reply slot (0: infinite bit rate)
+    slot_s: float = 0.0
+    packet_s: float = 0.0  # the longest routine packet's time on the air (0: infinite)
+    acknowledge: bool = True  # protocol.acknowledge: reports, start, stop until acknowledged
+    reply_slots: bool = True  # protocol.reply_slots: random reply slots, jittered timers
+    ask_again: bool = True  # protocol.ask_again: silence is not "not a neighbour"
 
     @classmethod
     def from_scenario(
@@ -56,6 +64,11 @@ class AgentParams:
         m, c, f = scenario.motion, scenario.channel, scenario.faults
         offsets = np.array(sensor_offsets, dtype=float)  # this agent's own copy, read-only
         offsets.flags.writeable = False
+        ch = scenario.channel  # TEMPORARY: replaced by robot/timing.py
+        bitrate = ch.bitrate_bps or (80.0 if ch.profile == "modem" else math.inf)
+        wait = ch.mac_backoff_s or (5.0 if ch.profile == "modem" else 0.0)
+        slot_s = 0.0 if math.isinf(bitrate) else 100 / bitrate + 0.02 + wait
+        packet_s = 0.0 if math.isinf(bitrate) else 400 / bitrate
         return cls(
             uuv_id=uuv_id,
             fleet=range(scenario.fleet.n_uuvs),
@@ -84,4 +97,10 @@ class AgentParams:
             power_step_db=f.power_step_db,
             power_max_db=f.power_max_db,
             dt_s=m.dt_s,
+            seed=scenario.run.seed,
+            slot_s=slot_s,
+            packet_s=packet_s,
+            acknowledge=scenario.protocol.acknowledge,
+            reply_slots=scenario.protocol.reply_slots,
+            ask_again=scenario.protocol.ask_again,
         )

@@ -40,6 +40,10 @@ class TreeState:
     children: set[int] = field(default_factory=set)
     pending: set[int] = field(default_factory=set)  # neighbours yet to answer my hop count
     reports: dict[int, frozenset[int]] = field(default_factory=dict)
+    #: mutual neighbours: they heard me and I heard them (an answer or a hop count said so)
+    mutual: set[int] = field(default_factory=set)
+    #: each child's reach: the mutual neighbours of its subtree (its report said so)
+    reach_of: dict[int, frozenset[int]] = field(default_factory=dict)
     descendants: frozenset[int] = frozenset()
     tree_parent: dict[int, int] = field(default_factory=dict)  # each descendant's parent
     #: what each neighbour heard at its discovery (its hop count said so)
@@ -47,7 +51,12 @@ class TreeState:
     discovered: bool = False  # my discovery is done (hop counts are no longer held back)
     broadcasts: int = 0  # my hop-count broadcasts this epoch (a retry names its own)
     retries_left: int = 0  # tries left for the neighbours yet to answer the last one
-    reported_as: frozenset[int] | None = None  # descendants my last report named
+    tries: int = 0  # tries of the last broadcast so far (the first is 1)
+    #: a neighbour heard above P_thres that stays silent is asked again, never given up
+    #: on (protocol.ask_again; False: the paper's rule, given up after the retries)
+    ask_again: bool = False
+    #: descendants and reach my last report named
+    reported_as: tuple[frozenset[int], frozenset[int]] | None = None
     complete: bool = False  # (the root) the convergecast is complete: the start flooded
     _shape: int = 0  # bumped whenever tree_parent changes (the covered memo's key)
     _covered: tuple[object, set[int]] | None = None
@@ -81,10 +90,15 @@ class TreeState:
         decision and, for ADOPT, the old parent to leave (or None)."""
         self.neighbour_heard[sender] = heard
         mutual = sender in self.heard and self.me in heard
+        if mutual:
+            self.mutual.add(sender)
         if not mutual:
             return (Offer.DECLINE_STRANGER if self.me in heard else Offer.IGNORE), None
         if path and path[0] == self.me:
             return Offer.IGNORE, None  # my child's own flood
+        if sender in self.children:
+            self.acked(sender, False)  # its path no longer runs through me: it left me
+            # (its leave message may have been lost; its hop count says as much)
         if hops + 1 < self.hops:
             old = self.parent
             self.hops = hops + 1
@@ -102,37 +116,54 @@ class TreeState:
         self.broadcasts += 1
         self.pending = set(self.heard) - {self.parent}
         self.retries_left = retries
+        self.tries = 1
 
     def retry(self) -> bool:
-        """Neighbours still silent after a try: True to ask again; none left: give up on
-        them (they cannot hear me: not neighbours after all)."""
-        if self.retries_left > 0:
-            self.retries_left -= 1
+        """Neighbours still silent after a try: True to ask again. With ``ask_again``
+        always (a UUV heard above P_thres that does not answer is asked again: its answer
+        was lost, or it broke and fault detection will say so); else while retries are
+        left, then give up on them (the paper's rule: they cannot hear me, not neighbours
+        after all; on a channel with collisions that truncates the tree)."""
+        if self.retries_left > 0 or self.ask_again:
+            self.retries_left = max(0, self.retries_left - 1)
+            self.tries += 1
             return True
         self.pending.clear()
         return False
+
+    def silent(self) -> set[int]:
+        """Neighbours still silent after every retry (asked again, and worth a probe)."""
+        return set(self.pending) if self.retries_left == 0 and self.tries > 1 else set()
 
     def drop_gone(self, gone: frozenset[int]) -> None:
         """Children that broke (or turned out waypoints) before they reported: not my
         children after all."""
         for c in [c for c in self.children if c in gone and c not in self.reports]:
             self.acked(c, False)
+        self.pending -= gone  # a silent neighbour that broke: no answer will come
 
-    def acked(self, sender: int, accept: bool) -> None:
-        """A neighbour answered my hop count: my child, or not."""
+    def acked(self, sender: int, accept: bool, mutual: bool = True) -> None:
+        """A neighbour answered my hop count: my child, or not (``mutual``: it heard me,
+        and I heard it: it belongs to a tree I am in)."""
         self.pending.discard(sender)
+        if mutual and sender in self.heard:
+            self.mutual.add(sender)
         if accept:
             self.children.add(sender)
         else:
             self.children.discard(sender)
             self.reports.pop(sender, None)
+            self.reach_of.pop(sender, None)
 
     def reported(
-        self, child: int, descendants: frozenset[int], edges: tuple[tuple[int, int], ...]
-    ) -> None:
-        """A child's subtree report (its descendants and their parents)."""
+        self, child: int, descendants: frozenset[int], edges: tuple[tuple[int, int], ...],
+        reach: frozenset[int] = frozenset(),
+    ) -> None:  # fmt: skip
+        """A child's subtree report (its descendants, their parents and its subtree's
+        mutual neighbours)."""
         self.children.add(child)
         self.reports[child] = descendants
+        self.reach_of[child] = reach
         self.tree_parent.update(edges)
         self.tree_parent[child] = self.me
         self._shape += 1
@@ -151,11 +182,27 @@ class TreeState:
         self.descendants = frozenset(desc)
         return self.descendants
 
+    def reach(self) -> frozenset[int]:
+        """The mutual neighbours of my subtree: UUVs that belong to the tree, wherever
+        it put them (my own, and my children's reports')."""
+        out = set(self.mutual)
+        for r in self.reach_of.values():
+            out |= r
+        return frozenset(out)
+
+    def missing(self, gone: frozenset[int] = frozenset()) -> frozenset[int]:
+        """(The root) UUVs a tree member is a mutual neighbour of that are in no report
+        yet: the tree I know is partial while any is left (a UUV moved to another branch
+        whose report has not come up yet, say). ``gone``: held faulty or waypoints."""
+        return self.reach() - self.descendants - {self.me} - gone
+
     def report_due(self) -> bool:
-        """My descendants changed since my last report (or my parent did): report now."""
-        if self.descendants == self.reported_as:
+        """My descendants or my subtree's reach changed since my last report (or my parent
+        did): report now."""
+        key = (self.descendants, self.reach())
+        if key == self.reported_as:
             return False
-        self.reported_as = self.descendants
+        self.reported_as = key
         return True
 
     def edges(self) -> tuple[tuple[int, int], ...]:
