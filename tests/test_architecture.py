@@ -203,6 +203,7 @@ RUNTIME_FREE = (
     "uuvnet.robot.waypoints",
     "uuvnet.robot.epochs",
     "uuvnet.robot.loss",
+    "uuvnet.robot.timing",
     "uuvnet.robot.autopilot",
 )
 

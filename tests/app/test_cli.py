@@ -34,6 +34,19 @@ def test_show_paper_prints_thresholds_and_world():
         assert section in out
 
 
+def test_show_prints_the_protocol_timeouts_derived_or_set():
+    out = _run("show", "paper").stdout
+    assert re.search(r"channel\.ack_timeout_s\s.*\b1 s \(derived\)", out)
+    assert re.search(r"motion\.encounter_timeout_s\s.*\b2 s \(derived\)", out)
+    r = _run("show", "quick", "--set", "channel.profile=modem",
+             "--set", "channel.ack_timeout_s=2.5")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert re.search(r"channel\.ack_timeout_s\s.*2\.5 s \(set; derived 40\.7 s\)", r.stdout)
+    assert re.search(r"motion\.encounter_timeout_s\s.*81\.6 s \(derived\)", r.stdout)
+    assert re.search(r"longest packet \(hop count\)\s.*568 bits, 7\.1 s", r.stdout)
+    assert re.search(r"MAC wait\s.*\b5 s", r.stdout)
+
+
 def test_show_overrides_and_seed():
     r = _run("show", "quick", "--set", "fleet.n_uuvs=9", "--seed", "3")
     assert r.exit_code == 0, r.output

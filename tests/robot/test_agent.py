@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import importlib
 import inspect
+from dataclasses import replace
 from pathlib import Path
 
 import networkx as nx
@@ -169,6 +170,8 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.epochs",
         "uuvnet.robot.journey",
         "uuvnet.robot.detector",
+        "uuvnet.robot.timing",
+        "uuvnet.robot.loss",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 
@@ -378,15 +381,23 @@ def _params(overrides: dict) -> list:
 def test_agent_behaviour_comes_from_its_protocol_settings_only():
     """Neither a fault schedule nor a lossy channel changes what an agent is told: the
     fleet cannot know that faults will come or how the channel behaves. Its own
-    protocol settings (faults.detection, protocol.repeat_reports) do (the control)."""
+    protocol settings (faults.detection, protocol.repeat_reports) do (the control). Its
+    modem's bit rate (a property of its own modem, not of the channel's losses) changes
+    only the times derived from it (robot/timing.py)."""
     plain = _params({})
-    told = _params({
+    lossy = {
         "faults.schedule": [{"time_s": 2.0, "kind": "dead", "uuvs": [7]}],
-        "channel.loss_probability": 0.2, "channel.bitrate_bps": 5000.0,
+        "channel.loss_probability": 0.2,
         "channel.collisions": True, "channel.half_duplex": True,
-    })  # fmt: skip
+    }  # fmt: skip
+    told = _params(lossy)
     key = repr  # dataclass repr holds every field (arrays by value)
     assert [key(p) for p in told] == [key(p) for p in plain]
+    slower = _params({**lossy, "channel.bitrate_bps": 5000.0})
+    assert [key(replace(p, slot_s=0.0, packet_s=0.0)) for p in slower] == [
+        key(p) for p in plain
+    ]  # 5000 bit/s: the timeouts stay at their floors, 1 s and 2 s
+    assert all(p.packet_s == pytest.approx(568 / 5000) for p in slower)
     settings = _params({"faults.detection": False, "protocol.repeat_reports": True})
     assert all(not p.detect_faults and p.unreliable_channel for p in settings)
     assert all(p.detect_faults and not p.unreliable_channel for p in plain)

@@ -55,9 +55,7 @@ def test_waypoint_approach_uses_the_static_beacon_and_never_rebuilds():
     evidence = {(8, "encounter"), (9, "encounter"), (10, "encounter"), (6, "probe")}
     assert {(e.uuv, e.data["how"]) for e in detected} <= evidence
     assert len({e.t for e in detected}) == 1  # the first named it for the others
-    assert (
-        d["latency_s"] >= sim.scenario.faults.missed_acks * sim.scenario.motion.encounter_timeout_s
-    )
+    assert d["latency_s"] >= sim.scenario.faults.missed_acks * sim.timeouts.encounter_timeout_s
     # the parent dropped u7 from its wait list and told the root (4.3.2)
     assert BROKEN in sim.agents[6].waypoints and BROKEN in sim.agents[11].waypoints
     # a waypoint learnt once is known to the movers that follow: the other children of

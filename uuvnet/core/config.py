@@ -200,7 +200,12 @@ class MotionConfig(Section):
     s_max_m_s: PositiveFloat = 2.0
     beta: PositiveFloat = 10.0
     avoidance_margin_m: NonNegFloat = 0.2
-    encounter_timeout_s: PositiveFloat = 2.0
+    encounter_timeout_s: float | None = Field(
+        None,
+        gt=0,
+        description="wait for the encounter reply before suspecting a fault; unset: derived "
+        "from the channel (2 s on the paper channel, docs/channel.md)",
+    )
     backtrack_memory: int = Field(2000, ge=0, description="commanded moves kept for backtracking")
 
 
@@ -270,7 +275,12 @@ class ChannelConfig(Section):
         {}, description="free parameters for user models (`channel.model_options.NAME`)"
     )
     comm_margin_db: NonNegFloat = 3.0
-    ack_timeout_s: PositiveFloat = 1.0
+    ack_timeout_s: float | None = Field(
+        None,
+        gt=0,
+        description="wait for an acknowledgement before a retry; unset: derived from the "
+        "channel (1 s on the paper channel, docs/channel.md)",
+    )
     max_retries: int = Field(3, ge=0, le=100)
     #: import paths the user allowed when this config was checked (never read from a
     #: file: set by :func:`uuvnet.acoustics.registry.check_channel`, pickled to workers)

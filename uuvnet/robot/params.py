@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uuvnet.core.config import Scenario
+from uuvnet.robot.timing import Timing
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +42,11 @@ class AgentParams:
     power_step_db: float = 10.0
     power_max_db: float = 120.0
     dt_s: float = 0.3
+    #: one bare ParentAck on the air plus the propagation guard (0 with an infinite bit
+    #: rate): a reply slot (robot/timing.py)
+    slot_s: float = 0.0
+    #: the longest routine packet on the air (0 with an infinite bit rate)
+    packet_s: float = 0.0
 
     @classmethod
     def from_scenario(
@@ -50,9 +56,14 @@ class AgentParams:
         p_thres_db: float,
         p_e_db: float,
         sensor_offsets: np.ndarray,
+        timing: Timing,
     ) -> AgentParams:
         """The agent's a-priori knowledge and protocol settings: never the fault schedule
-        nor the channel's loss model (a UUV does not know what will break or be lost)."""
+        nor the channel's loss model (a UUV does not know what will break or be lost).
+
+        ``timing``: the times derived from its modem's channel (:mod:`uuvnet.robot.timing`,
+        worked out by the simulation, :mod:`uuvnet.sim.timeouts`); a timeout the scenario
+        sets wins over the derived one."""
         m, c, f = scenario.motion, scenario.channel, scenario.faults
         offsets = np.array(sensor_offsets, dtype=float)  # this agent's own copy, read-only
         offsets.flags.writeable = False
@@ -67,8 +78,8 @@ class AgentParams:
             s_max_m_s=m.s_max_m_s,
             beta=m.beta,
             neighbour_samples=scenario.fleet.neighbour_samples,
-            encounter_timeout_s=m.encounter_timeout_s,
-            ack_timeout_s=c.ack_timeout_s,
+            encounter_timeout_s=_set_or(m.encounter_timeout_s, timing.encounter_timeout_s),
+            ack_timeout_s=_set_or(c.ack_timeout_s, timing.ack_timeout_s),
             max_retries=c.max_retries,
             backtrack_memory=m.backtrack_memory,
             unreliable_channel=scenario.protocol.repeat_reports,
@@ -84,4 +95,11 @@ class AgentParams:
             power_step_db=f.power_step_db,
             power_max_db=f.power_max_db,
             dt_s=m.dt_s,
+            slot_s=timing.slot_s,
+            packet_s=timing.packet_s,
         )
+
+
+def _set_or(value: float | None, derived: float) -> float:
+    """The scenario's value when it sets one, else the derived one."""
+    return derived if value is None else float(value)

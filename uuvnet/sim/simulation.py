@@ -49,6 +49,7 @@ from uuvnet.sim.gcpolicy import tuned_gc
 from uuvnet.sim.handshakes import HandshakeClock
 from uuvnet.sim.results import RunResult
 from uuvnet.sim.shell import Shell
+from uuvnet.sim.timeouts import protocol_timeouts
 from uuvnet.sim.trajectory import STREAM_ABOVE_BYTES, TrajectoryStore, projected_bytes
 from uuvnet.sim.world import World
 from uuvnet.sim.world_file import (
@@ -104,6 +105,8 @@ class Simulation:
         self.obstacles = self.deployed.obstacles
         self.signal = SignalModel(scenario.signal)
         self.thresholds = thresholds(self.signal, scenario.fleet)
+        # the protocol's timeouts: the scenario's, or derived from the channel
+        self.timeouts = protocol_timeouts(scenario, self.signal, self.thresholds)
         positions = self.deployed.positions
         self.n = len(positions)
         if driver == "simpy":
@@ -143,7 +146,7 @@ class Simulation:
         for i in range(self.n):
             modem = Modem(i, None, self.outboxes[i])
             params = AgentParams.from_scenario(
-                scenario, i, th.p_thres_db, th.p_e_db, self.world.offsets
+                scenario, i, th.p_thres_db, th.p_e_db, self.world.offsets, self.timeouts.timing
             )
             clock = Clock()
             telemetry = self.telemetry.handle(clock, i)
@@ -264,7 +267,7 @@ class Simulation:
             if not self._winding_down:
                 self._winding_down = True
                 m = self.scenario.motion
-                wait = m.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
+                wait = self.timeouts.encounter_timeout_s * (self.scenario.channel.max_retries + 1)
                 self.env.timeout(m.dt_s, self.env.now + wait).callbacks.append(self._wind_down)
         self.handshakes.on_event(t, kind, uuv, data)
         self._emit(Event(t, kind, uuv, data))

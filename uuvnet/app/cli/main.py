@@ -52,6 +52,7 @@ from uuvnet.app.scenarios import (
 from uuvnet.core.config import Scenario
 from uuvnet.physics.signal import SignalModel, thresholds
 from uuvnet.sim.deployment import deploy, neighbour_graph
+from uuvnet.sim.timeouts import ProtocolTimeouts, protocol_timeouts
 
 __all__ = [
     "USER_ERRORS",
@@ -119,6 +120,34 @@ def _kv_table(title: str, rows: list[tuple[str, str]]) -> Table:
     for k, v in rows:
         table.add_row(k, v)
     return table
+
+
+def _timeouts_table(t: ProtocolTimeouts) -> Table:
+    """The protocol's timeouts: in force (derived from the channel, or set), and how."""
+    tm = t.timing
+
+    def value(v: float, was_set: bool, derived: float) -> str:
+        return f"{v:.3g} s (set; derived {derived:.3g} s)" if was_set else f"{v:.3g} s (derived)"
+
+    return _kv_table(
+        "Protocol timeouts (docs/channel.md, derived from the channel unless set)",
+        [
+            ("channel.ack_timeout_s", value(t.ack_timeout_s, t.ack_set, tm.ack_timeout_s)),
+            (
+                "motion.encounter_timeout_s",
+                value(t.encounter_timeout_s, t.encounter_set, tm.encounter_timeout_s),
+            ),
+            ("longest packet (hop count)", f"{tm.longest_bits} bits, {tm.packet_s:.3g} s"),
+            ("short answer", f"{tm.answer_bits} bits, {tm.answer_s:.3g} s"),
+            (
+                "propagation (hearing range)",
+                f"{tm.propagation_s:.3g} s ({t.hearing_range_m:.1f} m)",
+            ),
+            ("MAC wait", f"{tm.mac_wait_s:.3g} s"),
+            ("one way / round trip", f"{tm.one_way_s:.3g} s / {tm.round_trip_s:.3g} s"),
+            ("reply slot", f"{tm.slot_s:.3g} s"),
+        ],
+    )
 
 
 def world_stats(scenario: Scenario, base_dir: Path, seed: int) -> dict[str, Any]:
@@ -229,6 +258,7 @@ def show(
             ],
         )
     )
+    console.print(_timeouts_table(protocol_timeouts(sc, signal, th)))
     console.print(
         _kv_table(
             f"Deployed world (seed {stats['seed']}, {sc.fleet.deployment} deployment)",
