@@ -14,6 +14,7 @@ from uuvnet.robot import params as params_module
 from uuvnet.robot import timing
 from uuvnet.robot.params import AgentParams
 from uuvnet.robot.timing import answer_bits, derive, hop_count_bits, parent_ack_bits
+from uuvnet.sim.simulation import Simulation
 from uuvnet.sim.timeouts import protocol_timeouts
 
 RANGE_M = 14.5  # hearing range of the hand calculations
@@ -132,6 +133,24 @@ def test_an_explicit_value_wins():
     _, derived = _params(_with(load_scenario("quick"), channel={"profile": "modem"}))
     assert derived.ack_timeout_s == pytest.approx(t.timing.ack_timeout_s)
     assert derived.encounter_timeout_s == pytest.approx(t.timing.encounter_timeout_s)
+
+
+def test_every_agent_of_a_run_gets_the_derived_values():
+    """The simulation derives once and hands the result to each agent (and waits the
+    resolved encounter timeout after the rendezvous)."""
+    sc = _with(load_scenario("quick"), channel={"profile": "modem"})
+    sim = Simulation(sc, 0, record_trajectory=False)
+    t = sim.timeouts
+    assert t.ack_timeout_s == pytest.approx(40.6636, abs=1e-3)
+    for a in sim.agents:
+        p = a.params
+        assert (p.ack_timeout_s, p.encounter_timeout_s) == (t.ack_timeout_s, t.encounter_timeout_s)
+        assert (p.slot_s, p.packet_s) == (t.slot_s, t.packet_s)
+        assert a.members.ack_timeout_s == t.ack_timeout_s  # the probes' waits
+    plain = Simulation(load_scenario("quick"), 0, record_trajectory=False)
+    assert {(a.params.ack_timeout_s, a.params.encounter_timeout_s) for a in plain.agents} == {
+        (1.0, 2.0)
+    }
 
 
 # ---------------------------------------------------------------- planted faults
