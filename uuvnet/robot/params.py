@@ -3,12 +3,12 @@ and the protocol switches (never the fault schedule nor the channel's loss model
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from uuvnet.core.config import Scenario
+from uuvnet.robot.timing import Timing
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,12 +42,14 @@ class AgentParams:
     power_step_db: float = 10.0
     power_max_db: float = 120.0
     dt_s: float = 0.3
-    seed: int = 0  # the run's seed: this UUV's own random draws (reply slots, jitter)
-    #: one short answer's time on the medium plus a guard: a reply slot (0: infinite bit rate)
+    seed: int = 0  # the run's seed: this UUV's own random draws (jitter)
+    #: one short answer on the air, the propagation guard and the MAC's wait (0 with an
+    #: infinite bit rate): a reply slot (robot/timing.py)
     slot_s: float = 0.0
-    packet_s: float = 0.0  # the longest routine packet's time on the air (0: infinite)
+    #: the longest routine packet on the air (0 with an infinite bit rate)
+    packet_s: float = 0.0
     acknowledge: bool = True  # protocol.acknowledge: reports, start, stop until acknowledged
-    reply_slots: bool = True  # protocol.reply_slots: random reply slots, jittered timers
+    reply_slots: bool = True  # protocol.reply_slots: reply slots, jittered timers
     ask_again: bool = True  # protocol.ask_again: silence is not "not a neighbour"
 
     @classmethod
@@ -58,17 +60,17 @@ class AgentParams:
         p_thres_db: float,
         p_e_db: float,
         sensor_offsets: np.ndarray,
+        timing: Timing,
     ) -> AgentParams:
         """The agent's a-priori knowledge and protocol settings: never the fault schedule
-        nor the channel's loss model (a UUV does not know what will break or be lost)."""
+        nor the channel's loss model (a UUV does not know what will break or be lost).
+
+        ``timing``: the times derived from its modem's channel (:mod:`uuvnet.robot.timing`,
+        worked out by the simulation, :mod:`uuvnet.sim.timeouts`); a timeout the scenario
+        sets wins over the derived one."""
         m, c, f = scenario.motion, scenario.channel, scenario.faults
         offsets = np.array(sensor_offsets, dtype=float)  # this agent's own copy, read-only
         offsets.flags.writeable = False
-        ch = scenario.channel  # TEMPORARY: replaced by robot/timing.py
-        bitrate = ch.bitrate_bps or (80.0 if ch.profile == "modem" else math.inf)
-        wait = ch.mac_backoff_s or (5.0 if ch.profile == "modem" else 0.0)
-        slot_s = 0.0 if math.isinf(bitrate) else 100 / bitrate + 0.02 + wait
-        packet_s = 0.0 if math.isinf(bitrate) else 400 / bitrate
         return cls(
             uuv_id=uuv_id,
             fleet=range(scenario.fleet.n_uuvs),
@@ -80,8 +82,8 @@ class AgentParams:
             s_max_m_s=m.s_max_m_s,
             beta=m.beta,
             neighbour_samples=scenario.fleet.neighbour_samples,
-            encounter_timeout_s=m.encounter_timeout_s,
-            ack_timeout_s=c.ack_timeout_s,
+            encounter_timeout_s=_set_or(m.encounter_timeout_s, timing.encounter_timeout_s),
+            ack_timeout_s=_set_or(c.ack_timeout_s, timing.ack_timeout_s),
             max_retries=c.max_retries,
             backtrack_memory=m.backtrack_memory,
             unreliable_channel=scenario.protocol.repeat_reports,
@@ -98,9 +100,14 @@ class AgentParams:
             power_max_db=f.power_max_db,
             dt_s=m.dt_s,
             seed=scenario.run.seed,
-            slot_s=slot_s,
-            packet_s=packet_s,
+            slot_s=timing.slot_s,
+            packet_s=timing.packet_s,
             acknowledge=scenario.protocol.acknowledge,
             reply_slots=scenario.protocol.reply_slots,
             ask_again=scenario.protocol.ask_again,
         )
+
+
+def _set_or(value: float | None, derived: float) -> float:
+    """The scenario's value when it sets one, else the derived one."""
+    return derived if value is None else float(value)
