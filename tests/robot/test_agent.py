@@ -394,9 +394,10 @@ def test_agent_behaviour_comes_from_its_protocol_settings_only():
     key = repr  # dataclass repr holds every field (arrays by value)
     assert [key(p) for p in told] == [key(p) for p in plain]
     slower = _params({**lossy, "channel.bitrate_bps": 5000.0})
-    assert [key(replace(p, slot_s=0.0, packet_s=0.0)) for p in slower] == [
+    assert [key(replace(p, slot_s=0.0, packet_s=0.0, rebuild_hop_s=0.5)) for p in slower] == [
         key(p) for p in plain
     ]  # 5000 bit/s: the timeouts stay at their floors, 1 s and 2 s
+    assert all(p.rebuild_hop_s > 0.5 for p in slower)  # a flood's hop is slower
     assert all(p.packet_s == pytest.approx(568 / 5000) for p in slower)
     settings = _params({"faults.detection": False, "protocol.repeat_reports": True})
     assert all(not p.detect_faults and p.unreliable_channel for p in settings)

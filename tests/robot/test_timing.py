@@ -53,6 +53,7 @@ def test_modem_by_hand():
     assert t.ack_timeout_s == pytest.approx(2 * rt)  # 40.66367
     assert t.encounter_timeout_s == pytest.approx(4 * rt + 0.3)  # 81.62733
     assert t.slot_s == pytest.approx(257 / 80 + prop + 5.0)  # answer, guard, backoff
+    assert t.rebuild_hop_s == pytest.approx(7.1 + prop + 5.0 + 12 * 7.1)  # 97.30967
     assert t.ack_timeout_s == pytest.approx(40.66367, abs=1e-5)
     assert t.encounter_timeout_s == pytest.approx(81.62733, abs=1e-5)
 
@@ -87,6 +88,7 @@ def test_paper_channel_gives_exactly_the_fixed_timeouts():
                 hearing_range_m=15.0)  # fmt: skip
     assert t.propagation_s == pytest.approx(0.01)
     assert t.ack_timeout_s == 1.0 and t.encounter_timeout_s == 2.0
+    assert t.rebuild_hop_s == 0.5  # 0.01 s one way: the floor
     for name in ("paper", "quick"):
         got = protocol_timeouts(load_scenario(name))
         assert (got.ack_timeout_s, got.encounter_timeout_s) == (1.0, 2.0)

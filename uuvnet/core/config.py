@@ -372,8 +372,10 @@ class FaultsConfig(Section):
     lost_signal_s: PositiveFloat = 3.0
     power_step_db: PositiveFloat = 10.0
     power_max_db: float = Field(120.0, ge=0, le=300)
-    rebuild_hop_s: PositiveFloat = Field(
-        0.5, description="per-hop bound of a rebuild: no hop count by then raises P0"
+    rebuild_hop_s: PositiveFloat | None = Field(
+        None,
+        description="per-hop bound of a rebuild: no hop count by then raises P0 "
+        "(default: derived from the channel, at least 0.5 s)",
     )
 
 

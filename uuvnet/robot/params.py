@@ -95,7 +95,7 @@ class AgentParams:
             indirect_probes=f.indirect_probes,
             suspicion_timeout_s=f.suspicion_timeout_s,
             lost_signal_s=f.lost_signal_s,
-            rebuild_hop_s=f.rebuild_hop_s,
+            rebuild_hop_s=_set_or(f.rebuild_hop_s, timing.rebuild_hop_s),
             power_step_db=f.power_step_db,
             power_max_db=f.power_max_db,
             dt_s=m.dt_s,

@@ -14,6 +14,9 @@ result to every agent; nothing here reads a config.
 * ``round_trip_s = one_way_s + answer_way_s``;
 * ``ack_timeout_s = max(1 s, ACK_MARGIN * round_trip_s)``;
 * ``encounter_timeout_s = max(2 s, ENCOUNTER_QUARTERS * round_trip_s + dt_s)``;
+* ``rebuild_hop_s = max(0.5 s, one_way_s + TYPICAL_NEIGHBOURS * packet_s)``: one hop of
+  a flood (a forward waits a random time of up to one longest packet per neighbour,
+  docs/protocol.md, "Reply slots", then takes one way), the isolation delay's unit;
 * ``slot_s``: one reply slot (docs/protocol.md, "Reply slots"): the short answer on the
   air, a guard of the propagation over the hearing range and the MAC's random backoff
   (``mac_backoff_s`` for ``aloha_backoff`` and ``carrier_sense``: it shifts each packet
@@ -69,6 +72,8 @@ ENCOUNTER_QUARTERS = 4.0
 #: deployment (walk steps 0.6-0.9 r_s, spacing >= 0.5 r_s) gives at most 9 in paper seeds
 #: 0-2 and 7 in quick seeds 0-3; 12 leaves room for a denser corner.
 TYPICAL_NEIGHBOURS = 12
+#: The per-hop bound of a rebuild on the paper channel (model §8, the isolation delay).
+HOP_FLOOR_S = 0.5
 
 
 def hop_count_bits(n_uuvs: int, neighbours: int = TYPICAL_NEIGHBOURS, claims: int = 0) -> int:
@@ -144,6 +149,7 @@ class Timing:
     ack_timeout_s: float
     encounter_timeout_s: float
     slot_s: float  # the short answer on the air, the propagation guard, the MAC backoff
+    rebuild_hop_s: float  # one hop of a flood: a jittered forward, then one way
 
 
 def derive(
@@ -187,4 +193,5 @@ def derive(
         ack_timeout_s=max(ACK_FLOOR_S, ACK_MARGIN * round_trip),
         encounter_timeout_s=max(ENCOUNTER_FLOOR_S, ENCOUNTER_QUARTERS * round_trip + float(dt_s)),
         slot_s=slot,
+        rebuild_hop_s=max(HOP_FLOOR_S, one_way + TYPICAL_NEIGHBOURS * packet),
     )
