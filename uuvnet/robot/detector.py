@@ -294,7 +294,13 @@ class Detector:
             if not host.started.triggered:
                 # building the tree: a child that accepted me but broke before its
                 # report would hold the convergecast (and the whole fleet) for good
-                unreported = tree.children - set(tree.reports)
+                # (a child is quiet while its own subtree builds: on a slow modem for
+                # several flood hops, so only a long silence is worth a probe)
+                quiet = 4 * p.rebuild_hop_s
+                unreported = {
+                    c for c in tree.children - set(tree.reports)
+                    if clock.now - members.evidence.get(c, -INF) >= quiet
+                }  # fmt: skip
                 # and a neighbour heard above P_thres still silent after every retry
                 # of my hop count (protocol.ask_again): alive, or not?
                 silent = tree.silent()
