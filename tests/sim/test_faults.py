@@ -74,11 +74,13 @@ def test_faulty_uuv_below_a_faulty_uuv_is_completed_without_a_timer(deepest_firs
     its wait list from probes of its deepest pending descendant (direct, then down the
     tree, then the suspicion), no timer, no rebuild (u6, or the root u11 above it, which
     waits for u8 too). Negative control: UUVs that probe only their children and the UUVs
-    they hear wait for u8 until t_max."""
+    they hear still wait for u8 at t_max = 150 s, five times what the rule needs (31 s).
+    (Only a reading of u8 that noise lifts above P_thres makes u6 probe it then: with the
+    one-reading encounter test that happened at 219 s, so t_max is no longer 300 s.)"""
     overrides = {
         "faults.approach": "waypoint",
         "faults.schedule": [{"time_s": 2.0, "kind": "static_beacon", "uuvs": [BROKEN, 8]}],
-        "run.t_max_s": 300.0,
+        "run.t_max_s": 150.0,
     }
     scenario, path = load_scenario_with_path("quick", overrides)
     sim = Simulation(scenario, 1, base_dir=path.parent)
@@ -397,3 +399,68 @@ def test_encounters_after_a_power_raise_stay_at_epsilon(sign, monkeypatch):
         assert float(np.median(after)) < epsilon
     else:
         assert float(np.median(after)) > 3 * epsilon
+
+
+def _isolated_uuv_world(tmp_path):
+    """Three UUVs in open water (`quick`, no spheres): the root u2, u1 8 m from it (a
+    neighbour: r_s = 10 m) and u0 22 m above it, which hears nobody at nominal power.
+    u0 waits its isolation delay (model §8), raises its P0 to 110 dB (36.9 m of
+    neighbour range) and floods a stop; the fleet rebuilds at 110 dB and both travel."""
+    import json
+
+    from uuvnet.sim.world_file import read_world
+
+    doc = {
+        "schema_version": 1,
+        "scenario": "isolated",
+        "scenario_hash": "",
+        "seed": None,
+        "p0_db": 100.0,
+        "root": 2,
+        "positions": [[30.0, 30.0, 52.0], [38.0, 30.0, 30.0], [30.0, 30.0, 30.0]],
+        "rotations": [np.eye(3).tolist()] * 3,
+    }
+    file = tmp_path / "isolated.json"
+    file.write_text(json.dumps(doc))
+    overrides = {"fleet.n_uuvs": 3, "obstacles.n_spheres": 0, "run.t_max_s": 120.0}
+    scenario, path = load_scenario_with_path("quick", overrides)
+    return scenario, path, read_world(file, scenario)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_an_isolated_uuvs_power_raise_keeps_encounters_in_the_nominal_range(
+    sign, monkeypatch, tmp_path
+):
+    """``UUVAgent.p_e_for`` end to end on a small fleet: after u0's raise to 110 dB every
+    encounter stays within the nominal encounter range. By hand (eq 5, paper profile,
+    sensors 1 m from the centre): with the centre 2 m from the emitter the six-sensor mean
+    is at most (Pbar(1) + Pbar(3) + 4 Pbar(sqrt 5)) / 6 = (100 + 90.56 + 4 * 93.07) / 6 =
+    93.81 dB at nominal power, 6.2 dB (15 standard deviations of a six-reading mean, sigma
+    = 1 dB) below P_e = 100 dB, and less further out; at 110 dB readings and threshold
+    both rise by 10 dB (P_e + P0_j - P0), so no encounter happens beyond 2 m. Negative
+    control: with the offset's sign flipped (mover and target share the mistake: the run
+    still succeeds) the threshold is 90 dB, which a 110 dB emitter reaches near 10 m
+    (Pbar(10 m) = 80.45 dB at nominal power), and u0 stops there. Checked also by planting
+    the flip in agent.py: the sign = 1 case then fails."""
+    from uuvnet.robot import agent as agent_module
+
+    if sign < 0:
+
+        def flipped(self, emitter):
+            p = self.params
+            return p.p_e_db - (self.p0_of.get(emitter, p.p0_db) - p.p0_db)
+
+        monkeypatch.setattr(agent_module.UUVAgent, "p_e_for", flipped)
+    scenario, path, world = _isolated_uuv_world(tmp_path)
+    r = Simulation(scenario, 0, base_dir=path.parent, world=world, record_trajectory=False).run()
+    s = r.summary
+    assert s["success"] and s["final_p0_db"] == pytest.approx(110.0)
+    raised = min(e.t for e in r.events if e.kind == "power_raised")
+    after = {
+        e.uuv: e.data["distance_m"] for e in r.events if e.kind == "encounter" and e.t > raised
+    }
+    assert set(after) == {0, 1}  # both met the root after the raise
+    if sign > 0:
+        assert max(after.values()) < 2.0
+    else:
+        assert after[0] > 5.0

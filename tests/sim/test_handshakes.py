@@ -40,7 +40,7 @@ def _req(sender: int, to: int) -> tuple[int, EncounterRequest]:
 
 
 def test_latency_runs_from_first_request_to_confirmation():
-    c = HandshakeClock()
+    c = HandshakeClock(0.3)
     c.on_sent(1.0, [_req(3, 7)])
     c.on_sent(1.3, [_req(3, 7)])  # a retry: the handshake still started at 1.0
     c.on_event(2.2, "encounter", 3, {"target": 7})
@@ -54,7 +54,7 @@ def test_latency_runs_from_first_request_to_confirmation():
 def test_a_new_target_restarts_the_handshake_and_waypoints_do_not_count():
     """Negative control of the reset: a mover that gave up target 7 (faulty) and then
     met 9 is timed from its first request to 9, not to 7."""
-    c = HandshakeClock()
+    c = HandshakeClock(0.3)
     c.on_sent(1.0, [_req(3, 7)])
     c.on_sent(5.0, [_req(3, 9)])
     c.on_event(5.6, "encounter", 3, {"target": 9})
@@ -64,8 +64,26 @@ def test_a_new_target_restarts_the_handshake_and_waypoints_do_not_count():
     assert s["encounter_latency_max_s"] == pytest.approx(0.6)
 
 
+def test_encounter_ticks_run_from_the_movers_first_reading_above_to_the_confirming_one():
+    """Ticks of dt from a mover's ``encounter_above`` to its target's first
+    ``encounter_confirmed`` for it: a new visit (above again) restarts the count, a
+    repeated confirmation (a lost reply) and another target's confirmation do not count."""
+    c = HandshakeClock(0.3)
+    c.on_event(1.0, "encounter_above", 3, {"target": 7})
+    c.on_event(1.3, "encounter_confirmed", 9, {"mover": 3})  # not my target
+    c.on_event(1.9, "encounter_confirmed", 7, {"mover": 3})  # 3 ticks
+    c.on_event(2.5, "encounter_confirmed", 7, {"mover": 3})  # the same, again: no count
+    c.on_event(4.0, "encounter_above", 4, {"target": 7})
+    c.on_event(5.0, "encounter_above", 4, {"target": 7})  # a new visit restarts it
+    c.on_event(5.3, "encounter_confirmed", 7, {"mover": 4})  # 1 tick
+    s = c.summary({})
+    assert s["encounter_ticks_median"] == pytest.approx(2.0)
+    assert s["encounter_ticks_mean"] == pytest.approx(2.0)
+    assert HandshakeClock(0.3).summary({})["encounter_ticks_median"] is None
+
+
 def test_tree_ready_is_the_first_start_and_rebroadcasts_count_extra_floods():
-    c = HandshakeClock()
+    c = HandshakeClock(0.3)
     c.on_sent(0.5, [(1, HopCount(sender=1, epoch=0, p0_db=100.0))])  # not a request
     c.on_event(2.0, "start", 0, {"epoch": 0})
     c.on_event(9.0, "start", 0, {"epoch": 1})  # a rebuild's start: not the first
@@ -132,3 +150,44 @@ def test_rebroadcasts_appear_when_a_lossy_channel_forces_reparenting():
     assert clean["bfs_rebroadcasts"] == 0
     assert max(x["bfs_rebroadcasts"] for x in lossy) > 0
     assert all(np.isfinite(x["bfs_rebroadcasts"]) for x in lossy)
+
+
+@pytest.mark.parametrize("test", ["one_reading", "window"])
+def test_the_target_decides_from_its_first_reading_after_the_request(test):
+    """From the outside, against the channel's own log: every confirming reading of a
+    target (``encounter_confirmed``) is its first sample after the mover's last request
+    arrived, less than one tick later, with ``protocol.encounter_test = "one_reading"``;
+    the encounter test then lasts whole ticks, at least one. Negative control: the
+    ``window`` baseline confirms from later samples of its watch too (a target that
+    waits for a second reading fails the first assertion the same way)."""
+    dt = 0.3
+    r, log = _run({"protocol.encounter_test": test})
+    assert r.summary["success"]
+    arrivals: dict[tuple[int, int], list[float]] = {}
+    for _, t, kind, sender, receiver in log:
+        if kind == "encounter":
+            arrivals.setdefault((sender, receiver), []).append(t)
+    waits = []
+    for e in r.events:
+        if e.kind == "encounter_confirmed":
+            last = max(t for t in arrivals[(e.data["mover"], e.uuv)] if t <= e.t)
+            waits.append(e.t - last)
+    assert len(waits) >= r.summary["n_uuvs"] - 1
+    if test == "one_reading":
+        assert max(waits) < dt
+        ticks = r.summary["encounter_ticks_median"]
+        assert ticks >= 1.0 - 1e-9
+    else:
+        assert max(waits) > dt
+
+
+def test_the_one_reading_test_is_stricter_than_the_window():
+    """One reading each side asks more often than a target that samples a window, and
+    takes longer from the first reading above P_e to the confirmation (quick, seeds 0-2:
+    requests per confirmed encounter and the run mean of ``encounter_ticks``)."""
+    one = [_run({}, seed=s)[0].summary for s in range(3)]
+    window = [_run({"protocol.encounter_test": "window"}, seed=s)[0].summary for s in range(3)]
+    per = "encounter_requests_per_confirmed"
+    assert np.mean([x[per] for x in one]) > np.mean([x[per] for x in window]) + 0.3
+    mean = "encounter_ticks_mean"
+    assert np.mean([x[mean] for x in one]) > np.mean([x[mean] for x in window])

@@ -78,6 +78,9 @@ METRICS: tuple[Metric, ...] = (
            "encounter handshake latency, run median [s]"),
     Metric("encounter_requests_per_confirmed", "encounter_requests_per_confirmed", "mean",
            "encounter requests per confirmed encounter"),
+    # the mutual test's length: mover's first reading above P_e to the confirming reading
+    Metric("encounter_ticks", "encounter_ticks_median", "median",
+           "encounter test, run median [ticks]"),
     Metric("bfs_rebroadcasts", "bfs_rebroadcasts", "mean", "BFS re-broadcasts (re-parentings)"),
     Metric("bfs_hop_mismatches", "bfs_hop_mismatches", "mean",
            "tree hops != networkx shortest hops (UUVs)"),
@@ -652,12 +655,15 @@ def _markdown(
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Protocol timing and the tree: the time the root starts Algorithm 2 (the "
               "tree is ready), each run's median encounter handshake latency (first request "
-              "to confirmation), requests per confirmed encounter, receptions lost to "
+              "to confirmation), requests per confirmed encounter, each run's median "
+              "encounter test in ticks (the mover's first reading above P_e to the target's "
+              "confirming reading), receptions lost to "
               "collisions, BFS re-broadcasts (a UUV's hop-count floods beyond its first) and "
               "UUVs whose tree hop count differs from networkx's shortest path (first tree).",
               ""]  # fmt: skip
     header = [*(f"`{k}`" for k in report.params), "tree ready median [s]",
-              "handshake latency median [s]", "requests / encounter", "collided",
+              "handshake latency median [s]", "requests / encounter",
+              "encounter test median [ticks]", "collided",
               "BFS re-broadcasts", "hop mismatches"]  # fmt: skip
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "---|" * len(header))
@@ -668,6 +674,7 @@ def _markdown(
             _with_ci(s["tree_ready_s"], 4),
             _with_ci(s["encounter_latency_s"]),
             _with_ci(s["encounter_requests_per_confirmed"]),
+            _with_ci(s["encounter_ticks"]),
             _with_ci(s["messages_collided"], 4),
             _with_ci(s["bfs_rebroadcasts"]),
             _with_ci(s["bfs_hop_mismatches"]),

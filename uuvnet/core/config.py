@@ -376,6 +376,14 @@ class ProtocolConfig(Section):
         description="repeat subtree reports and floods (start, stop): for channels that "
         "lose packets (loss, collisions, half-duplex, link budget)",
     )
+    encounter_test: Literal["one_reading", "window"] = Field(
+        "one_reading",
+        description="the mutual encounter test (model §3, §7): `one_reading`, both "
+        "measurements above P_e, one each (the target answers from its first reading after "
+        'the request; below P_e it says "not yet" and the mover asks again from a fresh '
+        "reading); `window`, the old baseline: the target samples the mover for up to 3/4 of "
+        "`motion.encounter_timeout_s` and confirms on any reading above P_e",
+    )
 
 
 class RunConfig(Section):

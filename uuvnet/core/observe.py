@@ -29,6 +29,8 @@ EVENT_KINDS = (
     "deployed",  # data: positions
     "tree_built",  # data: epoch, root, edges [(child, parent)], hops {id: h}, rebuilt
     "start",  # root floods start; data: epoch
+    "encounter_above",  # mover uuv's first reading of data["target"] above P_e on a visit
+    "encounter_confirmed",  # target uuv's reading of data["mover"] above P_e: confirmed
     "encounter",  # uuv met data["target"]; data: distance_m (truth, for the record)
     "arrived",  # uuv encountered the root
     "fault",  # uuv broke; data: kind ("dead" | "static_beacon")

@@ -100,11 +100,20 @@ class Journey:
     def _visit(self, target: int, after: int | None = None):
         """Follow the gradient of ``target``'s signal until a confirmed encounter (4.4).
 
-        One exchange per encounter: when the mover measures ``P > P_e`` it sends one
-        request and keeps applying the gradient law (eq 17 gives zero speed above
-        ``P_e``); the target watches the mover and confirms as soon as its own reading
-        exceeds ``P_e`` (the mutual test). While waiting the mover also senses the next
-        ancestor ``after``, so it steers towards it as soon as the reply arrives.
+        The mutual test (model §3: both measurements above ``P_e``, one each): when the
+        mover measures ``P > P_e`` (eq 6 against its ``P_e`` for the target, scaled by
+        the target's power) it sends one request and keeps applying the gradient law
+        (eq 17 gives zero speed above ``P_e``); the target answers from its own next
+        reading of the mover (:meth:`_watch_encounter`). On "not yet" the mover asks
+        again from its next reading above ``P_e``, a fresh one, never the one it already
+        asked from: its latest reading if taken since it asked (while it waited, usually
+        in the tick of the target's own reading) and above ``P_e``, else the first one
+        above ``P_e`` the autopilot finds. Nothing else enters the decision: the encounter
+        timeout only decides when an unanswered request is asked again or counts as
+        missed. While waiting the mover also senses
+        the next ancestor ``after``, so it steers towards it as soon as the reply arrives.
+        The first reading above ``P_e`` of the visit is reported (``encounter_above``):
+        the start of ``encounter_ticks`` (model §10).
 
         Lost target (model §4): when a target detected on this visit goes silent (behind
         an obstacle), retrace this visit's commanded moves in reverse until it is heard
@@ -121,6 +130,10 @@ class Journey:
         unanswered = 0  # encounter requests in a row with no reply
         reply: Signal | None = None
         asked_at = 0.0
+        above_seen = False  # a reading above P_e on this visit (reported once)
+        asked_in = None  # the sample (Body.latest) current when I last asked
+        steered = None  # the readings I last steered from
+        fresh = None  # the same, if taken while my request waited and above P_e
         carried, self.carry = self.carry, None
         while True:
             if carried is not None and target in carried:
@@ -136,6 +149,7 @@ class Journey:
                 else:  # the reply, or the next sample, whichever comes first
                     first, _ = yield FirstOf(tick, reply)
                     sensed = first == 0
+                readings = body.latest.get(target)
                 if reply.triggered:
                     if reply.value:  # confirmed: my readings of `after` are one tick old
                         got = body.latest.get(after) if after is not None else None
@@ -144,10 +158,19 @@ class Journey:
                         host.encounters += 1
                         self.telemetry.emit("encounter", host.id, target=target)
                         return
-                    reply = None  # not yet confirmed: approach further, ask again
+                    reply = None  # "not yet": ask again from my next reading above P_e
                     if not sensed:
-                        continue
-                if reply is not None and self.clock.now - asked_at >= p.encounter_timeout_s:
+                        # my last reading, if taken since I asked and above P_e (or not
+                        # steered yet: a sample of this very instant); else the autopilot
+                        # takes me to the next one (as the window baseline always did)
+                        unseen = body.latest is not asked_in and readings is not steered
+                        if (
+                            p.encounter_test == "window"
+                            or readings is None
+                            or not (readings is fresh or unseen)
+                        ):
+                            continue
+                elif self.clock.now - asked_at >= p.encounter_timeout_s:
                     reply = None  # no reply at all
                     self.reply = None
                     unanswered += 1
@@ -157,7 +180,6 @@ class Journey:
                             detector.fault_detected(target, "encounter", beacon=True)
                         else:
                             detector.raise_suspicion(target, "encounter")
-                readings = body.latest.get(target)
             if readings is None and self._is_waypoint(target):
                 body.halt()  # a known static faulty UUV I cannot hear: go on (4.3.2)
                 return
@@ -191,9 +213,15 @@ class Journey:
                 self.book.meet((target,), self.members.claim)
                 self.telemetry.emit("encounter", host.id, target=target, waypoint=True)
                 return
+            if st.above and not above_seen:
+                above_seen = True  # telemetry only: where encounter_ticks starts
+                self.telemetry.emit("encounter_above", host.id, target=target)
+            # a reading above P_e taken while my request waits is the one a "not yet"
+            # asks again from (fresh: a request never reuses the reading it came from)
+            steered, fresh = readings, readings if st.above and reply is not None else None
             if st.above and reply is None:
                 reply = self._request_encounter(target)
-                asked_at = self.clock.now
+                asked_at, asked_in = self.clock.now, body.latest
             body.command(st.direction, st.speed)
             moves.record(st.direction, st.speed)
 
@@ -263,17 +291,33 @@ class Journey:
             self.effects.spawn(self._watch_encounter(mover, host.epoch))
 
     def _watch_encounter(self, mover: int, epoch: int):
-        """Measure the mover every tick until my reading exceeds P_e (then confirm at once)
-        or most of an encounter timeout has passed (then say "not yet")."""
+        """The target's half of the mutual test (model §3, §7): my reading of the mover,
+        its six-sensor mean (eq 6) against my ``P_e`` for it (scaled by its power).
+
+        ``protocol.encounter_test = "one_reading"`` (the default): my first reading after
+        the request arrives decides, above ``P_e`` -> confirmed, below or not detected ->
+        "not yet" (the mover asks again from a fresh reading of its own). Nothing in the
+        decision depends on timeouts, bit rate or MAC. ``"window"`` (the old baseline):
+        sample the mover every tick for up to 3/4 of an encounter timeout and confirm at
+        the first reading above ``P_e``, so a longer timeout makes the test looser.
+        Either way one answer per request: a repeat of the same mover's request while I
+        watch it starts no second watch (:meth:`on_encounter_request`). A confirming
+        reading is reported (``encounter_confirmed``), the end of ``encounter_ticks``.
+        """
         p, host, body = self.params, self.host, self.body
         ok = False
-        for _ in range(max(1, int(0.75 * p.encounter_timeout_s / p.dt_s))):
+        if p.encounter_test == "window":
+            readings_allowed = max(1, int(0.75 * p.encounter_timeout_s / p.dt_s))
+        else:
+            readings_allowed = 1
+        for _ in range(readings_allowed):
             yield body.sense((mover,))
             if not host.alive or epoch != host.epoch:
                 break
             readings = body.latest.get(mover)
             if readings is not None and float(readings.mean()) > self.p_e_for(mover):
                 ok = True
+                self.telemetry.emit("encounter_confirmed", host.id, mover=mover)
                 break
         self.watching.discard(mover)
         if not host.alive or epoch != host.epoch:

@@ -29,6 +29,7 @@ class AgentParams:
     max_retries: int
     backtrack_memory: int
     unreliable_channel: bool = False  # protocol.repeat_reports: repeat reports and floods
+    encounter_test: str = "one_reading"  # protocol.encounter_test: or "window" (baseline)
     detect_faults: bool = True  # the membership protocol (4.3): probes, suspicion, rebuilds
     approach: str = "discard"  # or "waypoint" (4.3.2)
     ping_interval_s: float = 2.0
@@ -72,6 +73,7 @@ class AgentParams:
             max_retries=c.max_retries,
             backtrack_memory=m.backtrack_memory,
             unreliable_channel=scenario.protocol.repeat_reports,
+            encounter_test=scenario.protocol.encounter_test,
             detect_faults=f.detection,
             approach=f.approach,
             ping_interval_s=f.ping_interval_s,

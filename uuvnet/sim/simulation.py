@@ -161,7 +161,8 @@ class Simulation:
         self.events: list[Event] = []
         self.trees: list[dict] = []
         self.bfs: dict = {}
-        self.handshakes = HandshakeClock()  # tree-ready time, encounter latencies
+        # tree-ready time, encounter latencies, the encounter test's ticks
+        self.handshakes = HandshakeClock(scenario.motion.dt_s)
         self.arrival: dict[int, float] = {}
         self.arrived_mask = np.zeros(self.n, dtype=bool)  # the keys of ``arrival``
         self.encounter_distances: list[float] = []
