@@ -160,8 +160,8 @@ def test_the_target_scales_p_e_by_the_movers_raised_power(target):
 # ------------------------------------------------------------------ the mover's side
 
 
-def _mover():
-    _, agent, sent = _agent()
+def _mover(overrides: dict | None = None):
+    _, agent, sent = _agent(overrides)
     visit = agent.travel._visit(TARGET)
     assert next(visit) is AUTOPILOT
     return agent, sent, visit
@@ -214,6 +214,31 @@ def test_a_reading_above_p_e_taken_while_waiting_is_the_next_ask_one_below_is_no
     agent.travel.reply.succeed(False)
     assert visit.send((1, False)) is AUTOPILOT  # no fresh reading above: no request
     assert _requests(sent) == 2
+
+
+def test_a_sample_of_the_instant_of_the_not_yet_counts_as_fresh():
+    """Without propagation delay the target's reply and my own sample of the same tick
+    come at one instant, in either order. Reply first: the sample, taken after my
+    request and not yet steered from, is the next ask (the same as sample first), so the
+    order of events does not change the test."""
+    agent, sent, visit = _mover()
+    visit.send(_reached(ABOVE))
+    agent.body.latest = {TARGET: ABOVE + 0.5}  # the world's sample of this tick
+    agent.travel.reply.succeed(False)  # ... and the reply, resumed first
+    wait = visit.send((1, False))
+    assert isinstance(wait, FirstOf) and _requests(sent) == 2
+
+
+def test_the_window_key_restores_the_mover_that_waits_for_a_reading_after_the_answer():
+    """The baseline mover never asks from a sample taken while it waited: on "not yet"
+    it hands over to the autopilot (the same steps asked again from that sample above)."""
+    agent, sent, visit = _mover({"protocol.encounter_test": "window"})
+    visit.send(_reached(ABOVE))
+    agent.body.latest = {TARGET: ABOVE + 0.5}
+    visit.send((0, None))
+    agent.travel.reply.succeed(False)
+    assert visit.send((1, False)) is AUTOPILOT
+    assert _requests(sent) == 1
 
 
 def test_the_first_reading_above_p_e_of_a_visit_is_reported_once():

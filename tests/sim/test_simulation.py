@@ -223,10 +223,11 @@ def test_speed_law_clips_act_in_a_run():
 
 def test_the_target_confirms_from_its_own_reading():
     """An encounter needs the target's own reading of the mover above P_e too (model
-    §3): the target watches the mover from the request on and confirms at its first
-    reading above P_e, an independent noisy draw, so some handshakes take several
-    sensing ticks. A target that confirmed without measuring would answer every request
-    after exactly one tick (negative control by hand: all latencies then equal dt)."""
+    §3): the target answers from its first reading after the request, an independent
+    noisy draw; below P_e it says "not yet" and the mover asks again, so some handshakes
+    take several sensing ticks. A target that confirmed without measuring would answer
+    every request after exactly one tick (negative control by hand: all latencies then
+    equal dt)."""
     dt = load_scenario_with_path("quick")[0].motion.dt_s
     for seed in (0, 1, 2):
         r = uuvnet.run("quick", seed=seed, record_trajectory=False)
