@@ -299,7 +299,7 @@ class Detector:
                 quiet = 4 * p.rebuild_hop_s
                 unreported = {
                     c for c in tree.children - set(tree.reports)
-                    if clock.now - members.evidence.get(c, -INF) >= quiet
+                    if members.stale(c, clock.now, quiet)
                 }  # fmt: skip
                 # and a neighbour heard above P_thres still silent after every retry
                 # of my hop count (protocol.ask_again): alive, or not?

@@ -367,9 +367,10 @@ class Membership:
         """A message from ``member`` itself: evidence that it is alive now."""
         self.evidence[member] = now
 
-    def stale(self, member: int, now: float) -> bool:
-        """No evidence of ``member`` within the probe interval."""
-        return now - self.evidence.get(member, -math.inf) >= self.interval_s - 1e-9
+    def stale(self, member: int, now: float, after_s: float | None = None) -> bool:
+        """No evidence of ``member`` within the probe interval (or ``after_s``)."""
+        window = self.interval_s if after_s is None else max(after_s, self.interval_s)
+        return now - self.evidence.get(member, -math.inf) >= window - 1e-9
 
     def observe(
         self, means: Mapping[int, float], now: float, loud_db: float = -math.inf
