@@ -20,6 +20,7 @@ from uuvnet.acoustics.channel import (
     mackenzie_sound_speed,
     sound_speed,
 )
+from uuvnet.acoustics import mac as mac_mod
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.modem import Outbox
 from uuvnet.acoustics.registry import build_all
@@ -353,6 +354,22 @@ def test_back_to_back_sends_are_serialised_not_collided() -> None:
     assert ta1 == 1.0 + (150.0 / 1500.0 + d1)
     assert ta2 == pytest.approx(1.0 + d1 + 150.0 / 1500.0 + d2, abs=1e-12)
     assert ch.stats()["collided"] == dict.fromkeys(MESSAGE_KINDS, 0)
+
+
+@pytest.mark.parametrize("fifo", [False, True])
+def test_the_modems_queue_sends_the_protocol_before_probes(fifo, monkeypatch) -> None:
+    """Three sends at once (a hop count, a probe, a start): the first goes on the air at
+    once, and of the two that wait, the start (a protocol message) goes before the
+    probe (Header.priority), though the probe was handed over first. Negative control: a
+    queue that ignores priorities sends them in the order handed over."""
+    if fifo:
+        monkeypatch.setattr(mac_mod, "_next", lambda queue, now: 0)
+    env, ch, _, _, m = build(DUO, bitrate_bps=BITRATE)
+    first, probe, start = hop(0), ping(0, to=1), Start(sender=0, epoch=0, p0_db=100.0)
+    assert (probe.priority, start.priority) == (1, 0)
+    at(env, 1.0, lambda: (m[0].send(first), m[0].send(probe), m[0].send(start)))
+    env.run(until=5)
+    assert inbox(m[1]) == ([first, probe, start] if fifo else [first, start, probe])
 
 
 # --------------------------------------------------------------------------- half-duplex

@@ -36,6 +36,7 @@ from uuvnet.robot.messages import (
     Ping,
     PingAck,
     PingReq,
+    ReportAck,
     Start,
     Stop,
     SubtreeReport,
@@ -465,9 +466,10 @@ def _table_rows(text: str) -> dict[str, list[str]]:
 
 #: one message of each kind with no ids in its sets, and its id-list fields
 EMPTY: dict[str, tuple[Message, tuple[str, ...]]] = {
-    "hop_count": (HopCount(0, 0, 100.0), ("path", "heard")),
+    "hop_count": (HopCount(0, 0, 100.0), ("path", "heard", "ask")),
     "parent_ack": (ParentAck(0, 0, 100.0), ()),
-    "subtree_report": (SubtreeReport(0, 0, 100.0), ("descendants",)),
+    "subtree_report": (SubtreeReport(0, 0, 100.0), ("descendants", "reach")),
+    "report_ack": (ReportAck(0, 0, 100.0), ()),
     "start": (Start(0, 0, 100.0), ()),
     "stop": (Stop(0, 0, 100.0), ()),
     "encounter": (EncounterRequest(0, 0, 100.0), ()),

@@ -30,6 +30,9 @@ class Header:
 
     kind: ClassVar[str] = "message"
     vocabulary: ClassVar[tuple[str, ...]] = ()
+    #: the modem's queue sends the lowest first (then the oldest): 0 for a protocol's own
+    #: messages, higher for background traffic such as membership probes
+    priority: ClassVar[int] = 0
     sender: int
     to: int | None
 

@@ -166,19 +166,20 @@ class Mac:
         if self._check_first:
             start = self._check("first_attempt", start, now, True)
         transducer = self._transducers[sender]
-        if self._sensing:
-            queue = self._queues.get(sender)
-            if queue is None:
-                queue = self._queues[sender] = deque()
-            queue.append((msg, now, start))
-            if len(queue) == 1:  # the modem was idle: listen when its transmitter is free
-                self._attempt_at(sender, transducer.free_at(start))
+        queue = self._queues.get(sender)
+        if not self._sensing and not queue and transducer.free_at(start) <= start:
+            transducer.transmit(start, dur, now)  # the transmitter is free then: on the air
+            self._emit(sender, msg, now, dur, start - now)
             return
-        # A modem sends one packet at a time: a send made while it is still transmitting
-        # starts when the previous packet is out (back-to-back, never overlapping).
-        t_tx = transducer.free_at(start)
-        transducer.transmit(t_tx, dur, now)
-        self._emit(sender, msg, now, dur, t_tx - now)
+        # A modem sends one packet at a time: a packet handed over while another is on
+        # the air (or, with carrier sense, any packet) waits in the modem's queue; the next
+        # one out is the most urgent of those ready (Header.priority: the protocol's
+        # messages before probes), then the oldest.
+        if queue is None:
+            queue = self._queues[sender] = deque()
+        queue.append((msg, now, start))
+        if len(queue) == 1:  # the modem was idle: attempt when its transmitter is free
+            self._attempt_at(sender, transducer.free_at(start))
 
     def waiting(self, sender: int) -> int:
         """How many packets of ``sender`` wait for the medium (carrier sense)."""
@@ -200,9 +201,27 @@ class Mac:
             self._attempt_at(sender, self._check("retry", later, now, False))
             return
         queue = self._queues[sender]
-        msg, t_sent, _ = queue.popleft()
+        k = _next(queue, now)
+        if k is None:  # (without carrier sense, woken when the transmitter freed)
+            self._attempt_at(sender, min(item[2] for item in queue))
+            return
+        msg, t_sent, _ = queue[k]
+        del queue[k]
         dur = msg.bits / self._bitrate
         transducer.transmit(now, dur, now)
         self._emit(sender, msg, t_sent, dur, 0.0)
         if queue:
-            self._attempt_at(sender, max(now + dur, queue[0][2]))
+            self._attempt_at(sender, max(now + dur, min(item[2] for item in queue)))
+
+
+def _next(queue: deque[tuple[Header, float, float]], now: float) -> int | None:
+    """The index of the packet to send now: of those whose first attempt is due, the
+    lowest ``priority``, then the oldest; None when none is due yet."""
+    best, rank = None, None
+    for i, (msg, _t_sent, start) in enumerate(queue):
+        if start > now + 1e-12:
+            continue
+        r = getattr(msg, "priority", 0)
+        if rank is None or r < rank:
+            best, rank = i, r
+    return best

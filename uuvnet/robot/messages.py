@@ -183,6 +183,7 @@ class Ping(Message):
     """
 
     kind: ClassVar[str] = "ping"
+    priority: ClassVar[int] = 1  # probes wait behind the protocol's messages
     seq: int = 0
     origin: int = -1
     claims: Claims = ()
@@ -197,6 +198,7 @@ class PingAck(Message):
     helper forwards an indirect probe's acknowledgement to its ``origin``."""
 
     kind: ClassVar[str] = "ping_ack"
+    priority: ClassVar[int] = 1  # probes wait behind the protocol's messages
     seq: int = 0
     origin: int = -1
     subject: int = -1  # the UUV that acknowledged (the sender, or relayed by it)
@@ -212,6 +214,7 @@ class PingReq(Message):
     """SWIM's ping-req: "probe ``target`` for me" (an indirect probe)."""
 
     kind: ClassVar[str] = "ping_req"
+    priority: ClassVar[int] = 1  # probes wait behind the protocol's messages
     seq: int = 0
     target: int = 0
     claims: Claims = ()
