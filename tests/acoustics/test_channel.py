@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import simpy
 
+from uuvnet.acoustics import mac as mac_mod
 from uuvnet.acoustics.channel import (
     COUNTERS,
     AcousticChannel,
@@ -20,7 +21,6 @@ from uuvnet.acoustics.channel import (
     mackenzie_sound_speed,
     sound_speed,
 )
-from uuvnet.acoustics import mac as mac_mod
 from uuvnet.acoustics.mailbox import Mailbox
 from uuvnet.acoustics.modem import Outbox
 from uuvnet.acoustics.registry import build_all
