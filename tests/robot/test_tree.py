@@ -20,11 +20,13 @@ def run_bfs(
     cls=TreeState,
     seed: int = 0,
     first: dict[int, frozenset[int]] | None = None,
+    drop_leaves: bool = False,
 ):
     """Deliver hop counts, acknowledgements and subtree reports between TreeStates:
     in sending order (fifo) or from a random link each time (per link in order, as an
     acoustic link delivers); returns every UUV's final state. ``first`` collects each
-    UUV's first complete subtree (the root starts Algorithm 2 on its first)."""
+    UUV's first complete subtree (the root starts Algorithm 2 on its first).
+    ``drop_leaves``: every "I leave you" (a UUV's decline to its old parent) is lost."""
     rng = random.Random(seed)
     states = {u: cls(u, u == root) for u in g}
     for u in g:
@@ -56,7 +58,7 @@ def run_bfs(
         if kind == "hop":
             offer, old = st.offer(u, *data)
             if offer is Offer.ADOPT:
-                if old is not None:
+                if old is not None and not drop_leaves:
                     send("ack", v, old, (False, True))
                 send("ack", v, u, (True, True))
                 reported.pop(v, None)
@@ -238,3 +240,71 @@ def test_covered_is_remembered_only_while_pending_and_shape_stand():
     assert t.covered({4}) == {1, 2, 3}
     t.reported(5, frozenset({4}), ((4, 5),))  # u4 re-reported under u5: the shape changed
     assert t.covered({4}) == {5}
+
+
+class NoImplicitLeave(TreeState):
+    """A planted fault: a UUV that keeps a child whose hop count no longer runs through it
+    (it waits for that child's report for ever once the leave message was lost)."""
+
+    def offer(self, sender, hops, path, heard):
+        was, report = sender in self.children, self.reports.get(sender)
+        out = TreeState.offer(self, sender, hops, path, heard)
+        if was and sender not in self.children:
+            self.children.add(sender)
+            if report is not None:
+                self.reports[sender] = report
+        return out
+
+
+@pytest.mark.parametrize("cls", [TreeState, NoImplicitLeave])
+def test_a_lost_leave_is_read_from_the_childs_next_hop_count(cls):
+    """Every leave message lost, messages in random order (so UUVs re-parent): the old
+    parent learns from the child's own hop count, whose path no longer starts with it, and
+    the convergecast still completes on the whole fleet. Negative control: a UUV that keeps
+    such a child waits for its report for ever in some seeds."""
+    stuck = []
+    for seed in range(12):
+        g = _graph(30, seed)
+        states = run_bfs(g, 0, "random", cls=cls, seed=seed, drop_leaves=True)
+        if states[0].convergecast() != frozenset(g) - {0}:
+            stuck.append(seed)
+    assert (stuck == []) == (cls is TreeState)
+
+
+@pytest.mark.parametrize("ask_again", [True, False])
+def test_silence_is_asked_again_or_given_up_after_the_retries(ask_again):
+    """protocol.ask_again: a neighbour heard above P_thres that never answers is asked
+    again and again (it stays pending: the convergecast waits, fault detection will say
+    whether it broke) and counts as silent once the retries are spent; the paper's rule
+    (the control) gives up on it after the retries and completes without it."""
+    st = TreeState(1, True, ask_again=ask_again)
+    st.heard = {2: 90.0, 3: 90.0}
+    st.discovered = True
+    st.broadcast(retries=2)
+    st.acked(2, True, True)
+    st.reported(2, frozenset(), ())
+    assert st.silent() == set()
+    tries = [st.retry() for _ in range(6)]
+    if ask_again:
+        assert all(tries) and st.pending == {3} and st.silent() == {3}
+        assert st.convergecast() is None  # u3 has not answered: no tree yet
+    else:
+        assert tries[:2] == [True, True] and tries[2] is False and not st.pending
+        assert st.convergecast() == frozenset({2})
+
+
+def test_the_reach_names_the_mutual_neighbours_only():
+    """A decline from a stranger (it did not hear me) is no mutual neighbour; an answer
+    from one that heard me, or its hop count naming me, is; a child's report adds its
+    reach; the root misses whoever is in the reach and in no report."""
+    st = TreeState(0, True)
+    st.heard = {1: 90.0, 2: 90.0, 3: 90.0}
+    st.acked(1, True, True)
+    st.acked(2, False, False)  # a stranger's decline
+    st.offer(3, 2, (5, 0), frozenset({0}))  # u3 heard me: mutual
+    assert st.mutual == {1, 3}
+    st.reported(1, frozenset({4}), ((4, 1),), frozenset({0, 4, 6}))
+    assert st.reach() == frozenset({0, 1, 3, 4, 6})
+    st.convergecast()
+    assert st.missing() == frozenset({3, 6})
+    assert st.missing(gone=frozenset({6})) == frozenset({3})
