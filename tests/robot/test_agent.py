@@ -146,6 +146,7 @@ def _imports(module) -> set[str]:
         "membership",
         "waypoints",
         "epochs",
+        "loss",
     ],
 )
 def test_agent_module_imports_no_truth(name):
@@ -167,6 +168,7 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.params",
         "uuvnet.robot.waypoints",
         "uuvnet.robot.epochs",
+        "uuvnet.robot.loss",
         "uuvnet.robot.journey",
         "uuvnet.robot.detector",
     }

@@ -42,7 +42,8 @@ def test_the_merge_keeps_the_lowest_healthy_root(rule, monkeypatch):
     """Two proposals, 2 and 6: the lower wins; a faulty one never does; both faulty:
     the merging UUV. Negative control: a rule that ignores faults proposes a dead root."""
     if not rule:
-        monkeypatch.setattr(epochs, "healthy_root", lambda proposed, faulty, me: min(proposed))
+        ignores = lambda proposed, faulty, me, nominal=None: min(proposed)  # noqa: E731
+        monkeypatch.setattr(epochs, "healthy_root", ignores)
     table = ((2, 0, F),)
     cases = [((), 2), (table, 6), (((2, 0, F), (6, 1, F)), 4)]
     ok = []
@@ -176,3 +177,53 @@ def test_concurrent_stops_converge_on_one_tree_that_lost_no_claim(rule, monkeypa
             and k.power_db == 110.0 and k.root == 2 and k.faulty == {9, 11}
         )  # fmt: skip
     assert all(results) == (rule == "on")
+
+
+@pytest.mark.parametrize("rule", ["nominal", "old"])
+def test_a_refuted_root_stays_the_root(rule, monkeypatch):
+    """The nominal root (11, known a priori) was confirmed faulty and the detecting UUV
+    (4) proposed itself; once 11 refuted (alive at a higher incarnation) the merge and
+    any new stop go back to 11, whatever was proposed; while 11 is held faulty the
+    lowest healthy proposal wins. Negative control: the old rule (lowest healthy
+    proposal) keeps the fleet on 4."""
+    if rule == "old":
+
+        def old(proposed, faulty, me, nominal=None):
+            roots = [r for r in proposed if r not in faulty]
+            return min(roots) if roots else me
+
+        monkeypatch.setattr(epochs, "healthy_root", old)
+    refuted = _k({(11, 1, A)}, root=4)  # what I hold once 11 refuted
+    stop = _k({(11, 0, F)}, root=4)  # the stop its confirmation flooded
+    ok = [
+        merge(refuted.members, (), refuted, stop, me=7, nominal=11).root == 11,
+        new_stop(7, 3, 100.0, refuted, "u11 alive", root=4, nominal=11).root == 11,
+        merge(stop.members, (), stop, _k(stop.members, root=6), me=7, nominal=11).root == 4,
+    ]
+    assert ok[2]  # 11 held faulty: the lowest healthy proposal, either rule
+    assert all(ok) == (rule == "nominal")
+
+
+def test_a_refutation_is_no_reason_for_a_new_epoch():
+    """A stop (epoch 3) left u9 out for a fault; u9 refuted (alive at incarnation 1).
+    Newer and differing from what I hold only by u9 taken back: adopted, carrying my
+    claims (u9 alive), no merge. Of my epoch and bringing only u9's refutation:
+    REVIVE (taken back, no rebuild). A stop that brings a fault I do not hold, or a
+    refuted stop whose root was the refuted member's replacement, still merges."""
+    named = _k({(7, 0, F), (9, 0, F)})
+    refuted = _k({(7, 0, F), (9, 1, A)})
+    stop = _stop(named, epoch=3)
+    d = on_stop(2, refuted, refuted, stop)  # I heard u9's refutation first
+    assert d.action is Action.ADOPT and d.stop.epoch == 3 and d.stop.members == refuted.members
+    assert d.stop.faulty == {7}
+    d = on_stop(3, named, refuted, _stop(refuted, epoch=3))  # its refutation, in my epoch
+    assert d.action is Action.REVIVE and d.stop.faulty == {7}
+    assert on_stop(3, refuted, refuted, stop).action is Action.IGNORE  # old news to me
+    more = _k({(7, 0, F), (8, 0, F), (9, 1, A)})  # a fault the stop lacks: a real merge
+    assert on_stop(2, more, more, stop).action is Action.MERGE
+    assert on_stop(3, named, more, _stop(_k({(8, 0, F), (9, 1, A)}), epoch=3)).action is (
+        Action.MERGE
+    )
+    root_back = _k({(11, 1, A)}, root=11)  # the nominal root refuted: back to it
+    d = on_stop(2, root_back, root_back, _stop(_k({(11, 0, F)}, root=4), epoch=3))
+    assert d.action is Action.MERGE and d.stop.root == 11 and d.stop.epoch == 4

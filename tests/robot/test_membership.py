@@ -225,8 +225,9 @@ def test_having_to_refute_counts_against_me():
 def test_suspicion_timeout_shrinks_with_independent_confirmations(independent):
     """Lifeguard: a suspicion starts at its full timeout and shrinks as other UUVs'
     suspicions of the same member arrive (piggybacked), to a quarter with K of them.
-    Negative control: the same suspecter repeating itself is one confirmation."""
-    m = Membership(me=0, suspicion_timeout_s=4.0)
+    Negative control: the same suspecter repeating itself is one confirmation. (A
+    quarter-second ack timeout: the suspect's refutation window, 1 s, is no floor here.)"""
+    m = Membership(me=0, suspicion_timeout_s=4.0, ack_timeout_s=0.25)
     m.suspect(5, now=0.0)
     assert m.suspicion_timeout(5) == 4.0
     senders = [1, 2, 3] if independent else [1, 1, 1]
@@ -276,3 +277,52 @@ def test_a_relayed_ack_with_a_newer_incarnation_revives_the_member(merged):
         m.probes.pop(p.seq)  # closed, incarnation dropped
     assert (m.status(5) == Status.ALIVE) is merged
     assert (5 in m.faulty()) is not merged
+
+
+def test_a_suspicion_gives_its_suspect_the_time_to_refute():
+    """One accusation and its refutation take two round trips (through a helper): the
+    suspicion's timeout is never shorter than that, nor than the configured one. With
+    ``tries`` accusations (lossy channel) it is ``tries`` such windows; Lifeguard's
+    independent confirmations shrink it, never below the time to refute. Worked by hand:
+    ack_timeout 1.5 s, window 4 x 1.5 = 6 s; configured 4 s."""
+    m = Membership(me=0, suspicion_timeout_s=4.0, ack_timeout_s=1.5)
+    m.suspect(5, now=0.0)
+    assert m.refute_window_s == 6.0 and m.suspicion_timeout(5) == 6.0
+    m.suspect(6, now=0.0, tries=3)
+    assert m.suspicion_timeout(6) == 18.0
+    for s in (1, 2, 3):  # K independent confirmations: a quarter of 18 s, but not < 18 s
+        m.receive([(6, 0, int(Status.SUSPECT))], sender=s, now=0.5)
+    assert m.suspicion_timeout(6) == 18.0
+    assert m.expired(now=17.9) == [5] and m.expired(now=18.0) == [5, 6]
+    fast = Membership(me=0, suspicion_timeout_s=4.0, ack_timeout_s=0.1)
+    fast.suspect(5, now=0.0)
+    assert fast.suspicion_timeout(5) == 4.0  # never below the configured timeout
+    fast.reprobe(5, now=1.0)
+    assert 5 not in fast.tries  # a suspicion's tries go with it
+
+
+def test_the_loss_meter_counts_a_miss_once_the_peer_answers_again():
+    """Hand calculation (ALPHA = 1e-3, PRIOR = 4): no loss seen, the base; 16 exchanges
+    of which 4 unanswered: q = 4 / (16 + 4) = 0.2, ln(1e-3) / ln(0.2) = 4.29 -> 5; q >= 0.9:
+    ln(1e-3) / ln(0.9) = 65.6 -> 66. A peer's misses count only once it answers directly
+    again (then as losses); a peer confirmed faulty (explained) leaves no loss."""
+    from uuvnet.robot.loss import LossMeter
+
+    assert LossMeter().need(2) == 2
+    assert LossMeter(asked=16, missed=4).need(2) == 5 and LossMeter(16, 4).need(7) == 7
+    assert LossMeter(asked=10, missed=10).need(1) == 21  # q = 10 / 14: 6.91 / 0.34 = 20.5
+    assert LossMeter(asked=100, missed=99).need(1) == 66
+    assert LossMeter(asked=10, missed=10).round_trip_loss == pytest.approx(10 / 14)
+    m = LossMeter()
+    for _ in range(3):
+        m.answered(5)
+    m.unanswered(5)
+    m.unanswered(9)
+    m.unanswered(9)
+    assert (m.asked, m.missed, m.need(2)) == (3, 0, 2)  # nothing attributed yet
+    m.answered(5)  # u5 answers: its miss was a loss
+    assert (m.asked, m.missed) == (5, 1)
+    m.explained(9)  # u9 confirmed faulty: its misses were its fault
+    m.answered(9)
+    assert (m.asked, m.missed) == (6, 1)
+    assert m.need(2) == 3  # q = 1 / (6 + 4) = 0.1: ln(1e-3) / ln(0.1) = 3

@@ -160,12 +160,14 @@ def test_a_split_fleet_heals_when_the_sides_hear_each_other(recheck):
     """moving-obstacle, seed 10: the sphere cuts the root u49 from its child u6; u49
     confirms u6 faulty while u7 (below u6) confirms u49 faulty, and two trees stand in
     one epoch. Once the sphere has passed, a UUV that hears a member it holds faulty
-    pings it, the member refutes, and a stop takes it back: one tree, every UUV arrives.
-    Negative control: without the recheck the two trees never meet."""
+    pings it, the member refutes, and a stop takes it back (the refutation travels
+    back, the stop that named it is flooded again with its alive claim, and the two
+    trees' stops merge): one tree, every UUV arrives. Negative control: without the
+    recheck the two trees never meet."""
     r = _run_scenario("moving-obstacle", 10, 400.0, None if recheck else "_recheck_faulty")
     split = [e for e in r.events if e.kind == "stop" and e.data["epoch"] == 1]
     assert {e.uuv for e in split} >= {7, 49}  # the two concurrent detections
-    healed = [e for e in r.events if e.kind == "stop" and e.data["reason"].endswith(" alive")]
+    healed = [e for e in r.events if e.kind == "stop" and e.data["epoch"] >= 2]
     if recheck:
         assert healed and r.summary["success"] and r.summary["healthy_left_out"] == 0
     else:
@@ -191,8 +193,9 @@ def test_two_roots_in_one_epoch_merge_into_one_tree(merge):
         sim.world.break_uuv(11, "dead")
         sim.on_board(11, lambda: sim.agents[11].crash())
         sim.channel.disable(11)
-        sim.on_board(2, lambda: sim.agents[2].initiate_stop("probe of u11", root=2))
-        sim.on_board(6, lambda: sim.agents[6].initiate_stop("probe of u11", root=6))
+        dead = frozenset({11})  # each confirmed it (Detector.fault_detected), then stops
+        sim.on_board(2, lambda: sim.agents[2].initiate_stop("probe of u11", dead, root=2))
+        sim.on_board(6, lambda: sim.agents[6].initiate_stop("probe of u11", dead, root=6))
 
     sim.env.process(both_detect())
     r = sim.run()

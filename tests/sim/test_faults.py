@@ -12,6 +12,9 @@ import pytest
 import uuvnet
 from uuvnet.app.scenarios import load_scenario_with_path
 from uuvnet.core.observe import UUVStatus
+from uuvnet.robot import detector as detector_module
+from uuvnet.robot import epochs
+from uuvnet.robot.detector import Detector
 from uuvnet.robot.membership import Membership
 from uuvnet.robot.tree import TreeState
 from uuvnet.sim.simulation import Simulation
@@ -296,13 +299,16 @@ def _occlude(sim, pair, t0, t1):
 
 
 @pytest.mark.parametrize("indirect", [3, 0])
-def test_a_uuv_occluded_for_several_probe_periods_is_not_declared_faulty(indirect):
+def test_a_uuv_occluded_for_several_probe_periods_is_not_declared_faulty(indirect, monkeypatch):
     """u6 and its child u7 lose their line of sight for 12 s (six probe periods) while
     u7 waits for its children: u6's direct probes fail, the indirect probes through a
     neighbour that hears u7 succeed, so nobody is declared faulty; the tree link is lost
     while both stand (Algorithm 2, lines 13-18): u6 stops the fleet and the rebuilt tree
-    goes around the occlusion. The negative control (indirect_probes = 0) shows the test
-    can fail: u7 is then declared faulty."""
+    goes around the occlusion. The negative control (indirect_probes = 0, and the
+    accusation not passed on: no path but the direct one) shows the test can fail: u7
+    is then declared faulty."""
+    if not indirect:
+        monkeypatch.setattr(detector_module, "ACCUSATION_HOPS", 0)
     scenario, path = load_scenario_with_path("quick", {"faults.indirect_probes": indirect})
     sim = Simulation(scenario, 1, base_dir=path.parent)
     _occlude(sim, (6, BROKEN), 1.6, 13.6)
@@ -397,3 +403,141 @@ def test_encounters_after_a_power_raise_stay_at_epsilon(sign, monkeypatch):
         assert float(np.median(after)) < epsilon
     else:
         assert float(np.median(after)) > 3 * epsilon
+
+
+@pytest.mark.parametrize("told", [True, False])
+def test_a_suspect_is_told_and_refutes_before_the_timeout(told, monkeypatch):
+    """u7 suspects the healthy u3 at t = 2 s (as after an unanswered encounter request),
+    with no message of its own due to u3: the accusation travels to u3 (a ping, the
+    helpers' pings, an announcement passed on), u3 refutes at a higher incarnation and
+    the refutation comes back before the suspicion's timeout: nobody is declared
+    faulty. Negative control: a detector that does not tell the suspect (the suspicion
+    rides only on whatever messages happen to go out) confirms u3."""
+    if not told:
+        monkeypatch.setattr(Detector, "_accuse", lambda self, member, tries, since: None)
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    timeout = sim.agents[7].members.suspicion_timeout(3)
+
+    def trigger():
+        yield sim.env.timeout(2.0)
+        sim.on_board(7, lambda: sim.agents[7].detector.raise_suspicion(3, "encounter"))
+
+    sim.env.process(trigger())
+    r = sim.run()
+    refuted = [e.t for e in kinds(r, "refuted") if e.uuv == 3]
+    cleared = [e.t for e in kinds(r, "suspicion_refuted") if e.uuv == 7 and e.data["member"] == 3]
+    declared = {e.data["faulty"] for e in kinds(r, "fault_detected")}
+    if not told:
+        assert 3 in declared and r.summary["false_detections"] >= 1
+        return
+    assert refuted and cleared and refuted[0] < cleared[0] < 2.0 + timeout
+    assert not declared and r.summary["false_detections"] == 0 and r.summary["rebuilds"] == 0
+    assert r.success
+
+
+@pytest.mark.parametrize("rule", ["take back", "merge"])
+def test_a_stop_whose_only_reason_was_a_refuted_member_starts_no_further_epoch(rule, monkeypatch):
+    """u2 floods a stop naming the healthy u10 faulty; u10 refutes as the stop reaches it.
+    The refutation takes u10 back in the stop's own epoch (its alive claim replaces the
+    fault in the stop the UUVs forward): one stop, one rebuild, u10 in the tree.
+    Negative control: the old rule (a refutation merges into a new epoch) floods a
+    second stop and rebuilds twice."""
+    if rule == "merge":
+        monkeypatch.setattr(epochs, "takes_back_only", lambda after, tree: False)
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+
+    def trigger():
+        yield sim.env.timeout(6.0)
+        sim.on_board(2, lambda: sim.agents[2].initiate_stop("wrong", faulty=frozenset({10})))
+
+    sim.env.process(trigger())
+    r = sim.run()
+    stops = kinds(r, "stop")
+    assert any(e.kind == "refuted" and e.uuv == 10 for e in r.events)
+    assert r.success and r.summary["arrival_time_s"][10] is not None
+    assert 10 in {u for edge in sim.trees[-1]["edges"] for u in edge}
+    if rule == "merge":
+        assert len(stops) >= 2 and max(a.epoch for a in sim.agents) >= 2
+        return
+    assert [e.data["reason"] for e in stops] == ["wrong"]
+    assert {a.epoch for a in sim.agents} == {1} and r.summary["rebuilds"] == 1
+    assert all(10 not in a.faulty for a in sim.agents)
+
+
+@pytest.mark.parametrize("rule", ["nominal", "old"])
+def test_a_root_falsely_confirmed_stays_the_root_once_it_refutes(rule, monkeypatch):
+    """u2 confirms the healthy root u11 faulty and proposes itself (Detector.fault_detected
+    does so for a faulty root); u11 refutes, and the fleet goes back to u11 (known a
+    priori as the root) rather than to the proposal. Negative control: the old rule
+    (the lowest proposed healthy root) ends on u2."""
+    if rule == "old":
+
+        def old(proposed, faulty, me, nominal=None):
+            roots = [r for r in proposed if r not in faulty]
+            return min(roots) if roots else me
+
+        monkeypatch.setattr(epochs, "healthy_root", old)
+    scenario, path = load_scenario_with_path("quick")
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    a2 = sim.agents[2]
+
+    def trigger():
+        yield sim.env.timeout(6.0)
+        sim.on_board(2, lambda: a2.initiate_stop("wrong", faulty=frozenset({11}), root=2))
+
+    sim.env.process(trigger())
+    r = sim.run()
+    assert any(e.kind == "refuted" and e.uuv == 11 for e in r.events)
+    roots = {a.root for a in sim.agents}
+    if rule == "old":
+        assert roots == {2}
+        return
+    assert roots == {11} and sim.trees[-1]["root"] == 11 and r.success
+
+
+class _Sent:
+    """A modem that records what its agent sends (time, message)."""
+
+    def __init__(self, modem, clock, log):
+        self._modem, self._clock, self._log = modem, clock, log
+
+    def send(self, msg):
+        self._log.append((self._clock.now, msg))
+        return self._modem.send(msg)
+
+    def __getattr__(self, name):
+        return getattr(self._modem, name)
+
+
+@pytest.mark.parametrize("rule", ["scaled", "fixed"])
+def test_evidence_thresholds_scale_with_the_loss_each_uuv_observes(rule, monkeypatch):
+    """Discard approach, u7 a static beacon at t = 2 s: its children's encounter requests
+    go unanswered. Every UUV starts with the record of a lossy channel (16 exchanges, 4
+    unanswered: q = 0.2, LossMeter.need(2) = 5, need(1) = 5): a mover suspects u7 only
+    after 5 unanswered requests in a row (2 on a clean record), and the suspicion gives
+    u7 5 refutation windows (5 x 4 s) before the confirmation. Negative control: a
+    fixed threshold (need = the base) suspects after 2, and confirms after 4 s."""
+    from uuvnet.robot.loss import LossMeter
+
+    if rule == "fixed":
+        monkeypatch.setattr(LossMeter, "need", lambda self, base, alpha=0.0: base)
+    overrides = {"faults.schedule": [{"time_s": 2.0, "kind": "static_beacon", "uuvs": [BROKEN]}]}
+    scenario, path = load_scenario_with_path("quick", overrides)
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    log: list = []
+    for a in sim.agents:
+        a.loss.asked, a.loss.missed = 16, 4
+        a.modem = _Sent(a.modem, a.clock, log)
+    r = sim.run()
+    suspected = [e for e in kinds(r, "suspected") if e.data["member"] == BROKEN]
+    first = min(suspected, key=lambda e: e.t)
+    assert first.data["how"] == "encounter"
+    asked = [m for t, m in log if m.kind == "encounter" and m.sender == first.uuv
+             and m.to == BROKEN and t < first.t]  # fmt: skip
+    confirmed = min(e.t for e in kinds(r, "fault_detected") if e.data["faulty"] == BROKEN)
+    need, windows = (5, 5) if rule == "scaled" else (2, 1)
+    assert len(asked) == need
+    assert confirmed >= first.t + windows * 4.0 - 1e-6
+    assert r.success

@@ -431,7 +431,8 @@ class UUVAgent:
         """Flood a stop and rebuild the tree (section 4.3): a new epoch begins here."""
         for f in sorted(faulty):
             self.members.confirm(f, self.clock.now)
-        stop = new_stop(self.id, self.epoch, self.p0_db, self._held(), reason, root, power_db)
+        stop = new_stop(self.id, self.epoch, self.p0_db, self._held(), reason, root, power_db,
+                        nominal=self.params.root)  # fmt: skip
         self.telemetry.emit("stop", self.id, epoch=stop.epoch, reason=reason)
         self._adopt(stop)
 
@@ -443,14 +444,33 @@ class UUVAgent:
         self.detector.merge_claims(msg.members)
         self._learn_waypoints(msg.waypoints)
         claims = self._wp_claims(self.book.named)
-        after = merge(self.members.table_rows(), claims, before, Knowledge.of(msg), self.id)
+        after = merge(self.members.table_rows(), claims, before, Knowledge.of(msg), self.id,
+                      self.params.root)  # fmt: skip
         decision = on_stop(self.epoch, before, after, msg)
         if decision.action is Action.RESEND:
             self._resend_stop(msg.sender)  # its sender is behind: it gets mine
+        elif decision.action is Action.REVIVE:
+            self.faulty = self.faulty & decision.stop.faulty  # (taken back as it came)
         elif decision.action is not Action.IGNORE:
             if decision.action is Action.MERGE:
                 self.telemetry.emit("stop", self.id, epoch=decision.stop.epoch, reason="merge")
             self._adopt(decision.stop)
+
+    def _take_back(self, member: int) -> None:
+        """``member`` refuted the fault that left it out of my epoch's tree (its alive
+        claim reached me, by any message): it is no longer left out, and no new epoch
+        starts for it. If my epoch's stop named it, I flood that stop again with its
+        alive claim in place of the fault (same epoch: nobody rebuilds), so that the
+        refutation travels as far as the stop did (``epochs.on_stop``: REVIVE)."""
+        self.faulty = self.faulty - {member}
+        stop = self.last_stop
+        claim = self.members.claim(member)
+        if stop is None or stop.epoch != self.epoch or member not in stop.faulty or not claim:
+            return
+        rows = tuple(sorted(r if r[0] != member else claim.row() for r in stop.members))
+        self.last_stop = replace(stop, members=rows)
+        if self.alive:
+            self.modem.send(self.last_stop)
 
     def _resend_stop(self, to: int) -> None:
         """Anti-entropy: a UUV still in an older epoch (it missed a stop flood while

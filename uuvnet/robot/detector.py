@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from uuvnet.robot.epochs import raised_power
+from uuvnet.robot.loss import LossMeter
 from uuvnet.robot.membership import Membership, Status
 from uuvnet.robot.messages import Announce, Ping, PingAck, PingReq
 from uuvnet.robot.params import AgentParams
@@ -29,6 +30,10 @@ from uuvnet.robot.waypoints import WaypointBook
 __all__ = ["Detector", "DetectorHost"]
 
 INF = math.inf
+#: Forwards of an accusation's and a refutation's announcement: paths around what cuts
+#: my one- and two-hop probe paths to a suspect (an obstacle near me shadows the UUVs
+#: around me too), twice the length of an indirect probe's.
+ACCUSATION_HOPS = 4
 
 
 class DetectorHost(Protocol):
@@ -41,6 +46,7 @@ class DetectorHost(Protocol):
     clock: Clock
     effects: Effects
     members: Membership
+    loss: LossMeter
     book: WaypointBook
     tree: TreeState
     started: Signal
@@ -64,6 +70,7 @@ class DetectorHost(Protocol):
     def _learn_waypoints(self, claims: Any, notify: bool = True) -> None: ...
     def _check_complete(self) -> None: ...
     def _maybe_release(self) -> None: ...
+    def _take_back(self, member: int) -> None: ...
     def initiate_stop(self, reason: str, faulty: frozenset[int] = ..., root: int | None = ...,
                       power_db: float | None = ...) -> None: ...  # fmt: skip
 
@@ -83,6 +90,11 @@ class Detector:
         self._send = host._send
         self.idle: Signal | None = None  # the membership loop sleeps on it, idle
         self.outside: frozenset[int] | None = None  # not in the tree: whom I heard then
+        self.refuted_fault = False  # I refuted a fault claim: a tree may have left me out
+        self.passed_on: set[tuple[int, int, int]] = set()  # claims I forwarded (announce)
+        #: suspicions of mine in a row that a refutation cleared while no probe reached
+        #: the member: alive, and my probe paths to it are cut
+        self.unreachable: dict[int, int] = {}
 
     # ------------------------------------------------------------ claims, evidence
     def tell_if_accused(self, member: int) -> None:
@@ -103,16 +115,56 @@ class Detector:
         only counts as a confirmation); one against me is refuted at once, announced.
         True when another member is now held faulty (my wait list may have shrunk)."""
         faulty = False
+        suspected = self.members.suspected_at
+        mine = {r[0] for r in claims if r[0] in suspected} if suspected else ()
         for c in self.members.receive(claims, sender, self.clock.now):
             if c.member == self.id:
                 self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
-                self.announce((c,))
+                if any(m == self.id and st == Status.FAULTY for m, _i, st in claims):
+                    self.refuted_fault = True
+                self.announce((c,), hops=ACCUSATION_HOPS)  # back to my accusers
             elif c.status == Status.FAULTY:
                 faulty = True
+            else:
+                self._taken_back(c.member)
+                if c.member in mine:
+                    self._refuted_unreached(c.member)
         return faulty
+
+    def _refuted_unreached(self, member: int) -> None:
+        """A suspicion of mine refuted by an announcement (the accusation reached
+        ``member`` the long way round) while none of my probes reached it: it is alive,
+        and my probe paths to it are cut. ``missed_acks`` such suspicions in a row (more
+        under the loss I observe) of my child while I wait for it (its report during
+        the build, its trip after the start), or of the ancestor I am looking for (I
+        lost its signal and cannot find it): our tree link is lost, as
+        when it answers only through a helper (``_link_evidence``); rebuild from where
+        the fleet is (else I would suspect it, and it refute, for ever)."""
+        host = self.host
+        n = self.unreachable.get(member, 0) + 1
+        self.unreachable[member] = n
+        self.telemetry.emit("suspicion_refuted", self.id, member=member)
+        if n < host.loss.need(self.params.missed_acks):
+            return
+        released = host._released.triggered
+        waiting = member in host.tree.children and not released
+        seeking = released and self.body.target == member
+        if not (waiting or seeking):
+            return  # (a descendant further down may be on its way, out of my range)
+        self.unreachable.pop(member, None)
+        host.loss.explained(member)
+        self.telemetry.emit("link_lost", self.id, peer=member)
+        host.initiate_stop(f"lost_link u{member}")
+
+    def _taken_back(self, member: int) -> None:
+        """``member`` refuted the fault that left it out of my epoch's tree: it is no
+        longer left out (no new epoch for a refutation, docs/model.md §8)."""
+        if member in self.host.faulty:
+            self.host._take_back(member)
 
     def local_evidence(self, member: int) -> None:
         """A direct answer from ``member`` clears a suspicion I raised myself."""
+        self.unreachable.pop(member, None)
         if self.members.answered(member, self.clock.now):
             self.telemetry.emit("suspicion_refuted", self.id, member=member)
 
@@ -125,29 +177,77 @@ class Detector:
             if self.members.can_probe(member):
                 self._probe(member, self._helpers(member), reason=how)
             return
-        if self.members.suspect(member, self.clock.now, reason=how, mute=True) is not None:
+        tries = self.host.loss.need(1)
+        u = self.members.suspect(member, self.clock.now, reason=how, mute=True, tries=tries)
+        if u is not None:
             self.nudge()
             self.telemetry.emit("suspected", self.id, member=member, how=how)
+            self._accuse(member, tries, self.members.suspected_at[member])
 
-    def announce(self, claims, waypoints: frozenset[int] = frozenset()) -> None:
-        """Tell the UUVs around of a membership change (refutation, fault, waypoint)."""
+    def _accuse(self, member: int, tries: int, since: float) -> None:
+        """Tell a suspect that I suspect it (SWIM: the suspicion travels to it, not only
+        on whatever messages happen to go out): a ping carrying my claim, directly and
+        through up to ``indirect_probes`` helpers (a ping-req carrying it; the helper
+        pings the suspect with it), so that a healthy suspect refutes and its answer or
+        its announcement comes back. Again each refutation window while the suspicion
+        ``since`` runs, ``tries`` times in all (as many misses in a row as the loss I
+        observe needs to be evidence, ``LossMeter.need``); the suspicion's timeout covers
+        them all (``Membership.refute_time_s``)."""
+        members = self.members
+        if not self.host.alive or members.status(member) != Status.SUSPECT:
+            return
+        if members.suspected_at.get(member) != since:
+            return  # refuted or confirmed since (or a newer suspicion of its own)
+        claims = members.rows_about(member)
+        if claims and claims[0] not in self.passed_on:  # the first time: it travels
+            self.passed_on.add(claims[0])
+            self._send(Announce, claims=claims, hops=ACCUSATION_HOPS)
+        self._send(Ping, to=member, seq=members.new_seq(), claims=claims)
+        seq = members.new_seq()
+        for h in self._helpers(member)[: self.params.indirect_probes]:
+            self._send(PingReq, to=h, seq=seq, target=member, claims=claims)
+        if tries > 1:
+            self.effects.after(
+                members.refute_window_s, lambda: self._accuse(member, tries - 1, since)
+            )
+
+    def announce(self, claims, waypoints: frozenset[int] = frozenset(), hops: int = 0) -> None:
+        """Tell the UUVs around of a membership change (refutation, fault, waypoint),
+        passed on ``hops`` times."""
         rows = tuple(u.row() for u in claims)
-        self._send(Announce, claims=rows, waypoints=self.host._wp_claims(waypoints))
+        self.passed_on.update(rows)
+        self._send(Announce, claims=rows, waypoints=self.host._wp_claims(waypoints), hops=hops)
 
     def on_announce(self, msg: Announce) -> None:
         self.merge_claims(msg.claims)
         self.host._learn_waypoints(msg.waypoints)
+        if msg.hops > 0 and self.host.alive:
+            # an accusation or a refutation travelling: pass on what I had not passed on
+            new = tuple(r for r in msg.claims if r not in self.passed_on and r[0] != self.id)
+            if new:
+                self.passed_on.update(new)
+                self._send(Announce, claims=new, hops=msg.hops - 1)
 
     # ------------------------------------------------------------ probes (SWIM)
     def _helpers(self, member: int) -> list[int]:
         """Indirect probe paths to ``member``: for a descendant, down the tree (my child
-        on its branch relays hop by hop: they stand and wait for it); then neighbours
-        that heard it at their discovery, then the UUVs loudest in my last sample."""
+        on its branch relays hop by hop: they stand and wait for it); then a neighbour
+        of mine that heard it at its discovery, then its own tree neighbours (its
+        parent and children: a tree edge is a mutual neighbourship), then the other
+        neighbours that heard it, then the UUVs loudest in my last sample. Paths of
+        different kinds first: what cuts my link to it (an obstacle near me) often cuts
+        those of the UUVs around me too."""
         host = self.host
-        route = host.tree.route_child(member)
+        tree = host.tree
+        route = tree.route_child(member)
         down = [] if route is None or route == member else [route]
+        heard = tree.heard_by(member)
+        kin = [c for c, parent in tree.tree_parent.items() if parent == member]
+        up = tree.tree_parent.get(member)
+        if up is not None and up != self.id:
+            kin.insert(0, up)
         skip = host.waypoints | host.faulty | {member}
-        return self.members.helpers(down + host.tree.heard_by(member), exclude=skip)
+        return self.members.helpers(down + heard[:1] + kin + heard[1:], exclude=skip)
 
     def _probe(self, member: int, helpers: list[int], timeout_s: float | None = None,
                loud: bool = False, reason: str | None = None) -> None:  # fmt: skip
@@ -162,10 +262,13 @@ class Detector:
     def _probe_timeout(self, seq: int, member: int, helpers: list[int]) -> None:
         if not self.host.alive:
             return
-        res = self.members.timed_out(seq, helpers, self.clock.now)
-        if res is None:
+        p = self.members.outstanding(seq)
+        if p is None:
             return  # acknowledged
-        kind, value = res
+        if not p.indirect:
+            self.host.loss.unanswered(member)  # my direct ping: a loss, or a fault
+        tries = self.host.loss.need(1)
+        kind, value = self.members.timed_out(seq, helpers, self.clock.now, tries=tries)
         if kind == "indirect":
             claims = self.members.rows_about(member)
             for h in value:
@@ -177,6 +280,7 @@ class Detector:
             self.nudge()
             how = self.members.reasons[member]
             self.telemetry.emit("suspected", self.id, member=member, how=how)
+            self._accuse(member, tries, self.members.suspected_at[member])
 
     def on_ping(self, msg: Ping) -> None:
         if msg.to != self.id:
@@ -212,8 +316,18 @@ class Detector:
             return
         probe = members.outstanding(msg.seq)
         if probe is None or probe.member != msg.subject:
-            members.alive(msg.subject, msg.incarnation, self.clock.now)
+            # an accusation's answer (or a late one): the suspect refuted at a higher
+            # incarnation, or it is old news
+            was = members.status(msg.subject)
+            self.unreachable.pop(msg.subject, None)  # a probe path reached it
+            u = members.alive(msg.subject, msg.incarnation, self.clock.now)
+            if u is not None and was != Status.ALIVE:
+                members.reasons.pop(msg.subject, None)
+                self._taken_back(msg.subject)
+                self.telemetry.emit("suspicion_refuted", self.id, member=msg.subject)
             return
+        if not probe.indirect:
+            self.host.loss.answered(msg.subject)  # my direct ping, answered
         self._link_evidence(msg.subject, indirect=probe.indirect, standing=msg.standing)
         was_faulty = members.status(msg.subject) == Status.FAULTY
         members.acked(msg.seq, msg.incarnation, self.clock.now)
@@ -230,6 +344,7 @@ class Detector:
         in the other part of a split fleet), a stop and rebuild takes it back (model §8)."""
         host = self.host
         self.members.revived(member)
+        self._taken_back(member)
         self.telemetry.emit("suspicion_refuted", self.id, member=member)
         tree = host.tree
         mine = member == host.root or member in tree.descendants or member in tree.path
@@ -239,16 +354,17 @@ class Detector:
     def _link_evidence(self, member: int, indirect: bool, standing: bool) -> None:
         """A tree link cut while both ends are alive (Algorithm 2, lines 13-18; model §8):
         my standing child answers only through a helper, ``missed_acks`` probes in a
-        row (three times that on a lossy channel, protocol.repeat_reports), while I stand
-        too. Nobody is faulty: rebuild the tree from where the fleet is."""
+        row (more under the loss I observe: ``LossMeter.need``), while I stand too.
+        Nobody is faulty: rebuild the tree from where the fleet is."""
         host = self.host
         if not indirect or not standing or member not in host.tree.children:
             self.members.link_fine(member)
             return
         if not host.started.triggered or host._released.triggered:
             return
-        need = self.params.missed_acks * (3 if self.params.unreliable_channel else 1)
+        need = host.loss.need(self.params.missed_acks)
         if self.members.link_doubted(member, need):
+            host.loss.explained(member)  # its misses were the cut, not the channel
             self.telemetry.emit("link_lost", self.id, peer=member)
             host.initiate_stop(f"lost_link u{member}")
 
@@ -351,6 +467,8 @@ class Detector:
             detected = body.latest.get(m) is not None
             beacon = detected and m in members.mute  # loud, and answered nothing
             how = members.drop_suspicion(m)
+            if not (detected and not beacon):
+                host.loss.explained(m)  # confirmed: its misses were its fault
             if detected and not beacon:
                 # it failed out of my range and is detected now: probe it afresh
                 members.reprobe(m, self.clock.now)
@@ -403,7 +521,16 @@ class Detector:
         Raise my power one step and flood a stop at that power, so the whole fleet
         rebuilds with a longer range (section 4.3; the merge keeps the highest power)."""
         host = self.host
-        if epoch != host.epoch or host.tree.hops < INF or not host.alive:
+        if epoch != host.epoch or not host.alive:
+            return
+        if host.tree.hops < INF:
+            self.refuted_fault = False  # in the tree after all
+            return
+        if self.refuted_fault:
+            # a tree built while I was held faulty left me out: my refutation takes me
+            # back at the power I have (no evidence that my range is too short)
+            self.refuted_fault = False
+            host.initiate_stop(f"u{self.id} alive")
             return
         p = self.params
         power = raised_power(host.p0_db, p.power_step_db, p.power_max_db)

@@ -39,6 +39,7 @@ class JourneyHost(Protocol):
     steering: Steering
     autopilot_law: Any  # handed to Body.autopilot as it is
     members: Membership
+    loss: Any  # LossMeter: what my exchanges showed of the channel's losses
     book: WaypointBook
     tree: TreeState
     epoch: int
@@ -151,7 +152,8 @@ class Journey:
                     reply = None  # no reply at all
                     self.reply = None
                     unanswered += 1
-                    if p.detect_faults and unanswered >= p.missed_acks:
+                    host.loss.unanswered(target)
+                    if p.detect_faults and unanswered >= host.loss.need(p.missed_acks):
                         if p.approach == "waypoint" and target != host.root:
                             # the evidence itself: heard above P_e, never answers (4.3.2)
                             detector.fault_detected(target, "encounter", beacon=True)
@@ -290,6 +292,7 @@ class Journey:
         if msg.to != host.id:
             return
         self.members.alive(msg.sender, msg.incarnation, self.clock.now)
+        host.loss.answered(msg.sender)
         self.detector.local_evidence(msg.sender)
         host._learn_waypoints(msg.waypoints)
         reply = self.reply

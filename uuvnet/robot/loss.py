@@ -6,12 +6,17 @@ Runtime-free and local: a UUV never knows the channel's loss model, only what it
 exchanges showed. The protocol reads two things of it: whether any loss was observed
 (then reports, start and stop are repeated until acknowledged) and how many unanswered
 exchanges in a row are evidence of a fault rather than bad luck (:meth:`LossMeter.need`).
+
+A miss is counted as a loss only once the same peer answers directly again: the misses
+of a peer that is broken (or behind a cut link) are the very evidence under test, and
+counting them would raise the bar they must clear with each miss, so that a beacon that
+never answers would never be confirmed.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = ["LossMeter"]
 
@@ -27,12 +32,33 @@ class LossMeter:
 
     asked: int = 0
     missed: int = 0
+    #: exchanges with a peer left unanswered since its last direct answer: not counted
+    #: yet (a broken peer answers nothing, which says nothing of the channel)
+    pending: dict[int, int] = field(default_factory=dict)
 
     def exchange(self, answered: bool, n: int = 1) -> None:
         """``n`` exchanges ended: answered, or not (a time-out)."""
         self.asked += n
         if not answered:
             self.missed += n
+
+    def unanswered(self, peer: int) -> None:
+        """An exchange with ``peer`` timed out: a loss, or ``peer`` is broken (or its
+        link cut); counted once ``peer`` answers me directly again (:meth:`answered`)."""
+        self.pending[peer] = self.pending.get(peer, 0) + 1
+
+    def answered(self, peer: int) -> None:
+        """``peer`` answered an exchange of mine directly: that one counts as answered,
+        and its misses since its last answer were the channel's losses."""
+        lost = self.pending.pop(peer, 0)
+        if lost:
+            self.exchange(False, lost)
+        self.exchange(True)
+
+    def explained(self, peer: int) -> None:
+        """``peer``'s misses are explained otherwise (confirmed faulty, its link cut):
+        they are no loss of the channel's."""
+        self.pending.pop(peer, None)
 
     @property
     def observed(self) -> bool:

@@ -134,6 +134,8 @@ class Membership:
     cut: dict[int, int] = field(default_factory=dict)
     #: members I hold faulty and hear: (next direct recheck due, the gap after it)
     rechecks: dict[int, tuple[float, float]] = field(default_factory=dict)
+    #: my suspicions: how many times the accusation is sent (one refutation window each)
+    tries: dict[int, int] = field(default_factory=dict)
 
     # ------------------------------------------------------------ queries
     def status(self, member: int) -> Status:
@@ -209,6 +211,18 @@ class Membership:
         """How long indirect probes wait (two round trips)."""
         return 4 * self.ack_timeout_s * self.multiplier
 
+    @property
+    def refute_window_s(self) -> float:
+        """How long one accusation gives its suspect to refute: the accusation to it and
+        the refutation back, through a helper too (two round trips, as an indirect probe
+        waits)."""
+        return self.indirect_wait_s
+
+    def new_seq(self) -> int:
+        """A sequence number for a message that is no probe of mine (an accusation)."""
+        self._seq += 1
+        return self._seq
+
     # ------------------------------------------------------------ the merge
     def apply(self, update: Update, now: float) -> Update | None:
         """Merge one claim. About me and not alive: refute (returns my alive claim).
@@ -232,6 +246,7 @@ class Membership:
         else:
             cleared = self.suspected_at.pop(update.member, None) is not None
             self.timeouts.pop(update.member, None)
+            self.tries.pop(update.member, None)
             self.confirmations.pop(update.member, None)
             if cleared and update.status == Status.ALIVE:
                 self.cleared += 1
@@ -270,18 +285,21 @@ class Membership:
 
     def suspect(
         self, member: int, now: float, timeout_s: float | None = None,
-        reason: str | None = None, mute: bool = False,
+        reason: str | None = None, mute: bool = False, tries: int = 1,
     ) -> Update | None:  # fmt: skip
         """No answer on any probe path: suspect it at its current incarnation. A member
         whose probe paths are longer (far below me in the tree) may get a longer
-        ``timeout_s`` before confirmation. The suspicion is piggybacked, so the suspect
-        can refute and other suspecters count it. ``reason``: why (kept for telemetry);
-        ``mute``: its beacon is loud (it is a beacon that does not answer)."""
+        ``timeout_s`` before confirmation. The shell tells the suspect (the accusation,
+        ``tries`` times, one :attr:`refute_window_s` apart) and the suspicion is
+        piggybacked, so the suspect can refute and other suspecters count it.
+        ``reason``: why (kept for telemetry); ``mute``: its beacon is loud (it is a
+        beacon that does not answer)."""
         if self.status(member) != Status.ALIVE:
             return None
         u = self.apply(Update(member, self.incarnation_of(member), Status.SUSPECT), now)
         if u is not None:
             self.raised += 1
+            self.tries[member] = max(1, tries)
             if timeout_s is not None:
                 self.timeouts[member] = timeout_s
             if mute:
@@ -319,16 +337,25 @@ class Membership:
             self._spread(u)
         return u
 
+    def refute_time_s(self, member: int) -> float:
+        """The time my suspicion of ``member`` gives it to refute: one refutation window
+        per accusation sent (:meth:`suspect`'s ``tries``)."""
+        return self.tries.get(member, 1) * self.refute_window_s
+
     def suspicion_timeout(self, member: int) -> float:
-        """Lifeguard's dynamic suspicion timeout: from its full length, shrinking with the
-        logarithm of the independent suspicions of the same member, to a quarter of it."""
-        full = self.timeouts.get(member, self.suspicion_timeout_s)
+        """Lifeguard's dynamic suspicion timeout: from its full length (the configured
+        one, or the time the accusations give the suspect to refute if longer),
+        shrinking with the logarithm of the independent suspicions of the same member
+        towards a quarter of it, never below the time to refute: nobody is confirmed
+        before its accusations could have come back refuted."""
+        refute = self.refute_time_s(member)
+        full = max(self.timeouts.get(member, self.suspicion_timeout_s), refute)
         c = len(self.confirmations.get(member, ()))
         if c == 0:
             return full
         low = full * MIN_SUSPICION_SHARE
         frac = min(1.0, math.log(c + 1) / math.log(CONFIRMATIONS_K + 1))
-        return max(low, full - (full - low) * frac)
+        return max(low, refute, full - (full - low) * frac)
 
     def expired(self, now: float) -> list[int]:
         """Suspicions older than their timeout (to be confirmed by the shell)."""
@@ -353,6 +380,7 @@ class Membership:
         returns why it was raised."""
         self.suspected_at.pop(member, None)
         self.timeouts.pop(member, None)
+        self.tries.pop(member, None)
         self.confirmations.pop(member, None)
         return self.reasons.pop(member, "probe")
 
@@ -479,11 +507,11 @@ class Membership:
             self._worse()  # Lifeguard: others reached a member I hear, my probe did not
         return self.alive(p.member, incarnation, now)
 
-    def timed_out(self, seq: int, candidates: Iterable[int], now: float):
+    def timed_out(self, seq: int, candidates: Iterable[int], now: float, tries: int = 1):
         """The probe's wait ended without an acknowledgement. After the direct probe:
         returns ``("indirect", helpers)`` (up to ``indirect_probes`` of ``candidates``);
         after the indirect probes (or with no helper): ``("suspect", update)`` (a loud
-        member is then :attr:`mute`)."""
+        member is then :attr:`mute`; ``tries``: accusations, as for :meth:`suspect`)."""
         p = self.probes.get(seq)
         if p is None:
             return None
@@ -493,7 +521,7 @@ class Membership:
             p.indirect = True
             return ("indirect", helpers)
         del self.probes[seq]
-        u = self.suspect(p.member, now, p.timeout_s)
+        u = self.suspect(p.member, now, p.timeout_s, tries=tries)
         if p.loud:
             self.mute.add(p.member)
         if u is not None:

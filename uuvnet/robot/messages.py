@@ -205,14 +205,17 @@ class PingReq(Message):
 @dataclass(frozen=True, slots=True)
 class Announce(Message):
     """A broadcast membership update: a confirmed fault or waypoint, or an alive claim,
-    for the UUVs around (those that will pass there later need not rediscover it)."""
+    for the UUVs around (those that will pass there later need not rediscover it); an
+    accusation or a refutation is passed on ``hops`` more times (each receiver forwards a
+    claim it had not passed on yet, with one hop less)."""
 
     kind: ClassVar[str] = "announce"
     claims: Claims = ()
     waypoints: Waypoints = field(default_factory=frozenset)
+    hops: int = 0
 
     def payload_bits(self) -> int:
-        return ID_BITS * (2 * len(self.claims) + 2 * len(self.waypoints))
+        return ID_BITS * (2 * len(self.claims) + 2 * len(self.waypoints)) + 4
 
 
 MESSAGE_KINDS: tuple[str, ...] = tuple(
