@@ -326,3 +326,16 @@ def test_the_loss_meter_counts_a_miss_once_the_peer_answers_again():
     m.answered(9)
     assert (m.asked, m.missed) == (6, 1)
     assert m.need(2) == 3  # q = 1 / (6 + 4) = 0.1: ln(1e-3) / ln(0.1) = 3
+
+
+def test_a_suspicion_passed_on_by_others_is_no_independent_confirmation():
+    """An accusation travels in announcements passed on by UUVs that do not suspect the
+    member themselves (``sender`` None): counted, my own suspicion coming back would
+    shrink my timeout. The original announcement (its sender suspects) counts."""
+    m = Membership(me=0, suspicion_timeout_s=4.0, ack_timeout_s=0.25)
+    m.suspect(5, now=0.0)
+    for _ in range(3):
+        m.receive([(5, 0, int(Status.SUSPECT))], sender=None, now=0.5)
+    assert not m.confirmations.get(5) and m.suspicion_timeout(5) == 4.0
+    m.receive([(5, 0, int(Status.SUSPECT))], sender=2, now=0.5)
+    assert m.confirmations[5] == {2} and m.suspicion_timeout(5) < 4.0

@@ -541,3 +541,27 @@ def test_evidence_thresholds_scale_with_the_loss_each_uuv_observes(rule, monkeyp
     assert len(asked) == need
     assert confirmed >= first.t + windows * 4.0 - 1e-6
     assert r.success
+
+
+@pytest.mark.parametrize("rule", ["lost link", "for ever"])
+def test_a_child_reached_only_the_long_way_round_is_a_lost_link(rule, monkeypatch):
+    """u6 and its child u7 lose their line of sight for 12 s, with no helper for the
+    indirect probes (indirect_probes = 0): each suspicion of u7 reaches it only the long
+    way round (the accusation passed on), u7 refutes, nobody is declared faulty; at
+    missed_acks such suspicions in a row u6 takes their link as lost and rebuilds.
+    Negative control: without that rule u6 suspects u7, and u7 refutes, until the
+    occlusion ends (no rebuild while it lasts)."""
+    if rule == "for ever":
+        monkeypatch.setattr(Detector, "_refuted_unreached", lambda self, member: None)
+    scenario, path = load_scenario_with_path("quick", {"faults.indirect_probes": 0})
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    _occlude(sim, (6, BROKEN), 1.6, 13.6)
+    r = sim.run()
+    assert not kinds(r, "fault_detected") and r.success
+    refuted = [e.t for e in kinds(r, "refuted") if e.uuv == BROKEN]
+    lost = [(e.uuv, e.data["peer"], e.t) for e in kinds(r, "link_lost")]
+    if rule == "for ever":
+        assert len(refuted) >= 2 and not [t for *_, t in lost if t < 13.6]
+        return
+    assert len(refuted) == scenario.faults.missed_acks
+    assert [(u, p) for u, p, _ in lost] == [(6, BROKEN)] and lost[0][2] < 13.6

@@ -110,7 +110,7 @@ class Detector:
         if claim:
             self._send(Ping, to=member, seq=0, claims=claim)
 
-    def merge_claims(self, claims, sender: int = -1) -> bool:
+    def merge_claims(self, claims, sender: int | None = -1) -> bool:
         """Merge claims a message carried (``Membership.receive``: ``sender``'s suspicion
         only counts as a confirmation); one against me is refuted at once, announced.
         True when another member is now held faulty (my wait list may have shrunk)."""
@@ -128,6 +128,7 @@ class Detector:
             else:
                 self._taken_back(c.member)
                 if c.member in mine:
+                    self.telemetry.emit("suspicion_refuted", self.id, member=c.member)
                     self._refuted_unreached(c.member)
         return faulty
 
@@ -137,18 +138,18 @@ class Detector:
         and my probe paths to it are cut. ``missed_acks`` such suspicions in a row (more
         under the loss I observe) of my child while I wait for it (its report during
         the build, its trip after the start), or of the ancestor I am looking for (I
-        lost its signal and cannot find it): our tree link is lost, as
+        lost its signal and cannot find it; refuted by any path): our tree link is
+        lost, as
         when it answers only through a helper (``_link_evidence``); rebuild from where
         the fleet is (else I would suspect it, and it refute, for ever)."""
         host = self.host
         n = self.unreachable.get(member, 0) + 1
         self.unreachable[member] = n
-        self.telemetry.emit("suspicion_refuted", self.id, member=member)
         if n < host.loss.need(self.params.missed_acks):
             return
-        released = host._released.triggered
-        waiting = member in host.tree.children and not released
-        seeking = released and self.body.target == member
+        target = self.body.target  # the ancestor I am visiting (None: I stand)
+        waiting = member in host.tree.children and target is None
+        seeking = target == member
         if not (waiting or seeking):
             return  # (a descendant further down may be on its way, out of my range)
         self.unreachable.pop(member, None)
@@ -219,7 +220,8 @@ class Detector:
         self._send(Announce, claims=rows, waypoints=self.host._wp_claims(waypoints), hops=hops)
 
     def on_announce(self, msg: Announce) -> None:
-        self.merge_claims(msg.claims)
+        # a suspicion passed on is nobody's I know: no independent confirmation
+        self.merge_claims(msg.claims, msg.sender if msg.hops >= ACCUSATION_HOPS else None)
         self.host._learn_waypoints(msg.waypoints)
         if msg.hops > 0 and self.host.alive:
             # an accusation or a refutation travelling: pass on what I had not passed on
@@ -319,8 +321,11 @@ class Detector:
             # an accusation's answer (or a late one): the suspect refuted at a higher
             # incarnation, or it is old news
             was = members.status(msg.subject)
-            self.unreachable.pop(msg.subject, None)  # a probe path reached it
             u = members.alive(msg.subject, msg.incarnation, self.clock.now)
+            if u is not None and was == Status.SUSPECT and self.body.target == msg.subject:
+                self._refuted_unreached(msg.subject)  # alive, and I cannot find it
+            else:
+                self.unreachable.pop(msg.subject, None)  # a probe path reached it
             if u is not None and was != Status.ALIVE:
                 members.reasons.pop(msg.subject, None)
                 self._taken_back(msg.subject)

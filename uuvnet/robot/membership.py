@@ -257,17 +257,21 @@ class Membership:
         return [c for u in updates if (c := self.apply(u, now)) is not None]
 
     def receive(
-        self, rows: Iterable[tuple[int, int, int]], sender: int, now: float
+        self, rows: Iterable[tuple[int, int, int]], sender: int | None, now: float
     ) -> list[Update]:
         """Claims a message carried (``sender``'s). A suspicion of another member is not
         taken over (only its raiser confirms it) but counts as an independent
-        confirmation of mine; a claim against me is refuted (an alive claim of another
-        clears why I suspected it). Returns what changed."""
+        confirmation of mine (``sender`` None: passed on by others, whose it is unknown,
+        so it counts for nothing: it may be my own coming back); a claim against me is
+        refuted (an alive claim of another clears why I suspected it). Returns what
+        changed."""
         out = []
         for m, inc, st in rows:
             u = Update(m, inc, Status(st))
             if u.status == Status.SUSPECT and m != self.me:
                 mine = self.view.get(m)
+                if sender is None:
+                    continue
                 if mine is not None and mine.status == Status.SUSPECT and inc >= mine.incarnation:
                     self.confirmations.setdefault(m, set()).add(sender)
                 continue
