@@ -552,7 +552,7 @@ def test_a_child_reached_only_the_long_way_round_is_a_lost_link(rule, monkeypatc
     Negative control: without that rule u6 suspects u7, and u7 refutes, until the
     occlusion ends (no rebuild while it lasts)."""
     if rule == "for ever":
-        monkeypatch.setattr(Detector, "_refuted_unreached", lambda self, member: None)
+        monkeypatch.setattr(Detector, "_refuted_unreached", lambda self, member, how: None)
     scenario, path = load_scenario_with_path("quick", {"faults.indirect_probes": 0})
     sim = Simulation(scenario, 1, base_dir=path.parent)
     _occlude(sim, (6, BROKEN), 1.6, 13.6)

@@ -95,6 +95,8 @@ class Detector:
         #: suspicions of mine in a row that a refutation cleared while no probe reached
         #: the member: alive, and my probe paths to it are cut
         self.unreachable: dict[int, int] = {}
+        #: my suspicions raised by a probe: the paths it tried in vain (direct, helpers)
+        self.paths: dict[int, int] = {}
 
     # ------------------------------------------------------------ claims, evidence
     def tell_if_accused(self, member: int) -> None:
@@ -116,7 +118,8 @@ class Detector:
         True when another member is now held faulty (my wait list may have shrunk)."""
         faulty = False
         suspected = self.members.suspected_at
-        mine = {r[0] for r in claims if r[0] in suspected} if suspected else ()
+        why = self.members.reasons
+        mine = {r[0]: why.get(r[0]) for r in claims if r[0] in suspected} if suspected else {}
         for c in self.members.receive(claims, sender, self.clock.now):
             if c.member == self.id:
                 self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
@@ -129,10 +132,10 @@ class Detector:
                 self._taken_back(c.member)
                 if c.member in mine:
                     self.telemetry.emit("suspicion_refuted", self.id, member=c.member)
-                    self._refuted_unreached(c.member)
+                    self._refuted_unreached(c.member, mine[c.member])
         return faulty
 
-    def _refuted_unreached(self, member: int) -> None:
+    def _refuted_unreached(self, member: int, how: str | None) -> None:
         """A suspicion of mine refuted by an announcement (the accusation reached
         ``member`` the long way round) while none of my probes reached it: it is alive,
         and my probe paths to it are cut. ``missed_acks`` such suspicions in a row (more
@@ -141,15 +144,20 @@ class Detector:
         lost its signal and cannot find it; refuted by any path): our tree link is
         lost, as
         when it answers only through a helper (``_link_evidence``); rebuild from where
-        the fleet is (else I would suspect it, and it refute, for ever)."""
+        the fleet is (else I would suspect it, and it refute, for ever). A suspicion a
+        probe raised counts as many misses in a row as the probe tried paths (the direct
+        ping, each helper). One miss is enough for the ancestor I lost (``how``
+        "lost_signal": I backtracked and searched for it, and no probe path reached it
+        either: it is alive and I cannot find it), under no observed loss."""
         host = self.host
-        n = self.unreachable.get(member, 0) + 1
+        n = self.unreachable.get(member, 0) + self.paths.pop(member, 1)  # misses in a row
         self.unreachable[member] = n
-        if n < host.loss.need(self.params.missed_acks):
-            return
         target = self.body.target  # the ancestor I am visiting (None: I stand)
         waiting = member in host.tree.children and target is None
         seeking = target == member
+        base = 1 if seeking and how == "lost_signal" else self.params.missed_acks
+        if n < host.loss.need(base):
+            return
         if not (waiting or seeking):
             return  # (a descendant further down may be on its way, out of my range)
         self.unreachable.pop(member, None)
@@ -280,6 +288,8 @@ class Detector:
             )
         elif value is not None:
             self.nudge()
+            tried = [h for h in helpers if h not in (self.id, member)]
+            self.paths[member] = 1 + len(tried[: self.params.indirect_probes])
             how = self.members.reasons[member]
             self.telemetry.emit("suspected", self.id, member=member, how=how)
             self._accuse(member, tries, self.members.suspected_at[member])
@@ -321,9 +331,10 @@ class Detector:
             # an accusation's answer (or a late one): the suspect refuted at a higher
             # incarnation, or it is old news
             was = members.status(msg.subject)
+            how = members.reasons.get(msg.subject)
             u = members.alive(msg.subject, msg.incarnation, self.clock.now)
             if u is not None and was == Status.SUSPECT and self.body.target == msg.subject:
-                self._refuted_unreached(msg.subject)  # alive, and I cannot find it
+                self._refuted_unreached(msg.subject, how)  # alive, and I cannot find it
             else:
                 self.unreachable.pop(msg.subject, None)  # a probe path reached it
             if u is not None and was != Status.ALIVE:
