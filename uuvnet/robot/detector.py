@@ -112,9 +112,10 @@ class Detector:
         if claim:
             self._send(Ping, to=member, seq=0, claims=claim)
 
-    def merge_claims(self, claims, sender: int | None = -1) -> bool:
+    def merge_claims(self, claims, sender: int | None = -1, hops: int = 1) -> bool:
         """Merge claims a message carried (``Membership.receive``: ``sender``'s suspicion
-        only counts as a confirmation); one against me is refuted at once, announced.
+        only counts as a confirmation); one against me is refuted at once, announced
+        and passed on ``hops`` times (as far as the claim travelled to me, and one more).
         True when another member is now held faulty (my wait list may have shrunk)."""
         faulty = False
         suspected = self.members.suspected_at
@@ -125,7 +126,7 @@ class Detector:
                 self.telemetry.emit("refuted", self.id, incarnation=c.incarnation)
                 if any(m == self.id and st == Status.FAULTY for m, _i, st in claims):
                     self.refuted_fault = True
-                self.announce((c,), hops=ACCUSATION_HOPS)  # back to my accusers
+                self.announce((c,), hops=hops)  # back to my accusers
             elif c.status == Status.FAULTY:
                 faulty = True
             else:
@@ -229,7 +230,8 @@ class Detector:
 
     def on_announce(self, msg: Announce) -> None:
         # a suspicion passed on is nobody's I know: no independent confirmation
-        self.merge_claims(msg.claims, msg.sender if msg.hops >= ACCUSATION_HOPS else None)
+        travelled = max(0, ACCUSATION_HOPS - msg.hops)  # forwards it took to reach me
+        self.merge_claims(msg.claims, msg.sender if travelled == 0 else None, travelled + 1)
         self.host._learn_waypoints(msg.waypoints)
         if msg.hops > 0 and self.host.alive:
             # an accusation or a refutation travelling: pass on what I had not passed on
