@@ -147,6 +147,7 @@ def _imports(module) -> set[str]:
         "membership",
         "waypoints",
         "epochs",
+        "loss",
     ],
 )
 def test_agent_module_imports_no_truth(name):
@@ -168,10 +169,10 @@ def test_agent_module_imports_no_truth(name):
         "uuvnet.robot.params",
         "uuvnet.robot.waypoints",
         "uuvnet.robot.epochs",
+        "uuvnet.robot.loss",
         "uuvnet.robot.journey",
         "uuvnet.robot.detector",
         "uuvnet.robot.timing",
-        "uuvnet.robot.loss",
     }
     assert {m for m in imported if m.startswith("uuvnet")} <= allowed_uuvnet
 

@@ -295,7 +295,19 @@ def run_with_rebuild(seed: int, at_s: float, new_root: int | None):
 
     def trigger():
         yield sim.env.timeout(at_s)
-        sim.on_board(initiator, lambda: agent.initiate_stop("test", root=new_root))
+        if new_root is None:
+            sim.on_board(initiator, lambda: agent.initiate_stop("test"))
+            return
+        # a new root only where the nominal one is gone (a healthy nominal root stays the
+        # root, model §8): u11 breaks and u3, having confirmed it, proposes itself
+        old = scenario.fleet.root_id
+        sim.faulty[old] = "dead"
+        sim.world.break_uuv(old, "dead")
+        sim.on_board(old, lambda: sim.agents[old].crash())
+        sim.channel.disable(old)
+        sim.on_board(
+            initiator, lambda: agent.initiate_stop("test", faulty=frozenset({old}), root=new_root)
+        )
 
     sim.env.process(trigger())
     return sim, sim.run()
@@ -311,9 +323,10 @@ def test_rebuild_mid_run_with_a_new_root_reaches_it():
     assert built[1].data["bfs_hops_match_networkx"]
     stops = [e for e in r.events if e.kind == "stop"]
     assert len(stops) == 1 and stops[0].uuv == 3
-    assert all(a.epoch == 1 for a in sim.agents)
+    assert all(a.epoch == 1 for a in sim.agents if a.alive)
     final = r.trajectory[-1]
-    assert np.linalg.norm(final - final[3], axis=1).max() < 1.0  # gathered at u3
+    healthy = [u for u in range(len(final)) if u != 11]  # (u11 broke where it was)
+    assert np.linalg.norm(final[healthy] - final[3], axis=1).max() < 1.0  # gathered at u3
 
 
 def test_rebuild_mid_run_keeps_the_root():
