@@ -159,11 +159,11 @@ def _run_scenario(name: str, seed: int, t_max_s: float, disable: str | None):
 def test_a_split_fleet_heals_when_the_sides_hear_each_other(recheck):
     """moving-obstacle, seed 46: the sphere cuts the root u49 from its child u0; u49
     confirms u0 faulty while u3 (on u0's side) confirms u49 faulty, and two trees stand
-    in one epoch (no UUV hears both stops). Once the sphere has passed, a UUV that hears a member it holds faulty
-    pings it, the member refutes, and a stop takes it back (the refutation travels
-    back, the stop that named it is flooded again with its alive claim, and the two
-    trees' stops merge): one tree, every UUV arrives. Negative control: without the
-    recheck the two trees never meet."""
+    in one epoch (no UUV hears both stops). Once the sphere has passed, a UUV that hears
+    a member it holds faulty pings it, the member refutes, and a stop takes it back
+    (the refutation travels back, the stop that named it is flooded again with its
+    alive claim, and the two trees' stops merge): one tree, every UUV arrives. Negative
+    control: without the recheck the two trees never meet."""
     r = _run_scenario("moving-obstacle", 46, 400.0, None if recheck else "_recheck_faulty")
     split = [e for e in r.events if e.kind == "stop" and e.data["epoch"] == 1]
     assert {e.uuv for e in split} >= {3, 49}  # the two concurrent detections
