@@ -405,6 +405,12 @@ class ProtocolConfig(Section):
         "never taken for a non-neighbour; the root starts only on a tree it knows whole "
         "(false: the paper's rule, given up after channel.max_retries)",
     )
+    refute_first: bool = Field(
+        True,
+        description="a suspect is told it is suspected (directly, through helpers, passed "
+        "on) and given its refutation windows before anyone declares it faulty (false: "
+        "the suspicion rides on gossip only, confirmed after faults.suspicion_timeout_s)",
+    )
     encounter_test: Literal["one_reading", "window"] = Field(
         "one_reading",
         description="the mutual encounter test (model §3, §7): `one_reading`, both "

@@ -114,6 +114,7 @@ class UUVAgent:
             ack_timeout_s=params.ack_timeout_s,
             fleet_size=len(params.fleet),
             per_period=params.probes_per_period,
+            refute_first=params.refute_first,
         )
         self.last_stop: Stop | None = None  # my epoch's stop flood, as I forwarded it
         self.stop_hops = 0  # forwards the stop of this epoch had made when it reached me

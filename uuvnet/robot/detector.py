@@ -204,6 +204,8 @@ class Detector:
         observe needs to be evidence, ``LossMeter.need``); the suspicion's timeout covers
         them all (``Membership.refute_time_s``)."""
         members = self.members
+        if not self.params.refute_first:
+            return  # the paper's protocol: the suspicion rides on gossip only
         if not self.host.alive or members.status(member) != Status.SUSPECT:
             return
         if members.suspected_at.get(member) != since:

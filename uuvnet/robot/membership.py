@@ -136,6 +136,9 @@ class Membership:
     rechecks: dict[int, tuple[float, float]] = field(default_factory=dict)
     #: my suspicions: how many times the accusation is sent (one refutation window each)
     tries: dict[int, int] = field(default_factory=dict)
+    #: protocol.refute_first: a suspicion gives its suspect its refutation windows
+    #: (false: the configured suspicion timeout only, as SWIM without the accusation)
+    refute_first: bool = True
 
     # ------------------------------------------------------------ queries
     def status(self, member: int) -> Status:
@@ -344,6 +347,8 @@ class Membership:
     def refute_time_s(self, member: int) -> float:
         """The time my suspicion of ``member`` gives it to refute: one refutation window
         per accusation sent (:meth:`suspect`'s ``tries``)."""
+        if not self.refute_first:
+            return 0.0
         return self.tries.get(member, 1) * self.refute_window_s
 
     def suspicion_timeout(self, member: int) -> float:

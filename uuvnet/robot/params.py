@@ -52,6 +52,7 @@ class AgentParams:
     acknowledge: bool = True  # protocol.acknowledge: reports, start, stop until acknowledged
     reply_slots: bool = True  # protocol.reply_slots: reply slots, jittered timers
     ask_again: bool = True  # protocol.ask_again: silence is not "not a neighbour"
+    refute_first: bool = True  # protocol.refute_first: the suspect is told, then judged
 
     @classmethod
     def from_scenario(
@@ -107,6 +108,7 @@ class AgentParams:
             acknowledge=scenario.protocol.acknowledge,
             reply_slots=scenario.protocol.reply_slots,
             ask_again=scenario.protocol.ask_again,
+            refute_first=scenario.protocol.refute_first,
         )
 
 
