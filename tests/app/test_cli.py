@@ -45,6 +45,9 @@ def test_show_prints_the_protocol_timeouts_derived_or_set():
     assert re.search(r"motion\.encounter_timeout_s\s.*81\.6 s \(derived\)", r.stdout)
     assert re.search(r"longest packet \(hop count\)\s.*568 bits, 7\.1 s", r.stdout)
     assert re.search(r"MAC wait\s.*\b5 s", r.stdout)
+    # rebuild_hop_s = one way (7.1 + 0.0097 + 5) + 12 x 7.1 = 97.3 s
+    assert re.search(r"faults\.rebuild_hop_s\s.*97\.3 s \(derived\)", r.stdout)
+    assert re.search(r"faults\.rebuild_hop_s\s.*0\.5 s \(derived\)", out)
 
 
 def test_show_overrides_and_seed():

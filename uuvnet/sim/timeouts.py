@@ -40,6 +40,8 @@ class ProtocolTimeouts:
     encounter_timeout_s: float
     ack_set: bool
     encounter_set: bool
+    hop_set: bool  # faults.rebuild_hop_s written in the scenario
+    rebuild_hop_s: float  # the isolation delay's unit in force
     hearing_range_m: float
     sound_speed_m_s: float
 
@@ -102,12 +104,15 @@ def protocol_timeouts(
     )
     ack = scenario.channel.ack_timeout_s
     enc = scenario.motion.encounter_timeout_s
+    hop = scenario.faults.rebuild_hop_s
     return ProtocolTimeouts(
         timing=timing,
         ack_timeout_s=timing.ack_timeout_s if ack is None else float(ack),
         encounter_timeout_s=timing.encounter_timeout_s if enc is None else float(enc),
         ack_set=ack is not None,
         encounter_set=enc is not None,
+        hop_set=hop is not None,
+        rebuild_hop_s=timing.rebuild_hop_s if hop is None else float(hop),
         hearing_range_m=reach,
         sound_speed_m_s=speed,
     )

@@ -146,6 +146,12 @@ def _timeouts_table(t: ProtocolTimeouts) -> Table:
             ("MAC wait", f"{tm.mac_wait_s:.3g} s"),
             ("one way / round trip", f"{tm.one_way_s:.3g} s / {tm.round_trip_s:.3g} s"),
             ("reply slot", f"{tm.slot_s:.3g} s"),
+            (
+                "faults.rebuild_hop_s",
+                value(
+                    t.rebuild_hop_s if t.hop_set else tm.rebuild_hop_s, t.hop_set, tm.rebuild_hop_s
+                ),
+            ),
         ],
     )
 
