@@ -60,7 +60,8 @@ class HandshakeClock:
             above = self._above.get(mover)
             if above is not None and above[0] == uuv:
                 del self._above[mover]
-                self.encounter_ticks.append((t - above[1]) / self.dt_s)
+                # both readings fall on sensing ticks: a whole number of dt_s
+                self.encounter_ticks.append(float(round((t - above[1]) / self.dt_s)))
         elif kind == "encounter" and not data.get("waypoint") and uuv is not None:
             pending = self._pending.pop(uuv, None)
             if pending is not None and pending[0] == data.get("target"):
