@@ -75,7 +75,8 @@ def figure(rows: list[dict], out: Path, title: str) -> None:
         name = "default protocol" if proto == "default" else "paper's protocol"
         axes[0].bar(xs, ok, width, label=name)
         axes[1].bar(xs, med, width, label=name)
-    for ax, ylabel in zip(axes, ("runs at rendezvous (share)", "median rendezvous time [s]")):
+    ylabels = ("runs at rendezvous (share)", "median rendezvous time [s]")
+    for ax, ylabel in zip(axes, ylabels, strict=True):
         ax.set_xticks(range(len(labels)), labels, rotation=15)
         ax.set_ylabel(ylabel)
         ax.grid(axis="y", alpha=0.3)
