@@ -23,7 +23,9 @@ from uuvnet.sim.simulation import Simulation
 
 #: Seed 3: the tree rebuilt after the fault (33.0 s, nominal power) drawn on the fleet at
 #: the fault (20.1 s), as the old code did, has an edge of 14.7 m > the 10 m range.
-SEED = 3
+# the negative control needs a fleet that moved between the fault and the rebuilt tree
+# (seed 3 did before issue 17's protocol; now its rebuild follows the fault closely)
+SEED = 6
 TOL_M = 0.05  # positions of a tick against the tree's own instant
 
 

@@ -20,15 +20,20 @@ class _MessageLog(Observer):
 
     def __init__(self) -> None:
         self.log: list[tuple[float, float, str, int, int]] = []
+        self.events: list = []  # every event, the transient kinds too (core.observe)
 
     def on_message(self, t_sent, t, kind, sender, receiver) -> None:
         self.log.append((t_sent, t, kind, sender, receiver))
+
+    def on_event(self, event) -> None:
+        self.events.append(event)
 
 
 def _run(overrides: dict, seed: int = 0):
     scenario, path = load_scenario_with_path("quick", overrides)
     log = _MessageLog()
     result = Simulation(scenario, seed, base_dir=path.parent, observers=[log]).run()
+    result.observed = log.events
     return result, log.log
 
 
@@ -168,7 +173,8 @@ def test_the_target_decides_from_its_first_reading_after_the_request(test):
         if kind == "encounter":
             arrivals.setdefault((sender, receiver), []).append(t)
     waits = []
-    for e in r.events:
+    assert not [e for e in r.events if e.kind == "encounter_confirmed"]  # (transient)
+    for e in r.observed:
         if e.kind == "encounter_confirmed":
             last = max(t for t in arrivals[(e.data["mover"], e.uuv)] if t <= e.t)
             waits.append(e.t - last)

@@ -24,6 +24,11 @@ class UUVStatus(IntEnum):
     BEACON = 4  # broken: no motion, still emits its signal (waypoint approach)
 
 
+#: Kinds that reach the observers (the handshake clock, a recorder) but are not kept in a
+#: run's event list: two per encounter, they would triple a large fleet's events (and
+#: its memory) for what ``encounter_ticks_median`` already sums up.
+TRANSIENT_KINDS = frozenset({"encounter_above", "encounter_confirmed"})
+
 # Event kinds, in the order a run usually produces them.
 EVENT_KINDS = (
     "deployed",  # data: positions

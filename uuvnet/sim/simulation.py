@@ -28,7 +28,7 @@ import simpy
 from uuvnet.acoustics.channel import AcousticChannel
 from uuvnet.acoustics.modem import Modem, Outbox
 from uuvnet.core.config import Scenario, config_hash
-from uuvnet.core.observe import Event, Observer, RunSetup, UUVStatus
+from uuvnet.core.observe import TRANSIENT_KINDS, Event, Observer, RunSetup, UUVStatus
 from uuvnet.core.version import __version__
 from uuvnet.physics.signal import SignalModel, thresholds
 from uuvnet.robot.agent import UUVAgent
@@ -199,7 +199,8 @@ class Simulation:
 
     # ------------------------------------------------------------ observers
     def _emit(self, event: Event) -> None:
-        self.events.append(event)
+        if event.kind not in TRANSIENT_KINDS:  # (observers get every kind)
+            self.events.append(event)
         for obs in self.observers:
             obs.on_event(event)
 
