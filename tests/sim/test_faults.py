@@ -156,9 +156,8 @@ def test_two_uuvs_detecting_different_faults_at_once_converge_on_one_tree(merge)
     assert s["success"] and s["healthy_left_out"] == 0
 
 
-def test_falsely_accused_uuv_refutes_and_rejoins():
-    """u2 floods a stop naming the healthy u10 faulty: u10 hears it, claims alive at a
-    higher incarnation, the merge takes it back and it reaches the root."""
+def _wrong_stop_of_u10():
+    """quick, seed 1: at t = 6 s u2 floods a stop naming the healthy u10 faulty."""
     scenario, path = load_scenario_with_path("quick")
     sim = Simulation(scenario, 1, base_dir=path.parent)
 
@@ -167,7 +166,13 @@ def test_falsely_accused_uuv_refutes_and_rejoins():
         sim.on_board(2, lambda: sim.agents[2].initiate_stop("wrong", faulty=frozenset({10})))
 
     sim.env.process(trigger())
-    r = sim.run()
+    return sim, sim.run()
+
+
+def test_falsely_accused_uuv_refutes_and_rejoins():
+    """u2 floods a stop naming the healthy u10 faulty: u10 hears it, claims alive at a
+    higher incarnation, the merge takes it back and it reaches the root."""
+    sim, r = _wrong_stop_of_u10()
     s = r.summary
     assert any(e.kind == "refuted" and e.uuv == 10 for e in r.events)
     assert sim.agents[10].members.incarnation >= 1
@@ -510,15 +515,7 @@ def test_a_stop_whose_only_reason_was_a_refuted_member_starts_no_further_epoch(r
     second stop and rebuilds twice."""
     if rule == "merge":
         monkeypatch.setattr(epochs, "takes_back_only", lambda after, tree: False)
-    scenario, path = load_scenario_with_path("quick")
-    sim = Simulation(scenario, 1, base_dir=path.parent)
-
-    def trigger():
-        yield sim.env.timeout(6.0)
-        sim.on_board(2, lambda: sim.agents[2].initiate_stop("wrong", faulty=frozenset({10})))
-
-    sim.env.process(trigger())
-    r = sim.run()
+    sim, r = _wrong_stop_of_u10()
     stops = kinds(r, "stop")
     assert any(e.kind == "refuted" and e.uuv == 10 for e in r.events)
     assert r.success and r.summary["arrival_time_s"][10] is not None
