@@ -18,7 +18,7 @@ import uuvnet
 from uuvnet.app.recording import RerunRecorder, load_rrd, read_entities, reader, writer
 from uuvnet.app.recording import style as recording
 from uuvnet.app.replay import free_port, rerun_executable
-from uuvnet.core.observe import Event, RunSetup, UUVStatus
+from uuvnet.core.observe import TRANSIENT_KINDS, Event, RunSetup, UUVStatus
 
 GREEN = np.array(recording.GREEN, dtype=np.uint8)
 RED = np.array(recording.RED, dtype=np.uint8)
@@ -345,7 +345,9 @@ def test_quick_run_positions_equal_world_truth(quick):
 
 def test_quick_run_every_event_and_the_tree(quick):
     result, _, rec = quick
-    got = sorted((round(e["t"], 6), e["kind"], e["text"]) for e in rec.events)
+    # the recording holds every event; the run keeps all but the transient kinds
+    got = sorted((round(e["t"], 6), e["kind"], e["text"]) for e in rec.events
+                 if e["kind"] not in TRANSIENT_KINDS)  # fmt: skip
     want = sorted((round(e.t, 6), e.kind, e.describe()) for e in result.events)
     assert got == want
     kinds = {e["kind"] for e in rec.events}

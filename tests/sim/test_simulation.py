@@ -9,7 +9,7 @@ import pytest
 
 import uuvnet
 from uuvnet.app.scenarios import load_scenario_with_path
-from uuvnet.core.observe import Observer, UUVStatus
+from uuvnet.core.observe import TRANSIENT_KINDS, Observer, UUVStatus
 from uuvnet.sim.simulation import Simulation
 
 RESULT_KEYS = {
@@ -119,7 +119,9 @@ def test_observers_see_every_tick_and_event():
     obs = Counting()
     r = uuvnet.run("quick", seed=1, observers=[obs])
     assert obs.ticks == len(r.times) == r.summary["ticks"]
-    assert obs.kinds == [e.kind for e in r.events]
+    # observers see every event; the run keeps all but the transient kinds (core.observe)
+    assert [k for k in obs.kinds if k not in TRANSIENT_KINDS] == [e.kind for e in r.events]
+    assert set(obs.kinds) >= TRANSIENT_KINDS and not TRANSIENT_KINDS & {e.kind for e in r.events}
     assert {"deployed", "tree_built", "start", "encounter", "arrived", "rendezvous"} <= set(
         obs.kinds
     )
