@@ -627,3 +627,38 @@ def test_a_child_reached_only_the_long_way_round_is_a_lost_link(rule, monkeypatc
         return
     assert len(refuted) == scenario.faults.missed_acks
     assert [(u, p) for u, p, _ in lost] == [(6, BROKEN)] and lost[0][2] < 13.6
+
+
+def _announced_in_a_crowd(copies: int, monkeypatch) -> int:
+    """quick, ball deployment (every UUV hears every other): u0 accuses u5 (passed on 4
+    hops), u5 refutes; the announcements sent, with PASS_ON_COPIES = ``copies``."""
+    from uuvnet.robot import detector as detector_module
+    from uuvnet.robot.membership import Status, Update
+
+    monkeypatch.setattr(detector_module, "PASS_ON_COPIES", copies)
+    overrides = {"fleet.deployment": "ball", "run.t_max_s": 40.0}
+    scenario, path = load_scenario_with_path("quick", overrides)
+    sim = Simulation(scenario, 1, base_dir=path.parent)
+    accused = Update(5, 0, Status.SUSPECT)
+
+    def trigger():
+        yield sim.env.timeout(5.0)
+        sim.on_board(0, lambda: sim.agents[0].detector.announce((accused,), hops=4))
+
+    sim.env.process(trigger())
+    r = sim.run()
+    assert any(e.kind == "refuted" and e.uuv == 5 for e in r.events)
+    return r.summary["messages_sent"]["announce"]
+
+
+def test_an_accusation_passed_on_in_a_crowd_stops_after_a_few_copies(monkeypatch):
+    """A UUV passes an accusation (or a refutation) on after a random wait, only if fewer
+    than PASS_ON_COPIES copies reached it meanwhile (the counter-based scheme against
+    broadcast storms; in a 1000-UUV run every UUV around the root forwarding each one
+    made 1.5 million receptions). In a crowd of 12 that hears itself whole, fewer copies
+    go out than with no limit (the negative control), where each of the 11 others
+    forwards the accusation."""
+    unlimited = _announced_in_a_crowd(10**6, monkeypatch)
+    limited = _announced_in_a_crowd(3, monkeypatch)
+    assert unlimited >= 11 + 1  # the accusation, each other UUV's forward, the refutation
+    assert limited <= 0.75 * unlimited

@@ -34,6 +34,10 @@ INF = math.inf
 #: my one- and two-hop probe paths to a suspect (an obstacle near me shadows the UUVs
 #: around me too), twice the length of an indirect probe's.
 ACCUSATION_HOPS = 4
+#: Passing an accusation or a refutation on: a random wait of up to this, plus one longest
+#: packet per copy, then only if fewer than PASS_ON_COPIES copies were heard meanwhile.
+PASS_ON_WAIT_S = 0.1
+PASS_ON_COPIES = 3
 
 
 class DetectorHost(Protocol):
@@ -57,6 +61,7 @@ class DetectorHost(Protocol):
     p0_db: float
     alive: bool
     faulty: frozenset[int]
+    rng: Any  # its own random draws (random.Random)
     reported_faulty: frozenset[int]
 
     @property
@@ -92,6 +97,7 @@ class Detector:
         self.outside: frozenset[int] | None = None  # not in the tree: whom I heard then
         self.refuted_fault = False  # I refuted a fault claim: a tree may have left me out
         self.passed_on: set[tuple[int, int, int]] = set()  # claims I forwarded (announce)
+        self.copies: dict[tuple[int, int, int], int] = {}  # heard while I wait to pass on
         #: suspicions of mine in a row that a refutation cleared while no probe reached
         #: the member: alive, and my probe paths to it are cut
         self.unreachable: dict[int, int] = {}
@@ -236,11 +242,31 @@ class Detector:
         self.merge_claims(msg.claims, msg.sender if travelled == 0 else None, travelled + 1)
         self.host._learn_waypoints(msg.waypoints)
         if msg.hops > 0 and self.host.alive:
-            # an accusation or a refutation travelling: pass on what I had not passed on
+            # an accusation or a refutation travelling: pass on what I had not passed on,
+            # after a random wait, unless enough neighbours passed it on meanwhile (the
+            # counter-based scheme against broadcast storms: among a thousand UUVs around
+            # the root every one passing it on made 1.5 million receptions of a few)
+            copies = self.copies
+            for r in msg.claims:
+                if r in copies:
+                    copies[r] += 1
             new = tuple(r for r in msg.claims if r not in self.passed_on and r[0] != self.id)
             if new:
                 self.passed_on.update(new)
-                self._send(Announce, claims=new, hops=msg.hops - 1)
+                for r in new:
+                    copies[r] = 1
+                hops = msg.hops - 1
+                window = PASS_ON_WAIT_S + PASS_ON_COPIES * self.params.packet_s
+                wait = self.host.rng.uniform(0.0, window)
+                self.effects.after(wait, lambda: self._pass_on(new, hops))
+
+    def _pass_on(self, claims, hops: int) -> None:
+        """Pass on those of ``claims`` that fewer than PASS_ON_COPIES neighbours passed on
+        while I waited (their copies reached where mine would)."""
+        copies = self.copies
+        rows = tuple(r for r in claims if copies.pop(r, 0) < PASS_ON_COPIES)
+        if rows and self.host.alive:
+            self._send(Announce, claims=rows, hops=hops)
 
     # ------------------------------------------------------------ probes (SWIM)
     def _helpers(self, member: int) -> list[int]:
