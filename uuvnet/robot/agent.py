@@ -162,6 +162,12 @@ class UUVAgent:
         return self.book.claims(members, self.members.claim)
 
     @property
+    def gone(self) -> frozenset[int]:
+        """UUVs no tree of mine waits for: left out of this epoch, confirmed faulty by my
+        membership, or static faulty waypoints (4.3.2)."""
+        return self.faulty | self.members.faulty() | self.waypoints
+
+    @property
     def wait_list(self) -> frozenset[int]:
         """Descendants that must encounter me before I move (waypoints excluded, 4.3.2;
         members confirmed faulty since the tree was built too)."""
@@ -413,7 +419,7 @@ class UUVAgent:
     def _check_complete(self) -> None:
         """Convergecast: report my subtree once every neighbour answered and every child
         reported; the root then knows the tree is complete and floods start."""
-        gone = self.faulty | self.members.faulty() | self.waypoints
+        gone = self.gone
         self.tree.drop_gone(gone)
         if not self.alive or self.tree.convergecast(self.tree.discovered) is None:
             return  # (a crashed UUV's pending timers change nothing)
@@ -542,8 +548,7 @@ class UUVAgent:
         def again() -> None:
             if epoch != self.epoch or not self.alive:
                 return
-            gone = self.faulty | self.members.faulty() | self.waypoints | self.encountered
-            missing = self.tree.children - self.start_heard - gone
+            missing = self.tree.children - self.start_heard - self.gone - self.encountered
             if not missing:
                 return
             self.loss.exchange(False, len(missing))
